@@ -1,0 +1,171 @@
+"""The engine under both envs: B episodes of one task, physics and rules stepped together.
+
+:class:`TaskBatch` owns the [B, nstate] physics array, the batched :class:`~envs.rules.TaskState`
+and the instance each row plays. The single env is a ``TaskBatch`` of one; the vector env adds
+autoreset around a ``TaskBatch`` of B. Neither steps anything the other does not.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from gymnasium import spaces
+
+from . import rules
+from .instances import HORIZON, Instance, TaskSpec, make_instance, task_spec
+from .world import PointWorld
+
+AGENT_FEATURES = 8
+
+
+def observation_space(spec: TaskSpec, n_zones: int | None = None) -> spaces.Dict:
+    """The single-env ``Dict(agent=Box(8,), zones=Box(N, d))`` space (SPEC section 4)."""
+    n = spec.n_zones if n_zones is None else n_zones
+    # Finite bounds, from the dynamics (measured under bang-bang control): the speed stays below
+    # 1.01 x the 1.5 m/s terminal speed and the yaw rate below 1.02 x 3 rad/s, so |v/1.5| and
+    # |ω/3| < 2. There are no walls, but in 2000 steps (40 s) the robot gets at most
+    # 2.6 + 40 x 1.52 ≈ 63 m from the centre, so |x/3| < 21 < 25.
+    agent_low = np.array([0, -25, -25, -1, -1, -2, -2, -2], dtype=np.float32)
+    agent_high = -agent_low
+    agent_high[0] = 1.0
+    # Zone centres lie in the 6 m arena (Instance checks it), so x/3 and y/3 are in [-1, 1].
+    zone_low = np.zeros(spec.zone_features, dtype=np.float32)
+    zone_high = np.ones(spec.zone_features, dtype=np.float32)
+    zone_low[:2] = -1.0
+    if spec.has_deadlines:
+        zone_low[3] = -1.0  # τ = (T_i - t)/H reaches -1 at worst
+    return spaces.Dict(
+        {
+            "agent": spaces.Box(agent_low, agent_high, dtype=np.float32),
+            "zones": spaces.Box(
+                np.broadcast_to(zone_low, (n, spec.zone_features)),
+                np.broadcast_to(zone_high, (n, spec.zone_features)),
+                dtype=np.float32,
+            ),
+        }
+    )
+
+
+def action_space() -> spaces.Box:
+    """a[0] thrust along the heading, a[1] yaw-rate command, both in [-1, 1]."""
+    return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+
+def resolve_instance(task: str, choice: Instance | int, n_zones: int | None = None) -> Instance:
+    """An ``Instance`` from an Instance or an instance seed, checked to belong to ``task``."""
+    if isinstance(choice, Instance):
+        if choice.task != task:
+            raise ValueError(f"instance is {choice.task}, but this env plays {task}")
+        if n_zones is not None and choice.n_zones != n_zones:
+            raise ValueError(f"instance has {choice.n_zones} zones, this env expects {n_zones}")
+        return choice
+    if isinstance(choice, (int, np.integer)) and not isinstance(choice, bool):
+        return make_instance(task, int(choice), n_zones)
+    raise TypeError(f"an instance must be an Instance or an integer seed, got {type(choice).__name__}")
+
+
+class TaskBatch:
+    """B episodes of one task. ``reset_rows`` before the first ``step``."""
+
+    def __init__(
+        self,
+        task: str,
+        batch_size: int,
+        *,
+        n_zones: int | None = None,
+        integrator: str = "Euler",
+        num_threads: int | None = None,
+        time_limit: int = HORIZON,
+    ):
+        self.spec = task_spec(task)
+        self.n_zones = self.spec.n_zones if n_zones is None else int(n_zones)
+        if not 1 <= time_limit <= HORIZON:
+            raise ValueError(f"time limit must be in [1, {HORIZON}] steps, got {time_limit}")
+        self.batch_size = batch_size
+        self.time_limit = int(time_limit)
+        self.world = PointWorld(batch_size, integrator=integrator, num_threads=num_threads)
+        self.instances: list[Instance | None] = [None] * batch_size
+        self.physics = np.zeros((batch_size, self.world.nstate))
+        self.state: rules.TaskState | None = None
+
+    def close(self) -> None:
+        self.world.close()
+
+    def reset_rows(self, rows: np.ndarray, instances: Sequence[Instance]) -> None:
+        """Start rows ``rows`` [K] afresh on ``instances`` (K of them)."""
+        rows = np.asarray(rows, dtype=np.intp)
+        fresh = rules.initial_state(list(instances))
+        self.physics[rows] = self.world.initial_state(list(instances))
+        if self.state is None:
+            if len(rows) != self.batch_size:
+                raise RuntimeError("the first reset must start every row")
+            self.state = rules.merge_rows(fresh, rows, fresh)
+        else:
+            self.state = rules.merge_rows(self.state, rows, fresh)
+        for row, inst in zip(rows, instances):
+            self.instances[row] = inst
+
+    def check_actions(self, actions: np.ndarray) -> np.ndarray:
+        """[B, 2] actions as float64 clipped to [-1, 1]; a wrong shape or a non-finite value raises."""
+        try:
+            actions = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"actions must be numeric: {error}") from None
+        if actions.shape != (self.batch_size, 2):
+            raise ValueError(
+                f"actions have shape {actions.shape}, expected ({self.batch_size}, 2) "
+                "as [thrust, yaw-rate] per env"
+            )
+        finite = np.isfinite(actions).all(axis=1)
+        if not finite.all():
+            bad = int(np.flatnonzero(~finite)[0])
+            raise ValueError(
+                f"action for env {bad} is not finite: {actions[bad].tolist()}; "
+                "actions must be finite numbers (values outside [-1, 1] are clipped)"
+            )
+        return np.clip(actions, -1.0, 1.0)
+
+    def step(self, actions: np.ndarray) -> rules.StepOutcome:
+        """One env step of every row under already checked [B, 2] actions."""
+        if self.state is None:
+            raise RuntimeError("reset the env before stepping it")
+        self.physics = self.world.step(self.physics, actions)
+        self.state, outcome = rules.step(
+            self.state, self.world.robot_xy(self.physics), time_limit=self.time_limit
+        )
+        return outcome
+
+    def observation(self) -> dict[str, np.ndarray]:
+        """{"agent": [B, 8], "zones": [B, N, d]} float32."""
+        return {
+            "agent": self.world.agent_observation(self.physics, self.state.t, HORIZON),
+            "zones": rules.zone_observation(self.state, HORIZON),
+        }
+
+    def info(self, outcome: rules.StepOutcome) -> dict[str, np.ndarray]:
+        """[B] arrays for ``info``: the reward's two terms, success, progress, t, instance seed."""
+        progress_key = "hamming" if self.spec.has_colours else "zones_visited"
+        return {
+            "reward_dense": outcome.reward_dense,
+            "reward_sparse": outcome.reward_sparse,
+            "is_success": outcome.is_success,
+            progress_key: outcome.progress,
+            "t": self.state.t.copy(),
+            "instance_seed": self.instance_seeds(),
+        }
+
+    def reset_info(self) -> dict[str, np.ndarray]:
+        info = {"t": self.state.t.copy(), "instance_seed": self.instance_seeds()}
+        if self.spec.has_colours:
+            info["hamming"] = rules.hamming_distance(self.state.colours)
+        else:
+            info["zones_visited"] = self.state.visited.sum(axis=1)
+        return info
+
+    def instance_seeds(self) -> np.ndarray:
+        """[B] int64 instance seeds, -1 for hand-made instances."""
+        return np.array(
+            [-1 if inst is None or inst.seed is None else inst.seed for inst in self.instances],
+            dtype=np.int64,
+        )

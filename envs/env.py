@@ -1,0 +1,317 @@
+"""Gymnasium envs for PointTSP, TimedTSP and ColourMatch: single and batched, one engine."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ._batch import TaskBatch, action_space, observation_space, resolve_instance
+from .instances import HORIZON, TRAINING_SEEDS, Instance, task_spec
+
+__all__ = ["TaskEnv", "TaskVectorEnv"]
+
+_COMMON_DOC = """
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)``: a[0] thrust along the heading, a[1] yaw-rate command. Finite
+    values outside [-1, 1] are clipped; a NaN or infinite value raises ``ValueError``.
+
+    ## Observation Space
+    ``Dict(agent=Box(8,), zones=Box(N, d))``, float32. ``agent`` = [1 - t/H, x/3, y/3, cos θ,
+    sin θ, vx/1.5, vy/1.5, ω/3] with the world-frame body velocity. One ``zones`` row per zone in
+    index order: PointTSP [x/3, y/3, visited] (N = 15); TimedTSP [x/3, y/3, visited, τ] with
+    τ = (T_i - t)/H while unvisited, else 1 (N = 15); ColourMatch [x/3, y/3, one-hot colour,
+    cooldown/150] (N = 6). The rows are a set: models should not depend on their order.
+
+    ## Rewards
+    A zone is entered when the robot is within 0.2 m of its centre after the step's physics;
+    at most one zone (the lowest index) changes per step. TSP tasks: +1 per new zone.
+    ColourMatch: entering a zone advances its colour (blue → green → red → blue) unless it is
+    cooling down (150 steps after a change); the reward is H(before) - H(after) of the Hamming
+    distance to a single colour. Reaching the goal adds 0.01·(2000 - t). ``info`` splits the
+    reward into ``reward_dense`` and ``reward_sparse``, which add up to it.
+
+    ## Episode End
+    ``terminated``: every zone visited, every zone one colour, or (TimedTSP) a zone still
+    unvisited at its deadline. ``truncated``: 2000 steps without either.
+
+    ## Arguments
+    ``task``; ``integrator`` "Euler" (default, as the reference) or "implicitfast";
+    ``instance_seeds``: the seeds ``reset`` draws instances from (default 1 … 100 000, the
+    training seeds); ``reset(options={"instance": Instance | seed})`` plays a given instance.
+
+    ## Version History
+    * v0: first release. Post-step zone entry and a redrawn solved ColourMatch start (SPEC §3, §2).
+"""
+
+
+def _check_seed_pool(instance_seeds: Sequence[int] | None) -> np.ndarray:
+    seeds = np.asarray(TRAINING_SEEDS if instance_seeds is None else instance_seeds, dtype=np.int64)
+    if seeds.ndim != 1 or len(seeds) == 0:
+        raise ValueError("instance_seeds must be a non-empty sequence of integers")
+    return seeds
+
+
+class TaskEnv(gymnasium.Env):
+    __doc__ = "One episode of a combrl task (a :class:`TaskBatch` of one).\n" + _COMMON_DOC
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        task: str = "PointTSP",
+        *,
+        render_mode: str | None = None,
+        integrator: str = "Euler",
+        instance_seeds: Sequence[int] | None = None,
+        n_zones: int | None = None,
+        render_size: int = 480,
+    ):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.spec_task = task_spec(task)
+        self.render_mode = render_mode
+        self._seeds = _check_seed_pool(instance_seeds)
+        self._batch = TaskBatch(task, 1, n_zones=n_zones, integrator=integrator, num_threads=0)
+        self.observation_space = observation_space(self.spec_task, self._batch.n_zones)
+        self.action_space = action_space()
+        self._render_size = render_size
+        self._renderer = None
+        self._done = True
+
+    @property
+    def instance(self) -> Instance | None:
+        """The instance being played (``None`` before the first reset)."""
+        return self._batch.instances[0]
+
+    @property
+    def task_state(self):
+        """The rules' state of this episode, a batch of one."""
+        return self._batch.state
+
+    @property
+    def world(self):
+        return self._batch.world
+
+    @property
+    def physics_state(self) -> np.ndarray:
+        """[nstate] MuJoCo full-physics state (time, qpos, qvel)."""
+        return self._batch.physics[0].copy()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        if "instance" in options:
+            inst = resolve_instance(self.spec_task.name, options["instance"], self._batch.n_zones)
+        else:
+            inst = resolve_instance(
+                self.spec_task.name, int(self.np_random.choice(self._seeds)), self._batch.n_zones
+            )
+        self._batch.reset_rows(np.array([0]), [inst])
+        self._done = False
+        obs = {k: v[0] for k, v in self._batch.observation().items()}
+        info = {k: v[0].item() for k, v in self._batch.reset_info().items()}
+        return obs, info
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("the episode has ended (or never began): call reset() first")
+        action = np.asarray(action)
+        if action.shape != (2,):
+            raise ValueError(f"action has shape {action.shape}, expected (2,) as [thrust, yaw-rate]")
+        outcome = self._batch.step(self._batch.check_actions(action[None]))
+        self._done = bool(outcome.terminated[0] or outcome.truncated[0])
+        obs = {k: v[0] for k, v in self._batch.observation().items()}
+        info = {k: v[0].item() for k, v in self._batch.info(outcome).items()}
+        return (
+            obs,
+            float(outcome.reward[0]),
+            bool(outcome.terminated[0]),
+            bool(outcome.truncated[0]),
+            info,
+        )
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._batch.state is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from .rendering import MujocoRenderer
+
+            self._renderer = MujocoRenderer(self._batch.n_zones, self._render_size, self._render_size)
+        return self._renderer.render(self._batch, 0)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._batch.close()
+
+
+class TaskVectorEnv(VectorEnv):
+    __doc__ = (
+        "B episodes of a combrl task stepped together: one ``mujoco.rollout`` call per step.\n\n"
+        "Sub-env i seeded with ``seed + i`` plays exactly what ``TaskEnv`` seeded with "
+        "``seed + i`` plays. ``autoreset_mode`` is ``NEXT_STEP`` (default) or ``SAME_STEP`` "
+        "(the final observation and info are then in ``info['final_obs']`` / "
+        "``info['final_info']``). ``reset(options={'instances': [...]})`` gives each sub-env "
+        "an Instance or seed.\n" + _COMMON_DOC
+    )
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        task: str = "PointTSP",
+        num_envs: int = 1,
+        *,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+        integrator: str = "Euler",
+        num_threads: int | None = None,
+        instance_seeds: Sequence[int] | None = None,
+        n_zones: int | None = None,
+        render_size: int = 480,
+    ):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
+        self.spec_task = task_spec(task)
+        self.num_envs = num_envs
+        self.render_mode = render_mode
+        self._seeds = _check_seed_pool(instance_seeds)
+        self._batch = TaskBatch(
+            task,
+            num_envs,
+            n_zones=n_zones,
+            integrator=integrator,
+            num_threads=num_threads,
+            time_limit=HORIZON if max_episode_steps is None else int(max_episode_steps),
+        )
+        self.single_observation_space = observation_space(self.spec_task, self._batch.n_zones)
+        self.single_action_space = action_space()
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
+        self._needs_reset = np.zeros(num_envs, dtype=bool)
+        self._render_size = render_size
+        self._renderer = None
+
+    @property
+    def instances(self) -> list[Instance | None]:
+        return list(self._batch.instances)
+
+    @property
+    def task_state(self):
+        return self._batch.state
+
+    @property
+    def world(self):
+        return self._batch.world
+
+    def _draw_instances(self, rows: np.ndarray) -> list[Instance]:
+        return [
+            resolve_instance(
+                self.spec_task.name, int(self._rngs[r].choice(self._seeds)), self._batch.n_zones
+            )
+            for r in rows
+        ]
+
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+            self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
+        rows = np.arange(self.num_envs)
+        options = options or {}
+        if "instances" in options:
+            given = list(options["instances"])
+            if len(given) != self.num_envs:
+                raise ValueError(f"got {len(given)} instances for {self.num_envs} envs")
+            instances = [resolve_instance(self.spec_task.name, g, self._batch.n_zones) for g in given]
+        else:
+            instances = self._draw_instances(rows)
+        self._batch.reset_rows(rows, instances)
+        self._needs_reset[:] = False
+        return self._batch.observation(), self._with_masks(self._batch.reset_info())
+
+    def step(self, actions):
+        actions = self._batch.check_actions(actions)
+        outcome = self._batch.step(actions)
+        rewards = outcome.reward
+        terminated = outcome.terminated.copy()
+        truncated = outcome.truncated.copy()
+        infos = self._batch.info(outcome)
+
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            # Rows whose episode ended last step start afresh now; their action is ignored.
+            rows = np.flatnonzero(self._needs_reset)
+            if len(rows):
+                self._batch.reset_rows(rows, self._draw_instances(rows))
+                rewards = rewards.copy()
+                rewards[rows] = 0.0
+                terminated[rows] = truncated[rows] = False
+                for key, value in self._batch.reset_info().items():
+                    infos[key][rows] = value[rows]
+                for key in ("reward_dense", "reward_sparse"):
+                    infos[key][rows] = 0.0
+                infos["is_success"][rows] = False
+            self._needs_reset = terminated | truncated
+            return self._batch.observation(), rewards, terminated, truncated, self._with_masks(infos)
+
+        # SAME_STEP: the finished rows are reset now and their last obs/info go into infos.
+        done_rows = np.flatnonzero(terminated | truncated)
+        if len(done_rows) == 0:
+            return self._batch.observation(), rewards, terminated, truncated, self._with_masks(infos)
+        final_obs_batch = self._batch.observation()
+        final_obs = np.empty(self.num_envs, dtype=object)
+        for r in done_rows:
+            final_obs[r] = {k: v[r] for k, v in final_obs_batch.items()}
+        done_mask = terminated | truncated
+        final_info = {k: v.copy() for k, v in infos.items()}
+        self._batch.reset_rows(done_rows, self._draw_instances(done_rows))
+        for key, value in self._batch.reset_info().items():
+            infos[key][done_rows] = value[done_rows]
+        infos = self._with_masks(infos)
+        infos["final_obs"], infos["_final_obs"] = final_obs, done_mask
+        infos["final_info"] = {k: v for k, v in self._with_masks(final_info, done_mask).items()}
+        infos["_final_info"] = done_mask
+        return self._batch.observation(), rewards, terminated, truncated, infos
+
+    @staticmethod
+    def _with_masks(infos: dict[str, np.ndarray], mask: np.ndarray | None = None) -> dict[str, Any]:
+        """Gymnasium's vector info layout: every key has a ``_key`` mask of the envs it covers."""
+        out: dict[str, Any] = {}
+        for key, value in infos.items():
+            out[key] = value
+            out[f"_{key}"] = np.ones(len(value), dtype=bool) if mask is None else mask.copy()
+        return out
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._batch.state is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from .rendering import MujocoRenderer
+
+            self._renderer = MujocoRenderer(self._batch.n_zones, self._render_size, self._render_size)
+        return tuple(self._renderer.render(self._batch, i) for i in range(self.num_envs))
+
+    def close_extras(self, **kwargs):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._batch.close()

@@ -1,0 +1,150 @@
+"""Pictures of episodes: MuJoCo offscreen frames and top-down matplotlib drawings of instances.
+
+``MujocoRenderer`` draws what the simulator holds, zones coloured by their state. ``draw_instance``
+draws an instance (and optionally trajectories and a visiting order) in the style of the paper's
+Figure 5 (left); the evaluation's figures reuse it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .instances import ARENA_HALF_SIZE, ZONE_RADIUS, Instance
+from .world import load_model_xml
+
+__all__ = ["COLOUR_RGBA", "MujocoRenderer", "draw_instance", "save_figure", "save_frame"]
+
+COLOUR_RGBA = np.array(
+    [[0.15, 0.35, 0.95, 0.9], [0.15, 0.75, 0.25, 0.9], [0.9, 0.15, 0.15, 0.9]]
+)
+"""ColourMatch colours 0 = blue, 1 = green, 2 = red."""
+_UNVISITED_RGBA = np.array([0.95, 0.6, 0.1, 0.9])
+_VISITED_RGBA = np.array([0.55, 0.55, 0.55, 0.35])
+_ZONE_Z = 0.011
+
+
+def _render_model_xml(n_zones: int) -> str:
+    """The physics MJCF plus ``n_zones`` visual-only mocap zone cylinders."""
+    bodies = "\n".join(
+        f'    <body name="zone{i}" mocap="true" pos="0 0 -1"><geom name="zone{i}" class="zone"/></body>'
+        for i in range(n_zones)
+    )
+    return load_model_xml().replace("</worldbody>", bodies + "\n  </worldbody>")
+
+
+class MujocoRenderer:
+    """Offscreen RGB frames of one row of a :class:`~envs._batch.TaskBatch`, from a top camera."""
+
+    def __init__(self, n_zones: int, width: int = 480, height: int = 480):
+        self.model = mujoco.MjModel.from_xml_string(_render_model_xml(n_zones))
+        self.data = mujoco.MjData(self.model)
+        self._zone_mocap = np.array([self.model.body(f"zone{i}").mocapid[0] for i in range(n_zones)])
+        self._zone_geoms = np.array([self.model.geom(f"zone{i}").id for i in range(n_zones)])
+        self._camera = self.model.camera("top").id
+        self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+
+    def zone_colours(self, batch, row: int) -> np.ndarray:
+        """[N, 4] RGBA of each zone from the task state of ``row``."""
+        state = batch.state
+        if state.colours is not None:
+            rgba = COLOUR_RGBA[state.colours[row]].copy()
+            rgba[state.cooldown[row] > 0, 3] = 0.45  # cooling down: faded
+            return rgba
+        return np.where(state.visited[row][:, None], _VISITED_RGBA, _UNVISITED_RGBA)
+
+    def render(self, batch, row: int) -> np.ndarray:
+        """[H, W, 3] uint8 frame."""
+        mujoco.mj_setState(
+            self.model, self.data, batch.physics[row], mujoco.mjtState.mjSTATE_FULLPHYSICS
+        )
+        zones = batch.state.zones[row]
+        self.data.mocap_pos[self._zone_mocap, :2] = zones
+        self.data.mocap_pos[self._zone_mocap, 2] = _ZONE_Z
+        self.model.geom_rgba[self._zone_geoms] = self.zone_colours(batch, row)
+        mujoco.mj_forward(self.model, self.data)
+        self._renderer.update_scene(self.data, camera=self._camera)
+        return self._renderer.render().copy()
+
+    def close(self) -> None:
+        self._renderer.close()
+
+
+def draw_instance(
+    instance: Instance,
+    ax=None,
+    *,
+    trajectories: dict[str, np.ndarray] | Sequence[np.ndarray] | None = None,
+    order: Sequence[int] | None = None,
+    title: str | None = None,
+):
+    """Top-down drawing of an instance: arena, zones (numbered), robot start and heading.
+
+    Args:
+        trajectories: [T, 2] robot paths, as a list or a {label: path} dict.
+        order: a visiting order to draw as dashed straight legs from the start.
+    Returns the matplotlib ``Axes``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Rectangle
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5, 5), dpi=100)
+    half = ARENA_HALF_SIZE
+    ax.add_patch(Rectangle((-half, -half), 2 * half, 2 * half, fill=False, lw=1, ec="0.6"))
+    for i, (x, y) in enumerate(instance.zones):
+        colour = COLOUR_RGBA[instance.colours[i], :3] if instance.colours is not None else (0.95, 0.6, 0.1)
+        ax.add_patch(Circle((x, y), ZONE_RADIUS, fc=colour, ec="k", lw=0.6, alpha=0.8, zorder=2))
+        label = str(i) if instance.deadlines is None else f"{i}\n{instance.deadlines[i]}"
+        ax.text(x, y, label, ha="center", va="center", fontsize=6, zorder=3)
+    x0, y0 = instance.robot_xy
+    ax.plot([x0], [y0], "k^", ms=7, zorder=4, label="start")
+    ax.arrow(x0, y0, 0.3 * np.cos(instance.robot_yaw), 0.3 * np.sin(instance.robot_yaw),
+             width=0.02, color="k", zorder=4)
+    if order is not None:
+        points = np.vstack([instance.robot_xy, instance.zones[list(order)]])
+        ax.plot(points[:, 0], points[:, 1], "--", color="0.4", lw=0.8, zorder=1, label="plan")
+    if trajectories is not None:
+        items = trajectories.items() if isinstance(trajectories, dict) else (
+            (None, path) for path in trajectories
+        )
+        for label, path in items:
+            path = np.asarray(path)
+            ax.plot(path[:, 0], path[:, 1], lw=1.2, zorder=5, label=label)
+    ax.set_xlim(-half - 0.2, half + 0.2)
+    ax.set_ylim(-half - 0.2, half + 0.2)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or f"{instance.task}, seed {instance.seed}")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper right", fontsize=7)
+    return ax
+
+
+def save_figure(fig, path: str | Path) -> Path:
+    """Save a matplotlib figure as PNG atomically (write a temporary file, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, format="png", bbox_inches="tight")
+    tmp.replace(path)
+    return path
+
+
+def save_frame(frame: np.ndarray, path: str | Path) -> Path:
+    """Save an [H, W, 3] uint8 frame as PNG atomically."""
+    import matplotlib.image
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    matplotlib.image.imsave(tmp, frame, format="png")
+    tmp.replace(path)
+    return path
