@@ -30,7 +30,7 @@ def _demo(args: argparse.Namespace) -> int:
         path = [env.instance.robot_xy.copy()]
         total, done, info = 0.0, False, {}
         while not done:
-            phys = env.unwrapped._batch.physics
+            phys = env.physics_state[None]
             xy, yaw = world.robot_xy(phys), world.robot_yaw(phys)
             target = greedy_targets(env.task_state, xy)
             goal = env.task_state.zones[0, max(int(target[0]), 0)][None]
@@ -38,7 +38,7 @@ def _demo(args: argparse.Namespace) -> int:
             _, reward, terminated, truncated, info = env.step(action)
             total += reward
             done = terminated or truncated
-            path.append(world.robot_xy(env.unwrapped._batch.physics)[0].copy())
+            path.append(world.robot_xy(env.physics_state[None])[0])
         frame = save_frame(env.render(), out / f"{task.lower()}_frame.png")
         fig, ax = plt.subplots(figsize=(5, 5), dpi=100)
         draw_instance(env.instance, ax, trajectories={"greedy": np.array(path)})

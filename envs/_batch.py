@@ -88,6 +88,7 @@ class TaskBatch:
         self.instances: list[Instance | None] = [None] * batch_size
         self.physics = np.zeros((batch_size, self.world.nstate))
         self.state: rules.TaskState | None = None
+        self._instance_seeds = np.full(batch_size, -1, dtype=np.int64)
 
     def close(self) -> None:
         self.world.close()
@@ -105,6 +106,7 @@ class TaskBatch:
             self.state = rules.merge_rows(self.state, rows, fresh)
         for row, inst in zip(rows, instances):
             self.instances[row] = inst
+            self._instance_seeds[row] = -1 if inst.seed is None else inst.seed
 
     def check_actions(self, actions: np.ndarray) -> np.ndarray:
         """[B, 2] actions as float64 clipped to [-1, 1]; a wrong shape or a non-finite value raises."""
@@ -165,7 +167,4 @@ class TaskBatch:
 
     def instance_seeds(self) -> np.ndarray:
         """[B] int64 instance seeds, -1 for hand-made instances."""
-        return np.array(
-            [-1 if inst is None or inst.seed is None else inst.seed for inst in self.instances],
-            dtype=np.int64,
-        )
+        return self._instance_seeds.copy()

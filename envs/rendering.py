@@ -47,9 +47,9 @@ class MujocoRenderer:
         self._camera = self.model.camera("top").id
         self._renderer = mujoco.Renderer(self.model, height=height, width=width)
 
-    def zone_colours(self, batch, row: int) -> np.ndarray:
-        """[N, 4] RGBA of each zone from the task state of ``row``."""
-        state = batch.state
+    @staticmethod
+    def zone_colours(state, row: int) -> np.ndarray:
+        """[N, 4] RGBA of each zone from row ``row`` of a :class:`~envs.rules.TaskState`."""
         if state.colours is not None:
             rgba = COLOUR_RGBA[state.colours[row]].copy()
             rgba[state.cooldown[row] > 0, 3] = 0.45  # cooling down: faded
@@ -64,7 +64,7 @@ class MujocoRenderer:
         zones = batch.state.zones[row]
         self.data.mocap_pos[self._zone_mocap, :2] = zones
         self.data.mocap_pos[self._zone_mocap, 2] = _ZONE_Z
-        self.model.geom_rgba[self._zone_geoms] = self.zone_colours(batch, row)
+        self.model.geom_rgba[self._zone_geoms] = self.zone_colours(batch.state, row)
         mujoco.mj_forward(self.model, self.data)
         self._renderer.update_scene(self.data, camera=self._camera)
         return self._renderer.render().copy()

@@ -137,8 +137,8 @@ def step(
     b = state.batch_size
     rows = np.arange(b)
     t = state.t + 1
-    dist = np.linalg.norm(state.zones - np.asarray(robot_xy)[:, None, :], axis=-1)
-    inside = dist <= ZONE_RADIUS
+    offset = state.zones - np.asarray(robot_xy)[:, None, :]
+    inside = np.hypot(offset[..., 0], offset[..., 1]) <= ZONE_RADIUS
     visited, colours, cooldown = state.visited, state.colours, state.cooldown
 
     if state.spec.has_colours:

@@ -47,6 +47,13 @@ def _default_threads() -> int:
         return os.cpu_count() or 1
 
 
+def _as_slice(indices: list[int]) -> slice | list[int]:
+    """Adjacent state columns as a slice, so that reading them is a view, not a gather."""
+    if indices[1] == indices[0] + 1:
+        return slice(int(indices[0]), int(indices[0]) + 2)
+    return [int(i) for i in indices]
+
+
 class PointWorld:
     """Physics for a batch of B Point robots sharing one ``MjModel``.
 
@@ -79,9 +86,9 @@ class PointWorld:
         qpos0 = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)
         qvel0 = qpos0 + model.nq
         x, y, z = (model.joint(name).id for name in ("x", "y", "z"))
-        self._qpos_xy = [qpos0 + model.jnt_qposadr[x], qpos0 + model.jnt_qposadr[y]]
+        self._qpos_xy = _as_slice([qpos0 + model.jnt_qposadr[x], qpos0 + model.jnt_qposadr[y]])
         self._qpos_yaw = qpos0 + model.jnt_qposadr[z]
-        self._qvel_xy = [qvel0 + model.jnt_dofadr[x], qvel0 + model.jnt_dofadr[y]]
+        self._qvel_xy = _as_slice([qvel0 + model.jnt_dofadr[x], qvel0 + model.jnt_dofadr[y]])
         self._qvel_yaw = qvel0 + model.jnt_dofadr[z]
         self._ctrl_thrust = model.actuator("thrust").id
         self._ctrl_yaw = model.actuator("yaw").id
