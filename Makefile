@@ -14,7 +14,10 @@ $(STAMP): pyproject.toml
 	@$(BIN)/python -c "import numpy; assert numpy.__version__.startswith('2.'), numpy.__version__"
 	touch $(STAMP)
 
+# The main job: best-known scores of the 3 x 100 evaluation maps (plan, certified bound, drive),
+# then one rendered episode per task.
 demo: $(STAMP)
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl solve --task all --instances eval
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl demo
 
 test: $(STAMP)
@@ -25,6 +28,7 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/env_throughput.py --out benchmarks/results/env_throughput.json
+	$(BIN)/python benchmarks/planners.py --out benchmarks/results/planners.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info

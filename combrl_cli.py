@@ -52,6 +52,105 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_seeds(text: str) -> list[int]:
+    """``eval`` -> the 100 evaluation seeds; ``1,2,5-9`` -> those seeds."""
+    import envs
+
+    if text == "eval":
+        return list(envs.EVALUATION_SEEDS)
+    seeds: list[int] = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        try:
+            seeds.extend(range(int(lo), int(hi) + 1) if hi else [int(lo)])
+        except ValueError:
+            raise ValueError(f"bad seed list {text!r}: use 'eval' or e.g. '1,2,10-19'") from None
+    return seeds
+
+
+def _solve(args: argparse.Namespace) -> int:
+    """Plan every instance, bound it, drive the plan, record best-known scores, print a table."""
+    import time
+
+    import numpy as np
+    from tqdm import tqdm
+
+    import envs
+    from evaluation.store import BestKnownStore
+    from planners import SolverOptions
+    from planners.controller import run_plans
+    from planners.tasks import plan_instance, upper_bound
+
+    tasks = list(envs.TASKS) if args.task == "all" else [envs.canonical_task_name(args.task)]
+    seeds = _parse_seeds(args.instances)
+    options = SolverOptions(method=args.method)
+    version = _version()
+    with BestKnownStore(args.store) as store:
+        for task in tasks:
+            instances = [envs.make_instance(task, s) for s in seeds]
+            began = time.perf_counter()
+            plans, bounds, solver_s = [], [], []
+            for inst in tqdm(instances, desc=f"{task}: planning", unit="map", leave=False,
+                             disable=not sys.stderr.isatty()):
+                plan = plan_instance(inst, options=options if task != "ColourMatch" else None)
+                plans.append(plan)
+                solver_s.append(plan.runtime_s)
+                bounds.append(upper_bound(inst)[0])
+            results = run_plans(instances, plans)
+            returns = np.array([r.episode_return for r in results])
+            bounds = np.array(bounds)
+            if np.any(returns > bounds + 1e-9):
+                raise RuntimeError("a return exceeded its certified upper bound: the bound is unsound")
+            new_best = 0
+            for inst, plan, result, bound in zip(instances, plans, results, bounds):
+                store.set_upper_bound(task, inst.seed, float(bound))
+                new_best += store.offer(
+                    task, inst.seed, result.episode_return, method=f"planner-{plan.method}+scripted",
+                    version=version, plan=plan.to_dict(),
+                )
+            elapsed = time.perf_counter() - began
+            print(f"\n{task} ({len(instances)} maps, planner {options.method if task != 'ColourMatch' else 'exact'})")
+            print("| mean return | mean upper bound | mean return / bound | success | solver ms (median, max) | new best | total s |")
+            print("|---|---|---|---|---|---|---|")
+            print(
+                f"| {returns.mean():.3f} | {bounds.mean():.3f} | {np.mean(returns / bounds):.3f} | "
+                f"{np.mean([r.success for r in results]):.2f} | {1e3 * np.median(solver_s):.1f}, "
+                f"{1e3 * np.max(solver_s):.1f} | {new_best} | {elapsed:.1f} |"
+            )
+    print(f"\nbest-known scores: {args.store}")
+    return 0
+
+
+def _plan(args: argparse.Namespace) -> int:
+    """Solve a TSPLIB or TSPTW file and print the tour."""
+    from planners import SolverOptions, TSPProblem, solve
+    from planners.files import read_problem
+
+    problem = read_problem(args.file)
+    plan = solve(problem, SolverOptions(method=args.method, time_limit_s=args.time_limit))
+    # TSPLIB numbers its nodes from 1; the TSPTW format's depot is node 0.
+    base = 1 if isinstance(problem, TSPProblem) else 0
+    out = plan.to_dict()
+    out["tour"] = [i + base for i in plan.tour]
+    out["order"] = [i + base for i in plan.order]
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{problem.name or args.file}: cost {plan.cost:g} ({plan.objective}), "
+              f"{'optimal' if plan.optimal else 'not proven optimal'}, {plan.method}, {plan.runtime_s:.3f} s")
+        print("tour:", " ".join(str(i) for i in out["tour"]))
+    return 0
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("combrl")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def _instance(args: argparse.Namespace) -> int:
     import envs
 
@@ -66,6 +165,18 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="run one scripted episode per task and write PNGs")
     demo.add_argument("--out", default="results/demo", help="folder for the pictures")
     demo.set_defaults(func=_demo)
+    solve = sub.add_parser("solve", help="best-known scores: plan, bound and drive every instance")
+    solve.add_argument("--task", default="all", help="pointtsp, timedtsp, colourmatch or all")
+    solve.add_argument("--instances", default="eval", help="'eval' (the 100 evaluation maps) or seeds like 1,2,10-19")
+    solve.add_argument("--method", default="exact", choices=["exact", "ortools"], help="TSP backend")
+    solve.add_argument("--store", default="results/best_known.sqlite", help="best-known SQLite file")
+    solve.set_defaults(func=_solve)
+    plan = sub.add_parser("plan", help="solve a TSPLIB .tsp or TSPTW (Lopez-Ibanez-Blum) file")
+    plan.add_argument("file")
+    plan.add_argument("--method", default="exact", choices=["exact", "ortools", "python-tsp", "python-tsp-heuristic"])
+    plan.add_argument("--time-limit", type=float, default=5.0, help="seconds, for OR-Tools and heuristics")
+    plan.add_argument("--json", action="store_true", help="print the plan as JSON")
+    plan.set_defaults(func=_plan)
     inst = sub.add_parser("instance", help="print an instance as JSON")
     inst.add_argument("task", help="pointtsp, timedtsp or colourmatch")
     inst.add_argument("seed", type=int)
@@ -77,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, RuntimeError) as error:
+    except (ValueError, RuntimeError, OSError) as error:
         print(f"combrl {args.command}: error: {error}", file=sys.stderr)
         return 2
 

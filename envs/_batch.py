@@ -146,19 +146,25 @@ class TaskBatch:
         }
 
     def info(self, outcome: rules.StepOutcome) -> dict[str, np.ndarray]:
-        """[B] arrays for ``info``: the reward's two terms, success, progress, t, instance seed."""
+        """[B] arrays for ``info``: the reward's two terms, success, progress, the zone that changed
+        state this step (``entered``, -1 if none), t and the instance seed."""
         progress_key = "hamming" if self.spec.has_colours else "zones_visited"
         return {
             "reward_dense": outcome.reward_dense,
             "reward_sparse": outcome.reward_sparse,
             "is_success": outcome.is_success,
             progress_key: outcome.progress,
+            "entered": outcome.entered,
             "t": self.state.t.copy(),
             "instance_seed": self.instance_seeds(),
         }
 
     def reset_info(self) -> dict[str, np.ndarray]:
-        info = {"t": self.state.t.copy(), "instance_seed": self.instance_seeds()}
+        info = {
+            "t": self.state.t.copy(),
+            "instance_seed": self.instance_seeds(),
+            "entered": np.full(self.batch_size, -1, dtype=np.int64),
+        }
         if self.spec.has_colours:
             info["hamming"] = rules.hamming_distance(self.state.colours)
         else:

@@ -219,6 +219,11 @@ class TaskVectorEnv(VectorEnv):
     def world(self):
         return self._batch.world
 
+    @property
+    def physics_state(self) -> np.ndarray:
+        """[B, nstate] MuJoCo full-physics states (a copy)."""
+        return self._batch.physics.copy()
+
     def _draw_instances(self, rows: np.ndarray) -> list[Instance]:
         return [
             resolve_instance(

@@ -1,0 +1,586 @@
+"""Best-known score store: one SQLite file holding, per (task, instance seed), the
+highest return any method has reached and the tightest certified upper bound.
+
+Learners, planners and benchmark scripts all report into the same file, often from
+several processes at once, so every write is a single atomic SQLite statement or
+one ``BEGIN IMMEDIATE`` transaction, and the file runs in WAL mode with a busy
+timeout so that writers queue instead of failing.
+
+Two invariants hold for every row:
+
+* ``best_return`` never decreases; its provenance (method, version, plan, date)
+  always describes the run that achieved it.
+* ``upper_bound`` never increases: a new bound is kept only if it is tighter.
+
+The two are independent: a bound may be recorded before any score exists, in which
+case the row's score fields are ``None``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import operator
+import os
+import sqlite3
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, fields
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "APPLICATION_ID",
+    "DEFAULT_STORE_PATH",
+    "SCHEMA_VERSION",
+    "BestKnown",
+    "BestKnownStore",
+    "StoreError",
+]
+
+DEFAULT_STORE_PATH = Path("results/best_known.sqlite")
+
+# PRAGMA application_id marks a file as ours; the value spells "CRLB" (combrl best)
+# in ASCII so it is recognisable in a hex dump of the header (offset 68).
+APPLICATION_ID = int.from_bytes(b"CRLB", "big")
+# PRAGMA user_version: bumped whenever the table layout changes.
+SCHEMA_VERSION = 1
+
+# Long enough to ride out another process's transaction on a busy machine; a
+# writer holds the lock for milliseconds, so hitting this means something is stuck.
+BUSY_TIMEOUT_S = 30.0
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+
+_COLUMNS = (
+    "task",
+    "instance_seed",
+    "best_return",
+    "method",
+    "version",
+    "plan",
+    "date",
+    "upper_bound",
+)
+
+# best_return and its provenance are nullable only so that a row can carry an upper
+# bound before any score for that instance exists.
+_SCHEMA = """
+CREATE TABLE best_known (
+    task          TEXT    NOT NULL,
+    instance_seed INTEGER NOT NULL,
+    best_return   REAL,
+    method        TEXT,
+    version       TEXT,
+    plan          TEXT,
+    date          TEXT,
+    upper_bound   REAL,
+    PRIMARY KEY (task, instance_seed)
+)
+"""
+
+# One statement, so the compare and the write cannot be split by another writer.
+# ``changes()`` is 1 exactly when the row was inserted or the WHERE let the update
+# through, i.e. when the offered value became the new best.
+_OFFER_SQL = """
+INSERT INTO best_known (task, instance_seed, best_return, method, version, plan, date)
+VALUES (?, ?, ?, ?, ?, ?, ?)
+ON CONFLICT (task, instance_seed) DO UPDATE SET
+    best_return = excluded.best_return,
+    method      = excluded.method,
+    version     = excluded.version,
+    plan        = excluded.plan,
+    date        = excluded.date
+WHERE best_known.best_return IS NULL OR excluded.best_return > best_known.best_return
+"""
+
+# Touches upper_bound only, so it never disturbs the score or its provenance.
+_BOUND_SQL = """
+INSERT INTO best_known (task, instance_seed, upper_bound)
+VALUES (?, ?, ?)
+ON CONFLICT (task, instance_seed) DO UPDATE SET
+    upper_bound = excluded.upper_bound
+WHERE best_known.upper_bound IS NULL OR excluded.upper_bound < best_known.upper_bound
+"""
+
+
+class StoreError(RuntimeError):
+    """The store file is not ours, is damaged, or the store cannot be used."""
+
+
+@dataclass(frozen=True)
+class BestKnown:
+    """One row of the store.
+
+    ``best_return`` and its provenance are ``None`` when only an upper bound has been
+    recorded for the instance; ``upper_bound`` is ``None`` when no bound is known.
+    ``plan`` is the decoded JSON value that was offered with the best score.
+    ``date`` is an ISO-8601 timestamp in UTC.
+    """
+
+    task: str
+    instance_seed: int
+    best_return: float | None
+    method: str | None
+    version: str | None
+    plan: Any
+    date: str | None
+    upper_bound: float | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class BestKnownStore:
+    """The best-known scores in one SQLite file (created with its folder if missing).
+
+    Safe to open from several processes at once. Use as a context manager, or call
+    :meth:`close` when done.
+    """
+
+    def __init__(self, path: str | os.PathLike[str] = DEFAULT_STORE_PATH) -> None:
+        self.path = Path(path)
+        self._connection: sqlite3.Connection | None = None
+        self._connection = _open(self.path)
+
+    # ----------------------------------------------------------------- lifecycle
+
+    def close(self) -> None:
+        """Close the connection; further use raises StoreError. Closing twice is fine."""
+        if self._connection is not None:
+            self._connection.close()
+            self._connection = None
+
+    def __enter__(self) -> BestKnownStore:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        state = "closed" if self._connection is None else "open"
+        return f"BestKnownStore({str(self.path)!r}, {state})"
+
+    @property
+    def _conn(self) -> sqlite3.Connection:
+        if self._connection is None:
+            raise StoreError(f"the best-known store {self.path} is closed; open a new BestKnownStore")
+        return self._connection
+
+    # -------------------------------------------------------------------- writes
+
+    def offer(
+        self,
+        task: str,
+        instance_seed: int,
+        value: float,
+        *,
+        method: str,
+        version: str,
+        plan: Any = None,
+        date: datetime | str | None = None,
+    ) -> bool:
+        """Record ``value`` if it beats the stored best (or none is stored).
+
+        Returns True when it became the new best. Equal values do not replace the
+        stored one, so the first run to reach a score keeps the credit.
+        ``plan`` must be JSON-serialisable (numpy arrays and scalars are converted);
+        ``date`` defaults to now and must carry a time zone if given.
+        """
+        row = _offer_row(task, instance_seed, value, method, version, plan, date)
+        with _translate_errors(self.path):
+            return self._conn.execute(_OFFER_SQL, row).rowcount == 1
+
+    def offer_many(self, records: Iterable[Mapping[str, Any]]) -> int:
+        """Offer several scores in one transaction; returns how many became new bests.
+
+        Each record is a mapping with the arguments of :meth:`offer` as keys (``task``,
+        ``instance_seed``, ``value``, ``method``, ``version``, optional ``plan`` and
+        ``date``). All records are validated before anything is written, so one bad
+        record leaves the store unchanged.
+        """
+        rows = []
+        for i, record in enumerate(records):
+            try:
+                rows.append(
+                    _offer_row(
+                        record["task"],
+                        record["instance_seed"],
+                        record["value"],
+                        record["method"],
+                        record["version"],
+                        record.get("plan"),
+                        record.get("date"),
+                    )
+                )
+            except KeyError as missing:
+                raise ValueError(f"record {i} lacks the key {missing}") from None
+            except (TypeError, ValueError) as err:
+                raise type(err)(f"record {i}: {err}") from None
+        if not rows:
+            return 0
+        conn = self._conn
+        with _translate_errors(self.path):
+            # IMMEDIATE takes the write lock up front: a deferred transaction that
+            # starts as a reader can fail with SQLITE_BUSY when it tries to upgrade.
+            conn.execute("BEGIN IMMEDIATE")
+            try:
+                improved = sum(conn.execute(_OFFER_SQL, row).rowcount for row in rows)
+            except BaseException:
+                _rollback(conn)
+                raise
+            conn.execute("COMMIT")
+        return improved
+
+    def set_upper_bound(self, task: str, instance_seed: int, bound: float) -> bool:
+        """Record a certified upper bound on the return; keeps the minimum ever given.
+
+        Returns True when ``bound`` is tighter than the stored one (or none was stored).
+        """
+        row = (_check_task(task), _check_seed(instance_seed), _check_finite(bound, "bound"))
+        with _translate_errors(self.path):
+            return self._conn.execute(_BOUND_SQL, row).rowcount == 1
+
+    # --------------------------------------------------------------------- reads
+
+    def get(self, task: str, instance_seed: int) -> BestKnown | None:
+        """The row for one instance, or None if nothing was ever recorded for it."""
+        with _translate_errors(self.path):
+            row = self._conn.execute(
+                f"SELECT {', '.join(_COLUMNS)} FROM best_known WHERE task = ? AND instance_seed = ?",
+                (_check_task(task), _check_seed(instance_seed)),
+            ).fetchone()
+        return None if row is None else _to_record(row)
+
+    def best_returns(self, task: str, seeds: Iterable[int]) -> np.ndarray:
+        """Best returns for ``seeds`` in the given order as float64; nan where none is known."""
+        seeds = [_check_seed(s) for s in seeds]
+        with _translate_errors(self.path):
+            known = dict(
+                self._conn.execute(
+                    "SELECT instance_seed, best_return FROM best_known "
+                    "WHERE task = ? AND best_return IS NOT NULL",
+                    (_check_task(task),),
+                ).fetchall()
+            )
+        return np.array([known.get(s, math.nan) for s in seeds], dtype=np.float64)
+
+    def all(self, task: str | None = None) -> list[BestKnown]:
+        """Every row (or those of one task), ordered by task, then instance seed."""
+        query = f"SELECT {', '.join(_COLUMNS)} FROM best_known"
+        params: tuple[Any, ...] = ()
+        if task is not None:
+            query += " WHERE task = ?"
+            params = (_check_task(task),)
+        query += " ORDER BY task, instance_seed"
+        with _translate_errors(self.path):
+            rows = self._conn.execute(query, params).fetchall()
+        return [_to_record(row) for row in rows]
+
+    # ------------------------------------------------------------------- exports
+
+    def export_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write every row to a CSV file, atomically; returns the path.
+
+        Missing values are empty cells; ``plan`` is its JSON text. Floats are written
+        with ``repr`` precision, so they parse back to the exact stored values.
+        """
+        records = self.all()
+
+        def write(handle):
+            writer = csv.writer(handle)
+            writer.writerow(_COLUMNS)
+            for rec in records:
+                row = rec.to_dict()
+                row["plan"] = None if rec.plan is None else json.dumps(rec.plan, allow_nan=False)
+                writer.writerow(["" if row[c] is None else row[c] for c in _COLUMNS])
+
+        return _atomic_write(Path(path), write, newline="")
+
+    def export_json(self, path: str | os.PathLike[str]) -> Path:
+        """Write every row to a JSON file, atomically; returns the path.
+
+        The file is ``{"schema_version": 1, "records": [{column: value, ...}, ...]}``
+        with missing values as ``null`` and ``plan`` as nested JSON.
+        """
+        document = {
+            "schema_version": SCHEMA_VERSION,
+            "records": [rec.to_dict() for rec in self.all()],
+        }
+
+        def write(handle):
+            json.dump(document, handle, indent=2, allow_nan=False)
+            handle.write("\n")
+
+        return _atomic_write(Path(path), write)
+
+
+# ------------------------------------------------------------- opening the file
+
+
+def _open(path: Path) -> sqlite3.Connection:
+    """Connect to ``path``, refusing foreign files before anything is written to them."""
+    if path.is_dir():
+        raise StoreError(f"{path} is a folder, not a best-known store file; pass a file path")
+    # A zero-byte file is an empty database to SQLite; anything else must start with
+    # the SQLite header, checked by hand so that a text file gets a clear message.
+    if path.exists() and path.stat().st_size > 0:
+        with open(path, "rb") as handle:
+            header = handle.read(len(_SQLITE_MAGIC))
+        if header != _SQLITE_MAGIC:
+            raise StoreError(
+                f"{path} is not an SQLite database (it does not start with the SQLite "
+                "header), so it is not a best-known store; it was left untouched. "
+                "Move it away or pass another path."
+            )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        # isolation_level=None: autocommit, so each statement is its own transaction
+        # and explicit BEGIN IMMEDIATE works without the module's implicit BEGINs.
+        conn = sqlite3.connect(path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+    except sqlite3.Error as err:
+        raise StoreError(f"cannot open the best-known store {path}: {err}") from err
+    try:
+        with _translate_errors(path):
+            # Read-only checks first: nothing may be written until the file is known
+            # to be ours or blank. They run in one read transaction so that they all
+            # see the same snapshot: read one by one, another process could create
+            # the schema between them, and the file would look half-made and foreign.
+            conn.execute("BEGIN DEFERRED")
+            try:
+                blank = _needs_schema(conn, path)
+            finally:
+                _rollback(conn)
+            if blank:
+                _create_schema(conn, path)
+            # Readers never block writers under WAL, and writers queue on the busy
+            # timeout; persistent in the file, so later opens find it already set.
+            conn.execute("PRAGMA journal_mode = WAL")
+    except BaseException:
+        conn.close()
+        raise
+    return conn
+
+
+def _needs_schema(conn: sqlite3.Connection, path: Path) -> bool:
+    """True for a blank database, False for a valid store; raises for anything else."""
+    app_id = conn.execute("PRAGMA application_id").fetchone()[0]
+    if app_id == APPLICATION_ID:
+        _check_schema(conn, path)
+        return False
+    has_objects = conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0] > 0
+    if app_id == 0 and not has_objects:
+        return True
+    what = f"application_id {app_id:#010x}" + (" and its own tables" if has_objects else "")
+    raise StoreError(
+        f"{path} is an SQLite database of another application ({what}; a best-known "
+        f"store has application_id {APPLICATION_ID:#010x}); it was left untouched. "
+        "Pass a different path for the store, or move that file away."
+    )
+
+
+def _check_schema(conn: sqlite3.Connection, path: Path) -> None:
+    """Raise StoreError unless a file marked as ours has the layout this code expects."""
+    version = conn.execute("PRAGMA user_version").fetchone()[0]
+    if version > SCHEMA_VERSION:
+        raise StoreError(
+            f"{path} is a best-known store of schema version {version}, newer than the "
+            f"version {SCHEMA_VERSION} this code reads; upgrade combrl to use it."
+        )
+    if version != SCHEMA_VERSION:
+        raise StoreError(
+            f"{path} is marked as a best-known store but has schema version {version} "
+            f"(expected {SCHEMA_VERSION}); it is damaged. Restore it from an export or "
+            "delete it to start a new store."
+        )
+    columns = tuple(row[1] for row in conn.execute("PRAGMA table_info(best_known)"))
+    if columns != _COLUMNS:
+        raise StoreError(
+            f"{path} is marked as a best-known store but its best_known table has "
+            f"columns {list(columns)} instead of {list(_COLUMNS)}; it is damaged. "
+            "Restore it from an export or delete it to start a new store."
+        )
+
+
+def _create_schema(conn: sqlite3.Connection, path: Path) -> None:
+    """Create the table and mark the file, unless another process got there first."""
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        # Re-check under the write lock: several processes may find the same blank
+        # file, and only the first one to get the lock may create the table.
+        if _needs_schema(conn, path):
+            conn.execute(_SCHEMA)
+            # Both pragmas are part of this transaction, so a file is never left
+            # marked as ours without its table, or the reverse.
+            conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+            conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+    except BaseException:
+        _rollback(conn)
+        raise
+    conn.execute("COMMIT")
+
+
+def _rollback(conn: sqlite3.Connection) -> None:
+    """Roll back the open transaction, if any: after a read-only one, or after an error.
+
+    Guarded because SQLite rolls back by itself after some errors, and a ROLLBACK
+    with no transaction open would raise and hide the original error.
+    """
+    if conn.in_transaction:
+        conn.execute("ROLLBACK")
+
+
+class _translate_errors:
+    """Turn SQLite errors into StoreError naming the file, so callers see one type."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None or not issubclass(exc_type, sqlite3.Error):
+            return False
+        code = getattr(exc, "sqlite_errorcode", None)
+        if code in (sqlite3.SQLITE_CORRUPT, sqlite3.SQLITE_NOTADB):
+            raise StoreError(
+                f"the best-known store {self.path} is damaged ({exc}); restore it from "
+                "an export or delete it to start a new store."
+            ) from exc
+        if code == sqlite3.SQLITE_BUSY:
+            raise StoreError(
+                f"the best-known store {self.path} stayed locked by another process for "
+                f"over {BUSY_TIMEOUT_S:g} s ({exc}); look for a stuck process holding it."
+            ) from exc
+        raise StoreError(f"the best-known store {self.path} failed: {exc}") from exc
+
+
+# ------------------------------------------------------------------ validation
+
+
+def _check_task(task: Any) -> str:
+    if not isinstance(task, str) or not task:
+        raise TypeError(f"task must be a non-empty string, got {task!r}")
+    return task
+
+
+def _check_seed(seed: Any) -> int:
+    # operator.index accepts Python and numpy integers but not floats like 3.0, which
+    # would silently become a different key.
+    if isinstance(seed, bool):
+        raise TypeError(f"instance_seed must be an integer, got {seed!r}")
+    try:
+        seed = operator.index(seed)
+    except TypeError:
+        raise TypeError(f"instance_seed must be an integer, got {seed!r}") from None
+    # SQLite integers are signed 64-bit; say so here rather than fail inside a write.
+    if not -(2**63) <= seed < 2**63:
+        raise ValueError(f"instance_seed {seed} does not fit in a signed 64-bit integer")
+    return seed
+
+
+def _check_finite(value: Any, name: str) -> float:
+    value = float(value)
+    # SQLite would store nan as NULL and inf would beat every real score forever.
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return value
+
+
+def _check_text(value: Any, name: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise TypeError(f"{name} must be a non-empty string, got {value!r}")
+    return value
+
+
+def _json_default(obj: Any) -> Any:
+    # Plans are usually numpy arrays of actions or targets.
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"plan contains a {type(obj).__name__}, which is not JSON-serialisable")
+
+
+def _encode_plan(plan: Any) -> str | None:
+    if plan is None:
+        return None
+    try:
+        return json.dumps(plan, default=_json_default, allow_nan=False)
+    except ValueError as err:  # nan or inf inside the plan
+        raise ValueError(f"plan is not valid JSON: {err}") from None
+
+
+def _utc_iso(date: datetime | str | None) -> str:
+    if date is None:
+        return datetime.now(timezone.utc).replace(microsecond=0).isoformat()
+    if isinstance(date, str):
+        try:
+            date = datetime.fromisoformat(date)
+        except ValueError:
+            raise ValueError(f"date {date!r} is not an ISO-8601 timestamp") from None
+    if not isinstance(date, datetime):
+        raise TypeError(f"date must be a datetime or an ISO-8601 string, got {date!r}")
+    # A naive time could be any zone; guessing would make the stored dates disagree.
+    if date.tzinfo is None or date.utcoffset() is None:
+        raise ValueError(f"date {date.isoformat()} has no time zone; give it one, e.g. UTC")
+    return date.astimezone(timezone.utc).isoformat()
+
+
+def _offer_row(task, instance_seed, value, method, version, plan, date) -> tuple[Any, ...]:
+    """Validate the arguments of one offer and return them in _OFFER_SQL's order."""
+    return (
+        _check_task(task),
+        _check_seed(instance_seed),
+        _check_finite(value, "value"),
+        _check_text(method, "method"),
+        _check_text(version, "version"),
+        _encode_plan(plan),
+        _utc_iso(date),
+    )
+
+
+def _to_record(row: Sequence[Any]) -> BestKnown:
+    values = dict(zip(_COLUMNS, row))
+    if values["plan"] is not None:
+        values["plan"] = json.loads(values["plan"])
+    return BestKnown(**values)
+
+
+# ---------------------------------------------------------------------- export
+
+
+def _atomic_write(path: Path, write, newline: str | None = None) -> Path:
+    """Write through ``write(handle)`` to a temp file beside ``path``, then rename it.
+
+    Readers see either the old file or the complete new one, never a partial write:
+    ``os.replace`` is atomic within one file system, which the same folder guarantees.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        # mkstemp makes the file private (0600); give the export the permissions
+        # of the file it replaces, or the usual 0644 for a new one.
+        os.chmod(tmp_name, path.stat().st_mode & 0o777 if path.exists() else 0o644)
+        with os.fdopen(fd, "w", encoding="utf-8", newline=newline) as handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        try:
+            os.unlink(tmp_name)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+# The dataclass and the table must list the same columns in the same order: rows are
+# built positionally from SELECTs over _COLUMNS.
+assert tuple(f.name for f in fields(BestKnown)) == _COLUMNS

@@ -1,0 +1,449 @@
+"""Exact dynamic programmes, vectorised over subsets with numpy.
+
+All three sequencing problems share one recurrence over (visited set S, last node j):
+
+    label[S, j] = min over i in S - {j} of  f_j(label[S - {j}, i] + w[i, j])
+
+with f_j the identity for a TSP, ``max(ready_j, ·)`` then a due-date check for time windows, and
+a deadline check for TimedTSP. The label is a cost or an earliest time; an earlier time dominates
+a later one for every continuation, so one label per (S, j) is exact. Subsets of one size are a
+layer, computed in one numpy expression over all (S, j, i); memory is 2^(n-1) · (n-1) labels.
+
+Time windows with the ``travel`` objective need two-dimensional labels (cost, time) and use a
+label-setting programme with Pareto dominance instead (:func:`solve_tsptw_labels`).
+"""
+
+from __future__ import annotations
+
+import functools
+import heapq
+import time
+from collections import deque
+from itertools import count
+
+import numpy as np
+
+from .problems import (
+    ColourProblem,
+    DeadlineTSPProblem,
+    Plan,
+    PlanError,
+    SolverOptions,
+    TSPProblem,
+    TSPTWProblem,
+)
+
+__all__ = [
+    "fewest_colour_changes",
+    "solve_colour",
+    "solve_deadline",
+    "solve_tsp",
+    "solve_tsptw",
+    "solve_tsptw_labels",
+]
+
+
+_BLOCK_ENTRIES = 1 << 18
+"""Labels computed per block of one layer: 256 KiB of float64, small enough for L2."""
+
+
+@functools.lru_cache(maxsize=4)
+def _subset_plan(m: int):
+    """Index arrays of the recurrence over m nodes; they depend on m only, so they are cached.
+
+    Per layer k (sets of size k): ``masks`` [K], ``nodes`` [K, k] members of each set,
+    ``gather`` [K, k, k] flat indices of label[S - {j_a}, i_b], ``arcs`` [K, k, k] flat indices
+    of w[i_b, j_a], ``target`` [K, k] flat indices of label[S, j_a].
+    """
+    masks = np.arange(1 << m, dtype=np.int64)
+    members = ((masks[:, None] >> np.arange(m)) & 1).astype(bool)
+    popcount = members.sum(axis=1)
+    singles = 1 << np.arange(m)
+    layers = []
+    for k in range(2, m + 1):
+        layer = masks[popcount == k]
+        nodes = np.nonzero(members[layer])[1].reshape(len(layer), k)
+        prev = layer[:, None] ^ singles[nodes]
+        gather = (prev[:, :, None] * m + nodes[:, None, :]).astype(np.int32)
+        arcs = (nodes[:, None, :] * m + nodes[:, :, None]).astype(np.int32)
+        target = (layer[:, None] * m + nodes).astype(np.int32)
+        layers.append((layer, nodes, gather, arcs, target))
+    return layers, members, [masks[popcount == k] for k in range(m + 1)]
+
+
+class _Labels:
+    """Labels of the subset recurrence, and the means to walk an optimal order back from them."""
+
+    def __init__(self, label, weight, transform, members):
+        self.label, self.weight = label, weight
+        self.transform, self.members = transform, members
+
+    def order(self, mask: int, last: int) -> list[int]:
+        """The visiting order (indices among the non-start nodes) of set ``mask`` ending at ``last``.
+
+        Parents are not stored during the forward pass (that would cost an argmin and a gather per
+        layer); instead each step back recomputes the few candidates of one (S, j) and takes the
+        one that produced its label: an optimal predecessor by construction.
+        """
+        order = [last]
+        while mask != 1 << last:
+            prev = mask ^ (1 << last)
+            candidates = np.flatnonzero(self.members[prev])
+            values = self.label[prev, candidates] + self.weight[candidates, last]
+            if self.transform is not None:
+                values = self.transform(values[None, None, :], np.array([mask]), np.array([[last]]))[0, 0]
+            mask, last = prev, int(candidates[int(values.argmin())])
+            order.append(last)
+        return order[::-1]
+
+
+def _layered_dp(first: np.ndarray, weight: np.ndarray, transform=None) -> _Labels:
+    """Run the subset recurrence over m nodes (the start is implicit).
+
+    Args:
+        first: [m] label of the one-node sets {j} (cost or time of the first leg).
+        weight: [m, m] w[i, j] between the non-start nodes.
+        transform: optional f(values [K, k_j, k_i], masks [K], nodes [K, k_j]) -> values, applied
+            before the min (time windows, deadlines); infeasible entries become inf.
+    Returns the labels [2^m, m] (inf where a set cannot end at a node).
+    """
+    m = len(first)
+    layers, members, _ = _subset_plan(m)
+    label = np.full((1 << m) * m, np.inf)
+    singles = 1 << np.arange(m)
+    first = np.asarray(first, dtype=np.float64)
+    if transform is not None:
+        first = transform(first[:, None, None], singles, np.arange(m)[:, None])[:, 0, 0]
+    label[singles * m + np.arange(m)] = first
+    weight = np.ascontiguousarray(weight, dtype=np.float64)
+    weight_flat = weight.ravel()
+    for masks, nodes, gather, arcs, target in layers:
+        # values[K, a, b] = label[S - {j_a}, i_b] + w[i_b, j_a]; b == a is inf (j_a not in S - {j_a}).
+        # Blocks of sets keep the [K, k, k] temporaries in cache.
+        block = max(1, _BLOCK_ENTRIES // gather[0].size)
+        for lo in range(0, len(masks), block):
+            hi = lo + block
+            values = label.take(gather[lo:hi])
+            values += weight_flat.take(arcs[lo:hi])
+            if transform is not None:
+                values = transform(values, masks[lo:hi], nodes[lo:hi])
+            label[target[lo:hi]] = values.min(axis=2)
+    return _Labels(label.reshape(1 << m, m), weight, transform, members)
+
+
+def _non_start(n: int, start: int) -> np.ndarray:
+    return np.array([i for i in range(n) if i != start], dtype=np.int64)
+
+
+def _check_size(n: int, options: SolverOptions) -> None:
+    if n > options.max_exact_nodes:
+        raise PlanError(
+            f"the exact programme handles up to {options.max_exact_nodes} nodes "
+            f"(memory grows as 2^n); this problem has {n}: use method='ortools'"
+        )
+
+
+def solve_tsp(problem: TSPProblem, options: SolverOptions | None = None) -> Plan:
+    """Held–Karp for open paths from ``start`` and closed tours; proven optimal."""
+    options = options or SolverOptions()
+    _check_size(problem.n, options)
+    began = time.perf_counter()
+    cost, start = problem.cost, problem.start
+    others = _non_start(problem.n, start)
+    if len(others) == 0:
+        return Plan((), 0.0, "length", True, "exact", time.perf_counter() - began, start, problem.closed)
+    labels = _layered_dp(cost[start, others], cost[np.ix_(others, others)])
+    full = (1 << len(others)) - 1
+    final = labels.label[full] + (cost[others, start] if problem.closed else 0.0)
+    last = int(final.argmin())
+    order = others[labels.order(full, last)]
+    return Plan(
+        order=tuple(order.tolist()),
+        cost=float(_path_cost(cost, start, order, problem.closed)),
+        objective="length",
+        optimal=True,
+        method="exact",
+        runtime_s=time.perf_counter() - began,
+        start=start,
+        closed=problem.closed,
+    )
+
+
+def _path_cost(cost: np.ndarray, start: int, order, closed: bool) -> float:
+    nodes = [start, *order] + ([start] if closed else [])
+    return float(sum(cost[a, b] for a, b in zip(nodes[:-1], nodes[1:])))
+
+
+def arrival_times(travel: np.ndarray, ready: np.ndarray, start: int, order) -> list[float]:
+    """Service start at each node of ``order`` leaving ``start`` at its ready time, with waiting."""
+    t, here, out = float(ready[start]), start, []
+    for node in order:
+        t = max(float(ready[node]), t + float(travel[here, node]))
+        out.append(t)
+        here = node
+    return out
+
+
+def solve_tsptw(problem: TSPTWProblem, options: SolverOptions | None = None) -> Plan:
+    """Exact TSPTW. ``makespan``: the vectorised earliest-time programme; ``travel``: Pareto labels."""
+    options = options or SolverOptions()
+    if problem.objective == "travel":
+        return solve_tsptw_labels(problem, options)
+    _check_size(problem.n, options)
+    began = time.perf_counter()
+    travel, start = problem.travel, problem.start
+    others = _non_start(problem.n, start)
+    ready, due = problem.ready[others], problem.due[others]
+    t0 = float(problem.ready[start])
+    if len(others) == 0:
+        return Plan((), t0, "makespan", True, "exact", time.perf_counter() - began, start, problem.closed, ())
+
+    def windows(values, masks, nodes):
+        values = np.maximum(values, ready[nodes][:, :, None])
+        return np.where(values <= due[nodes][:, :, None], values, np.inf)
+
+    labels = _layered_dp(t0 + travel[start, others], travel[np.ix_(others, others)], windows)
+    full = (1 << len(others)) - 1
+    final = labels.label[full].copy()
+    if problem.closed:
+        final = np.maximum(final + travel[others, start], 0.0)
+        final = np.where(final <= problem.due[start], final, np.inf)
+    if not np.isfinite(final).any():
+        raise PlanError("no tour meets every time window")
+    last = int(final.argmin())
+    order = others[labels.order(full, last)].tolist()
+    arrivals = arrival_times(travel, problem.ready, start, order)
+    return Plan(
+        order=tuple(order),
+        cost=float(final[last]),
+        objective="makespan",
+        optimal=True,
+        method="exact",
+        runtime_s=time.perf_counter() - began,
+        start=start,
+        closed=problem.closed,
+        arrivals=tuple(arrivals),
+    )
+
+
+def solve_tsptw_labels(problem: TSPTWProblem, options: SolverOptions | None = None) -> Plan:
+    """Exact TSPTW by label setting with (cost, time) Pareto dominance, any objective.
+
+    A label at (S, j) is (objective so far, service start time at j). It is dominated when another
+    label at the same (S, j) is no worse in both; only non-dominated labels are extended.
+    """
+    options = options or SolverOptions()
+    _check_size(problem.n, options)
+    began = time.perf_counter()
+    travel, ready, due, start = problem.travel, problem.ready, problem.due, problem.start
+    n = problem.n
+    by_travel = problem.objective == "travel"
+    # labels[(mask, j)] = list of (cost, time, parent key, parent index)
+    root = (0, start)
+    layer = {root: [(0.0, float(ready[start]), None, -1)]}
+    history: list[dict] = []  # every finished layer, for the walk back
+    everyone = sum(1 << i for i in range(n) if i != start)
+    for _ in range(n - 1):
+        nxt: dict[tuple[int, int], list] = {}
+        for key, labels in layer.items():
+            mask, j = key
+            for index, (c, t, _, _) in enumerate(labels):
+                for k in range(n):
+                    if k == start or mask >> k & 1:
+                        continue
+                    arrive = max(float(ready[k]), t + float(travel[j, k]))
+                    if arrive > due[k]:
+                        continue
+                    new_cost = c + float(travel[j, k]) if by_travel else arrive
+                    _insert_pareto(nxt.setdefault((mask | 1 << k, k), []), (new_cost, arrive, key, index))
+        history.append(layer)
+        layer = nxt
+        if not layer:
+            break
+    best = None
+    for (mask, j), labels in layer.items():
+        if mask != everyone:
+            continue
+        for index, (c, t, _, _) in enumerate(labels):
+            total = c
+            if problem.closed:
+                back = max(float(ready[start]), t + float(travel[j, start]))
+                if back > due[start]:
+                    continue
+                total = c + float(travel[j, start]) if by_travel else back
+            if best is None or total < best[0]:
+                best = (total, (mask, j), index)
+    if best is None:
+        raise PlanError("no tour meets every time window")
+    order = _unwind(history + [layer], best[1], best[2])
+    return Plan(
+        order=tuple(order),
+        cost=float(best[0]),
+        objective=problem.objective,
+        optimal=True,
+        method="exact",
+        runtime_s=time.perf_counter() - began,
+        start=start,
+        closed=problem.closed,
+        arrivals=tuple(arrival_times(travel, ready, start, order)),
+    )
+
+
+def _unwind(layers: list[dict], key, index) -> list[int]:
+    """Follow parent pointers from label ``index`` at ``key`` in the last layer back to the root."""
+    order = []
+    depth = len(layers) - 1
+    while key is not None and depth >= 0:
+        c, t, parent_key, parent_index = layers[depth][key][index]
+        if parent_key is None:
+            break
+        order.append(key[1])
+        key, index = parent_key, parent_index
+        depth -= 1
+    return order[::-1]
+
+
+def _insert_pareto(labels: list, new: tuple) -> None:
+    """Add ``new`` = (cost, time, ...) unless dominated; drop the labels it dominates."""
+    c, t = new[0], new[1]
+    for old in labels:
+        if old[0] <= c and old[1] <= t:
+            return
+    labels[:] = [old for old in labels if not (c <= old[0] and t <= old[1])]
+    labels.append(new)
+
+
+def solve_deadline(problem: DeadlineTSPProblem, options: SolverOptions | None = None) -> Plan:
+    """TimedTSP exactly: most nodes entered before a deadline ends the episode, then earliest.
+
+    Entering node j at time t (set S now visited) counts when t <= deadline_j and no node outside
+    S had its deadline pass before t (deadline >= t). A node outside S whose deadline is exactly t
+    ends the episode right after this entry (SPEC section 3: the check follows the step's reward),
+    which the recurrence gets for free: no later entry can satisfy that node's deadline.
+    """
+    options = options or SolverOptions()
+    _check_size(problem.n, options)
+    began = time.perf_counter()
+    travel, deadlines = problem.travel, problem.deadlines
+    others = np.arange(1, problem.n)
+    m = len(others)
+    if m == 0:
+        return Plan((), 0.0, "last_entry", True, "exact", time.perf_counter() - began, 0, False, (), visits=0)
+    due = deadlines[others].astype(np.float64)
+    _, members, _ = _subset_plan(m)
+    # Earliest deadline among the nodes outside each set: none may have passed before the entry.
+    outside = np.where(members, np.inf, due[None]).min(axis=1)  # [2^m]
+
+    def deadline_rule(values, masks, nodes):
+        ok = (values <= due[nodes][:, :, None]) & (values <= outside[masks][:, None, None])
+        return np.where(ok, values, np.inf)
+
+    labels = _layered_dp(travel[0, others], travel[np.ix_(others, others)], deadline_rule)
+    by_size = _subset_plan(m)[2]
+    for k in range(m, 0, -1):
+        masks = by_size[k]
+        values = labels.label[masks]
+        if np.isfinite(values).any():
+            flat = int(values.argmin())
+            mask, last = int(masks[flat // m]), flat % m
+            order = others[labels.order(mask, last)].tolist()
+            arrivals = np.cumsum([travel[a, b] for a, b in zip([0, *order[:-1]], order)]).tolist()
+            return Plan(
+                order=tuple(order),
+                cost=float(values.min()),
+                objective="last_entry",
+                optimal=True,
+                method="exact",
+                runtime_s=time.perf_counter() - began,
+                start=0,
+                closed=False,
+                arrivals=tuple(arrivals),
+                visits=k,
+            )
+    return Plan((), 0.0, "last_entry", True, "exact", time.perf_counter() - began, 0, False, (), visits=0)
+
+
+# --- ColourMatch -----------------------------------------------------------------------------
+
+
+def fewest_colour_changes(colours) -> tuple[int, tuple[int, ...]]:
+    """BFS over the 3^N colour states: (fewest changes to one colour, the zones changed in order)."""
+    colours = tuple(int(c) for c in colours)
+    if len(set(colours)) <= 1:
+        return 0, ()
+    seen = {colours: None}
+    queue = deque([colours])
+    while queue:
+        state = queue.popleft()
+        for z in range(len(state)):
+            nxt = state[:z] + ((state[z] + 1) % 3,) + state[z + 1 :]
+            if nxt in seen:
+                continue
+            seen[nxt] = (state, z)
+            if len(set(nxt)) == 1:
+                path = []
+                while seen[nxt] is not None:
+                    nxt, zone = seen[nxt]
+                    path.append(zone)
+                return len(path), tuple(path[::-1])
+            queue.append(nxt)
+    raise AssertionError("unreachable: every colour state can reach a single colour")
+
+
+def solve_colour(problem: ColourProblem, options: SolverOptions | None = None) -> Plan:
+    """Fastest sequence of zone entries that leaves every zone one colour (Dijkstra).
+
+    State: (colours, zone last entered). Entering zone z from node i takes travel[i, z + 1] steps;
+    entering the zone just entered again takes ``cooldown`` steps (it must cool down first). Other
+    cooldowns are relaxed, which makes the optimum a lower bound under a lower-bound travel model.
+    """
+    began = time.perf_counter()
+    colours = tuple(int(c) for c in problem.colours)
+    n = len(colours)
+    travel, cooldown = problem.travel, float(problem.cooldown)
+    tie = count()
+    start = (colours, -1)
+    best = {start: 0.0}
+    parent: dict = {start: None}
+    heap = [(0.0, next(tie), start)]
+    while heap:
+        t, _, key = heapq.heappop(heap)
+        if t > best[key]:
+            continue
+        state, here = key
+        if len(set(state)) == 1:
+            order = []
+            while parent[key] is not None:
+                order.append(key[1])
+                key = parent[key]
+            order = order[::-1]
+            times = _colour_times(travel, cooldown, order)
+            return Plan(
+                order=tuple(z + 1 for z in order),
+                cost=t,
+                objective="last_entry",
+                optimal=True,
+                method="exact",
+                runtime_s=time.perf_counter() - began,
+                start=0,
+                closed=False,
+                arrivals=tuple(times),
+            )
+        for z in range(n):
+            step = cooldown if z == here else float(travel[here + 1, z + 1])
+            nxt = (state[:z] + ((state[z] + 1) % 3,) + state[z + 1 :], z)
+            arrive = t + step
+            if arrive < best.get(nxt, np.inf):
+                best[nxt] = arrive
+                parent[nxt] = key
+                heapq.heappush(heap, (arrive, next(tie), nxt))
+    raise AssertionError("unreachable")
+
+
+def _colour_times(travel, cooldown, order) -> list[float]:
+    t, here, out = 0.0, -1, []
+    for z in order:
+        t += cooldown if z == here else float(travel[here + 1, z + 1])
+        out.append(t)
+        here = z
+    return out

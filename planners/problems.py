@@ -1,0 +1,240 @@
+"""Planning problems and their results, as validated data (PyVRP style: problem in, Plan out).
+
+Nodes are integers 0 … n-1 of a cost or travel-time matrix. Problems built from an env instance
+use node 0 for the robot's start and node i + 1 for zone i; ``Plan.order`` then lists nodes, and
+``Plan.zone_order`` the zone indices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import numpy as np
+
+__all__ = [
+    "ColourProblem",
+    "DeadlineTSPProblem",
+    "Plan",
+    "PlanError",
+    "SolverOptions",
+    "TSPProblem",
+    "TSPTWProblem",
+]
+
+
+class PlanError(ValueError):
+    """A problem or a solver option is invalid, or no feasible plan exists."""
+
+
+def _matrix(values, name: str) -> np.ndarray:
+    m = np.array(values, dtype=np.float64)
+    if m.ndim != 2 or m.shape[0] != m.shape[1] or m.shape[0] < 1:
+        raise PlanError(f"{name} must be a square [n, n] matrix, got shape {m.shape}")
+    if not np.all(np.isfinite(m)) or np.any(m < 0):
+        raise PlanError(f"{name} must be finite and non-negative")
+    m.setflags(write=False)
+    return m
+
+
+def _vector(values, n: int, name: str, dtype=np.float64) -> np.ndarray:
+    v = np.array(values, dtype=dtype)
+    if v.shape != (n,):
+        raise PlanError(f"{name} must have shape ({n},), got {v.shape}")
+    if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
+        raise PlanError(f"{name} must be finite")
+    v.setflags(write=False)
+    return v
+
+
+def _check_start(start: int, n: int) -> int:
+    if not 0 <= int(start) < n:
+        raise PlanError(f"start node {start} is not in 0 … {n - 1}")
+    return int(start)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TSPProblem:
+    """Visit every node once, from ``start``; ``closed`` returns to it (a tour), else an open path."""
+
+    cost: np.ndarray
+    """[n, n] non-negative arc costs (need not be symmetric)."""
+    start: int = 0
+    closed: bool = False
+    name: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "cost", _matrix(self.cost, "cost"))
+        object.__setattr__(self, "start", _check_start(self.start, self.n))
+
+    @property
+    def n(self) -> int:
+        return len(self.cost)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TSPTWProblem:
+    """TSP with time windows: service at node j starts in [ready_j, due_j]; early arrivals wait.
+
+    ``objective`` is ``"makespan"`` (time the last node is served, or the return time of a closed
+    tour) or ``"travel"`` (sum of travel times, waiting not counted: the usual benchmark objective).
+    """
+
+    travel: np.ndarray
+    """[n, n] travel times."""
+    ready: np.ndarray
+    due: np.ndarray
+    start: int = 0
+    closed: bool = False
+    objective: Literal["makespan", "travel"] = "makespan"
+    name: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "travel", _matrix(self.travel, "travel"))
+        n = self.n
+        object.__setattr__(self, "ready", _vector(self.ready, n, "ready"))
+        object.__setattr__(self, "due", _vector(self.due, n, "due"))
+        object.__setattr__(self, "start", _check_start(self.start, n))
+        if np.any(self.due < self.ready):
+            bad = int(np.flatnonzero(self.due < self.ready)[0])
+            raise PlanError(f"node {bad} has due {self.due[bad]} before ready {self.ready[bad]}")
+        if self.objective not in ("makespan", "travel"):
+            raise PlanError(f"objective must be 'makespan' or 'travel', got {self.objective!r}")
+
+    @property
+    def n(self) -> int:
+        return len(self.travel)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DeadlineTSPProblem:
+    """TimedTSP's problem: from node 0, enter nodes 1 … n-1 before the first unvisited deadline.
+
+    A visit order is played until an unvisited node's deadline passes (deadline <= t ends it; a
+    node entered exactly at its deadline counts). Objective: most nodes entered, then the earliest
+    time the last of them is entered.
+    """
+
+    travel: np.ndarray
+    """[n, n] travel times in env steps; node 0 is the start."""
+    deadlines: np.ndarray
+    """[n] deadlines in steps (node 0's is ignored)."""
+    name: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "travel", _matrix(self.travel, "travel"))
+        object.__setattr__(self, "deadlines", _vector(self.deadlines, self.n, "deadlines"))
+
+    @property
+    def n(self) -> int:
+        return len(self.travel)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ColourProblem:
+    """ColourMatch's problem: enter zones (each entry advances its colour) until all match.
+
+    Node 0 is the start, node i + 1 zone i. Re-entering the zone just entered takes at least
+    ``cooldown`` steps (it must cool down); the fastest plan minimises the time of the last entry.
+    """
+
+    travel: np.ndarray
+    """[N + 1, N + 1] travel times in steps between the start and the zones."""
+    colours: np.ndarray
+    """[N] initial colours in {0, 1, 2}."""
+    cooldown: float = 150.0
+    name: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "travel", _matrix(self.travel, "travel"))
+        object.__setattr__(self, "colours", _vector(self.colours, self.n - 1, "colours", np.int64))
+        if np.any((self.colours < 0) | (self.colours > 2)):
+            raise PlanError("colours must be in {0, 1, 2}")
+
+    @property
+    def n(self) -> int:
+        return len(self.travel)
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A planner's result. Validates itself: the order is a sequence of distinct nodes (except
+    ColourMatch plans, which may revisit zones)."""
+
+    order: tuple[int, ...]
+    """Nodes in visiting order, the start excluded (and the return of a closed tour excluded)."""
+    cost: float
+    """The objective's value: tour cost, predicted steps, or -(nodes entered) ... see ``objective``."""
+    objective: str
+    """What ``cost`` measures, e.g. ``"length"``, ``"makespan"``, ``"travel"``, ``"last_entry"``."""
+    optimal: bool
+    """Proven optimal by the method (exact DP, or a solver that proved it)."""
+    method: str
+    runtime_s: float
+    start: int = 0
+    closed: bool = False
+    arrivals: tuple[float, ...] | None = None
+    """Predicted time of each visit in ``order`` (time problems only)."""
+    visits: int | None = None
+    """DeadlineTSP: how many nodes the plan enters before a deadline ends it."""
+
+    def __post_init__(self):
+        object.__setattr__(self, "order", tuple(int(i) for i in self.order))
+        if self.arrivals is not None:
+            object.__setattr__(self, "arrivals", tuple(float(a) for a in self.arrivals))
+            if len(self.arrivals) != len(self.order):
+                raise PlanError("a plan needs one arrival time per visit")
+        if self.runtime_s < 0 or not np.isfinite(self.cost):
+            raise PlanError("a plan's cost must be finite and its runtime >= 0")
+
+    @property
+    def tour(self) -> tuple[int, ...]:
+        """The full node sequence, start first (and last, for a closed tour)."""
+        return (self.start, *self.order) + ((self.start,) if self.closed else ())
+
+    @property
+    def zone_order(self) -> tuple[int, ...]:
+        """For instance problems (node 0 = start): zone indices in visiting order."""
+        return tuple(i - 1 for i in self.order)
+
+    def to_dict(self) -> dict:
+        return {
+            "tour": list(self.tour),
+            "order": list(self.order),
+            "cost": self.cost,
+            "objective": self.objective,
+            "optimal": self.optimal,
+            "method": self.method,
+            "runtime_s": self.runtime_s,
+            "arrivals": None if self.arrivals is None else list(self.arrivals),
+            "visits": self.visits,
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """How to solve: which backend, and its limits."""
+
+    method: Literal["exact", "ortools", "python-tsp", "python-tsp-heuristic"] = "exact"
+    """``exact``: our dynamic programmes; ``ortools``: OR-Tools routing; ``python-tsp``: its exact
+    DP; ``python-tsp-heuristic``: its local search."""
+    time_limit_s: float = 2.0
+    """Wall-clock limit for OR-Tools and the heuristics (the exact DP always finishes)."""
+    max_exact_nodes: int = 18
+    """The exact DP refuses larger problems (memory grows as 2^n · n)."""
+    seed: int = 0
+    """Seed for randomised heuristics."""
+    cost_scale: float = 1000.0
+    """OR-Tools takes integer arc costs: costs are multiplied by this and rounded."""
+
+    def __post_init__(self):
+        if self.method not in ("exact", "ortools", "python-tsp", "python-tsp-heuristic"):
+            raise PlanError(
+                f"unknown method {self.method!r}; choose exact, ortools, python-tsp or python-tsp-heuristic"
+            )
+        if not self.time_limit_s > 0:
+            raise PlanError(f"time_limit_s must be > 0, got {self.time_limit_s}")
+        if self.max_exact_nodes < 1 or self.max_exact_nodes > 24:
+            raise PlanError("max_exact_nodes must be in 1 … 24")
+        if not self.cost_scale > 0:
+            raise PlanError("cost_scale must be > 0")

@@ -1,0 +1,68 @@
+"""Local search that improves a zone order under the turn-aware calibrated model.
+
+The exact programmes optimise additive leg costs; the controller's real leg time also grows with
+the turn it makes at a zone (about 20 steps per radian, see ``CalibratedModel``), which no
+per-arc matrix can express. Starting from the exact order, this tries every 2-opt reversal and
+every single-zone move, all evaluated at once with numpy, and takes the best until none helps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envs import Instance
+
+__all__ = ["refine_order", "score_orders"]
+
+
+def score_orders(instance: Instance, orders: np.ndarray, model) -> np.ndarray:
+    """[K] score of each full order [K, N] (lower is better).
+
+    PointTSP: predicted step of the last entry. TimedTSP: orders are played until a deadline ends
+    them (SPEC section 3); the score ranks more zones entered first, then the earlier last entry.
+    """
+    times = model.arrival_times(instance, orders)
+    if instance.deadlines is None:
+        return times[:, -1]
+    deadlines = np.asarray(instance.deadlines)[orders]  # [K, N]
+    # The k-th entry at times[k] counts if no zone from k on had its deadline pass before it
+    # (deadline >= times[k]); a later zone due exactly then ends the episode after this entry,
+    # and no later entry can pass that zone's check.
+    later_min = np.minimum.accumulate(deadlines[:, ::-1], axis=1)[:, ::-1]  # min over zones k..N-1
+    after_min = np.concatenate([later_min[:, 1:], np.full((len(orders), 1), np.inf)], axis=1)
+    ok = (times <= deadlines) & (times <= after_min)
+    ok = np.logical_and.accumulate(ok, axis=1)
+    visits = np.argmin(np.concatenate([ok, np.zeros((len(orders), 1), bool)], axis=1), axis=1)
+    last = np.where(visits > 0, times[np.arange(len(orders)), np.maximum(visits - 1, 0)], 0.0)
+    return -visits * 1e6 + last
+
+
+def _neighbours(order: np.ndarray) -> np.ndarray:
+    """[K, N] every 2-opt reversal and every move of one zone to another position."""
+    n = len(order)
+    out = []
+    for i in range(n - 1):
+        for j in range(i + 1, n):
+            cand = order.copy()
+            cand[i : j + 1] = cand[i : j + 1][::-1]
+            out.append(cand)
+    for i in range(n):
+        rest = np.delete(order, i)
+        for j in range(n):
+            if j != i:
+                out.append(np.insert(rest, j, order[i]))
+    return np.array(out)
+
+
+def refine_order(instance: Instance, order, model, max_rounds: int = 100) -> tuple[np.ndarray, float]:
+    """(better order, its score): best-improvement local search from ``order`` (all N zones)."""
+    order = np.asarray(order, dtype=np.int64)
+    best = float(score_orders(instance, order[None], model)[0])
+    for _ in range(max_rounds):
+        candidates = _neighbours(order)
+        scores = score_orders(instance, candidates, model)
+        k = int(scores.argmin())
+        if scores[k] >= best - 1e-9:
+            break
+        order, best = candidates[k], float(scores[k])
+    return order, best

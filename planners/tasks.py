@@ -1,0 +1,95 @@
+"""From an env instance to its planning problem, its plan and its certified upper bound."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from envs import HORIZON, Instance
+from envs.rules import COOLDOWN_STEPS, TIME_BONUS, hamming_distance
+
+from .problems import ColourProblem, DeadlineTSPProblem, Plan, SolverOptions, TSPProblem
+from .refine import refine_order, score_orders
+from .solve import solve
+from .travel import CalibratedModel, LowerBoundModel
+
+__all__ = ["plan_instance", "problem_for", "upper_bound"]
+
+
+def problem_for(instance: Instance, model=None):
+    """The instance's problem with travel times from ``model`` (default: calibrated).
+
+    Node 0 is the robot's start and node i + 1 zone i.
+    """
+    model = model or CalibratedModel()
+    travel = model.matrix(instance)
+    name = f"{instance.task}-{instance.seed}"
+    if instance.task == "PointTSP":
+        return TSPProblem(travel, start=0, closed=False, name=name)
+    if instance.task == "TimedTSP":
+        deadlines = np.concatenate([[HORIZON], instance.deadlines])
+        return DeadlineTSPProblem(travel, deadlines, name=name)
+    return ColourProblem(travel, instance.colours, cooldown=COOLDOWN_STEPS, name=name)
+
+
+def plan_instance(
+    instance: Instance, model=None, options: SolverOptions | None = None, refine: bool = True
+) -> Plan:
+    """A plan for ``instance``: its ``zone_order`` is the zones to enter, in order.
+
+    TSP tasks: the solver's order under the model's additive leg times, then (``refine``, with a
+    model that predicts turns) a local search under the turn-aware times; the plan's ``cost`` and
+    ``arrivals`` are then the turn-aware predictions and ``optimal`` is False.
+    """
+    model = model or CalibratedModel()
+    problem = problem_for(instance, model)
+    if isinstance(problem, ColourProblem):
+        return solve(problem, SolverOptions(method="exact") if options is None else options)
+    plan = solve(problem, options)
+    if not refine or not hasattr(model, "arrival_times"):
+        return plan
+    began = time.perf_counter()
+    first = list(plan.zone_order)
+    rest = [z for z in range(instance.n_zones) if z not in first]
+    order, _ = refine_order(instance, first + rest, model)
+    times = model.arrival_times(instance, order[None])[0]
+    visits = instance.n_zones
+    if instance.deadlines is not None:
+        visits = int(-np.floor(score_orders(instance, order[None], model)[0] / 1e6 + 0.5))
+        visits = max(0, min(visits, instance.n_zones))
+    kept = order[:visits]
+    return dataclasses.replace(
+        plan,
+        order=tuple(int(z) + 1 for z in kept),
+        cost=float(times[visits - 1]) if visits else 0.0,
+        optimal=False,
+        method=f"{plan.method}+turns",
+        runtime_s=plan.runtime_s + time.perf_counter() - began,
+        arrivals=tuple(float(t) for t in times[:visits]),
+        visits=visits if instance.deadlines is not None else plan.visits,
+    )
+
+
+def _bonus(steps: float) -> float:
+    """The time bonus of a success whose last entry is at (real-valued lower bound) ``steps``."""
+    last = math.ceil(steps - 1e-9)  # entries happen on whole steps, no earlier than the bound
+    return TIME_BONUS * (HORIZON - last) if last <= HORIZON else 0.0
+
+
+def upper_bound(instance: Instance) -> tuple[float, Plan]:
+    """A return that no trajectory on ``instance`` can beat, and the plan that attains it.
+
+    The exact optimum under :class:`LowerBoundModel` (SPEC section 6): PointTSP 15 plus the bonus
+    of the fastest possible finish; TimedTSP the most zones reachable before a deadline (plus the
+    bonus if that is all of them); ColourMatch H(s0) plus the bonus of the fastest solution.
+    """
+    plan = solve(problem_for(instance, LowerBoundModel()), SolverOptions(method="exact"))
+    n = instance.n_zones
+    if instance.task == "PointTSP":
+        return n + _bonus(plan.cost), plan
+    if instance.task == "TimedTSP":
+        return (n + _bonus(plan.cost) if plan.visits == n else float(plan.visits)), plan
+    return float(hamming_distance(instance.colours)) + _bonus(plan.cost), plan

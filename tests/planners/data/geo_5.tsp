@@ -1,0 +1,12 @@
+NAME: tiny_geo
+TYPE: TSP
+COMMENT: DDD.MM coordinates: 0.30 is 0 degrees 30 minutes; -0.30 is minus 30 minutes
+DIMENSION: 5
+EDGE_WEIGHT_TYPE: GEO
+EDGE_WEIGHT_FORMAT: FUNCTION
+NODE_COORD_SECTION
+1 0.00 0.00
+2 0.00 1.00
+3 0.30 0.00
+4 -0.30 0.00
+5 10.30 -20.45
