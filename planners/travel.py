@@ -87,16 +87,16 @@ class CalibratedModel:
     per_radian·turn``, where ``turn`` is the change of direction at the leg's start (the first
     leg turns from the robot's initial heading and starts from rest: ``start_offset`` more).
 
-    The defaults are a least-squares fit to the legs the default scripted controller drove on
-    PointTSP training maps 1-40 (600 legs; residual s.d. 6.6 steps, against 14.7 without the turn
-    term). :meth:`matrix` is the turn-free part, which the exact programmes optimise;
+    The defaults are ``planners.calibrate.fit_calibrated_model`` on the legs the default scripted
+    controller drove on PointTSP training maps 1-60 (840 legs; residual s.d. 3.7 steps; without
+    the turn term it was 14.7 for an earlier controller). :meth:`matrix` is the turn-free part, which the exact programmes optimise;
     :meth:`arrival_times` adds the turns, which the local search in ``planners.refine`` uses.
     """
 
-    offset: float = 15.1
-    per_metre: float = 33.9
-    per_radian: float = 19.5
-    start_offset: float = 17.0
+    offset: float = 13.7
+    per_metre: float = 34.8
+    per_radian: float = 13.5
+    start_offset: float = 7.2
 
     def __post_init__(self):
         for name in ("offset", "per_metre", "per_radian", "start_offset"):
