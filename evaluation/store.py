@@ -23,8 +23,10 @@ import json
 import math
 import operator
 import os
+import random
 import sqlite3
 import tempfile
+import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from datetime import datetime, timezone
@@ -357,9 +359,7 @@ def _open(path: Path) -> sqlite3.Connection:
                 _rollback(conn)
             if blank:
                 _create_schema(conn, path)
-            # Readers never block writers under WAL, and writers queue on the busy
-            # timeout; persistent in the file, so later opens find it already set.
-            conn.execute("PRAGMA journal_mode = WAL")
+            _enable_wal(conn)
     except BaseException:
         conn.close()
         raise
@@ -424,6 +424,32 @@ def _create_schema(conn: sqlite3.Connection, path: Path) -> None:
     conn.execute("COMMIT")
 
 
+def _enable_wal(conn: sqlite3.Connection) -> None:
+    """Switch the file to WAL mode: readers then never block writers, and vice versa.
+
+    The mode is stored in the file, so this is a no-op on every open but those just
+    after creation. Switching needs an exclusive lock, and SQLite reports BUSY at once
+    instead of calling the busy handler when others are reading (waiting there could
+    deadlock), so several processes opening a new store retry here with jitter.
+    """
+    deadline = time.monotonic() + BUSY_TIMEOUT_S
+    delay = 0.001
+    while True:
+        try:
+            conn.execute("PRAGMA journal_mode = WAL")
+            return
+        except sqlite3.OperationalError as err:
+            if not _is_busy(err) or time.monotonic() > deadline:
+                raise
+        time.sleep(delay * random.uniform(0.5, 1.5))
+        delay = min(2 * delay, 0.05)
+
+
+def _is_busy(err: sqlite3.Error) -> bool:
+    # Extended codes (SQLITE_BUSY_SNAPSHOT, ...) keep the primary code in the low byte.
+    return (getattr(err, "sqlite_errorcode", 0) or 0) & 0xFF == sqlite3.SQLITE_BUSY
+
+
 def _rollback(conn: sqlite3.Connection) -> None:
     """Roll back the open transaction, if any: after a read-only one, or after an error.
 
@@ -446,7 +472,7 @@ class _translate_errors:
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is None or not issubclass(exc_type, sqlite3.Error):
             return False
-        code = getattr(exc, "sqlite_errorcode", None)
+        code = (getattr(exc, "sqlite_errorcode", 0) or 0) & 0xFF
         if code in (sqlite3.SQLITE_CORRUPT, sqlite3.SQLITE_NOTADB):
             raise StoreError(
                 f"the best-known store {self.path} is damaged ({exc}); restore it from "
@@ -454,8 +480,9 @@ class _translate_errors:
             ) from exc
         if code == sqlite3.SQLITE_BUSY:
             raise StoreError(
-                f"the best-known store {self.path} stayed locked by another process for "
-                f"over {BUSY_TIMEOUT_S:g} s ({exc}); look for a stuck process holding it."
+                f"the best-known store {self.path} is locked by another process ({exc}); "
+                f"writers wait up to {BUSY_TIMEOUT_S:g} s, so look for a process stuck "
+                "holding it, or retry."
             ) from exc
         raise StoreError(f"the best-known store {self.path} failed: {exc}") from exc
 
