@@ -52,7 +52,7 @@ _BLOCK_ENTRIES = 1 << 14
 def _subset_plan(m: int):
     """Index arrays of the recurrence over m nodes; they depend on m only, so they are cached.
 
-    Per layer k (sets of size k): ``masks`` [K], ``nodes`` [K, k] members of each set,
+    Per block of a layer k (sets of size k): ``masks`` [K], ``nodes`` [K, k] members of each set,
     ``gather`` [k, K, k] flat indices of label[S - {j_a}, i_b] at [b, K, a], ``arcs`` [k, K, k]
     flat indices of w[i_b, j_a], ``target`` [K, k] flat indices of label[S, j_a]. The candidate
     predecessor b leads, so that the min over it is an elementwise minimum of k slabs (numpy
@@ -70,7 +70,12 @@ def _subset_plan(m: int):
         gather = (prev[None, :, :] * m + nodes.T[:, :, None]).astype(np.int32)
         arcs = (nodes.T[:, :, None] * m + nodes[None, :, :]).astype(np.int32)
         target = (layer[:, None] * m + nodes).astype(np.int32)
-        layers.append((layer, nodes, gather, arcs, target))
+        # Cut into cache-sized blocks now, each contiguous: numpy's take copies a strided index.
+        block = max(1, _BLOCK_ENTRIES // (k * k))
+        for lo in range(0, len(layer), block):
+            hi = lo + block
+            layers.append((layer[lo:hi], nodes[lo:hi], np.ascontiguousarray(gather[:, lo:hi]),
+                           np.ascontiguousarray(arcs[:, lo:hi]), target[lo:hi]))
     return layers, members, [masks[popcount == k] for k in range(m + 1)]
 
 
@@ -111,7 +116,7 @@ def _layered_dp(first: np.ndarray, weight: np.ndarray, transform=None) -> _Label
     Returns the labels [2^m, m] (inf where a set cannot end at a node).
     """
     m = len(first)
-    layers, members, _ = _subset_plan(m)
+    blocks, members, _ = _subset_plan(m)
     label = np.full((1 << m) * m, np.inf)
     singles = 1 << np.arange(m)
     first = np.asarray(first, dtype=np.float64)
@@ -123,22 +128,17 @@ def _layered_dp(first: np.ndarray, weight: np.ndarray, transform=None) -> _Label
     # Two scratch buffers reused by every block: no allocation (and no page faults) per block.
     scratch = np.empty(max(_BLOCK_ENTRIES, m * m))
     scratch_arcs = np.empty_like(scratch)
-    for masks, nodes, gather, arcs, target in layers:
+    for masks, nodes, gather, arcs, target in blocks:
         # values[b, K, a] = label[S - {j_a}, i_b] + w[i_b, j_a]; b == a is inf (j_a not in S - {j_a}).
-        k = gather.shape[0]
-        block = max(1, _BLOCK_ENTRIES // (k * k))
-        for lo in range(0, len(masks), block):
-            hi = min(lo + block, len(masks))
-            shape = (k, hi - lo, k)
-            size = k * (hi - lo) * k
-            values = scratch[:size].reshape(shape)
-            extra = scratch_arcs[:size].reshape(shape)
-            np.take(label, gather[:, lo:hi], out=values)
-            np.take(weight_flat, arcs[:, lo:hi], out=extra)
-            values += extra
-            if transform is not None:
-                values = transform(values, masks[lo:hi], nodes[lo:hi])
-            label[target[lo:hi]] = values.min(axis=0)
+        size = gather.size
+        values = scratch[:size].reshape(gather.shape)
+        extra = scratch_arcs[:size].reshape(gather.shape)
+        np.take(label, gather, out=values)
+        np.take(weight_flat, arcs, out=extra)
+        values += extra
+        if transform is not None:
+            values = transform(values, masks, nodes)
+        label[target] = values.min(axis=0)
     return _Labels(label.reshape(1 << m, m), weight, transform, members)
 
 

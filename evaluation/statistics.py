@@ -1,0 +1,499 @@
+"""Statistics for the normalised-return evaluation suite.
+
+Every function here is pure: arrays in, numbers or arrays out, no files and no global
+random state. The score arrays they take are shaped ``[S, I, E]``:
+
+* ``S`` training seeds of one method (e.g. 5),
+* ``I`` evaluation instances (e.g. 100 maps), the same instances for every seed and
+  every method, so instance ``i`` of one array is instance ``i`` of another,
+* ``E`` evaluation episodes per (seed, instance) (e.g. 1 or 5).
+
+The aggregate statistics (mean, interquartile mean, probability of improvement) follow
+the definitions of Agarwal et al., "Deep RL at the Edge of the Statistical Precipice"
+(NeurIPS 2021, the ``rliable`` library). The confidence intervals come from a
+hierarchical bootstrap: the seeds are the expensive, scarce units of a training run, so
+an interval that resamples only episodes understates how much a result would move with
+another set of seeds. ``bootstrap_ci`` offers the episode-level resampling too, as the
+naive baseline to compare against.
+
+Only numpy is needed; the interquartile mean reproduces ``scipy.stats.trim_mean(x,
+0.25)`` exactly without importing scipy.
+"""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "Interval",
+    "RESAMPLING_LEVELS",
+    "bootstrap_ci",
+    "discounted_return",
+    "fraction_of_bound",
+    "iqm",
+    "mean",
+    "normalise",
+    "probability_of_improvement",
+    "probability_of_improvement_ci",
+    "return_variance_vs_horizon",
+    "success_rate",
+]
+
+RESAMPLING_LEVELS = ("seeds_and_instances", "seeds", "episodes")
+
+# Bootstrap replicates are materialised in chunks of at most this many scores, so that
+# memory stays bounded (~32 MiB of float64) whatever n_boot and the data size are.
+_CHUNK_ENTRIES = 1 << 22
+
+
+# --------------------------------------------------------------------- validation
+
+
+def _finite_array(x, name: str, *, ndim: int | None = None) -> np.ndarray:
+    """``x`` as a float64 array, checked to be non-empty, finite and of ``ndim`` dims."""
+    arr = np.asarray(x, dtype=np.float64)
+    if ndim is not None and arr.ndim != ndim:
+        raise ValueError(f"{name} must have {ndim} dimension(s), got shape {arr.shape}")
+    if arr.size == 0:
+        raise ValueError(f"{name} is empty (shape {arr.shape})")
+    if np.isnan(arr).any():
+        raise ValueError(f"{name} contains NaN")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} contains infinite values")
+    return arr
+
+
+def _scores(x, name: str = "scores") -> np.ndarray:
+    """A ``[S, I, E]`` score array, validated."""
+    return _finite_array(x, name, ndim=3)
+
+
+def _positive_per_instance(bound, n_instances: int, name: str) -> np.ndarray:
+    """A ``[I]`` array of finite, strictly positive per-instance references."""
+    arr = _finite_array(bound, name, ndim=1)
+    if arr.shape[0] != n_instances:
+        raise ValueError(
+            f"{name} has {arr.shape[0]} entries but the scores have {n_instances} instances"
+        )
+    bad = np.flatnonzero(arr <= 0)
+    if bad.size:
+        raise ValueError(
+            f"{name} must be > 0 for every instance; instance {int(bad[0])} has {arr[bad[0]]!r}"
+            f" ({bad.size} instance(s) in all)"
+        )
+    return arr
+
+
+def _generator(rng) -> np.random.Generator:
+    """A numpy Generator from a Generator (used as is, so it advances) or an int seed."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    # bool is an int subclass, but rng=True is surely a mistake, not seed 1.
+    if isinstance(rng, numbers.Integral) and not isinstance(rng, bool):
+        if rng < 0:
+            raise ValueError(f"rng seed must be >= 0, got {rng}")
+        return np.random.default_rng(int(rng))
+    raise TypeError(f"rng must be a numpy Generator or an int seed, got {type(rng).__name__}")
+
+
+def _check_bootstrap_args(level: float, n_boot: int) -> None:
+    if not (isinstance(level, numbers.Real) and 0.0 < float(level) < 1.0):
+        raise ValueError(f"level must lie strictly between 0 and 1, got {level!r}")
+    if not isinstance(n_boot, numbers.Integral) or isinstance(n_boot, bool) or n_boot < 1:
+        raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
+
+
+# ------------------------------------------------------------ normalised scores
+
+
+def normalise(returns, best_known) -> np.ndarray:
+    """Divide every return by the best-known return of its instance.
+
+    Args:
+        returns: ``[S, I, E]`` raw episode returns.
+        best_known: ``[I]`` best-known return per instance; must be finite and > 0
+            (a ratio to a zero or negative reference has no meaning as a score).
+
+    Returns:
+        ``[S, I, E]`` float array, ``returns[s, i, e] / best_known[i]``.
+    """
+    r = _scores(returns, "returns")
+    b = _positive_per_instance(best_known, r.shape[1], "best_known")
+    return r / b[None, :, None]
+
+
+def fraction_of_bound(returns, upper_bound) -> float:
+    """Mean over all ``[S, I, E]`` entries of ``return / upper_bound`` of the instance.
+
+    Args:
+        returns: ``[S, I, E]`` raw episode returns.
+        upper_bound: ``[I]`` certified upper bound on the return of each instance,
+            finite and > 0.
+
+    Returns:
+        A float; 1.0 means every episode reached its instance's bound.
+    """
+    r = _scores(returns, "returns")
+    u = _positive_per_instance(upper_bound, r.shape[1], "upper_bound")
+    return float(np.mean(r / u[None, :, None]))
+
+
+# ---------------------------------------------------------- aggregate statistics
+
+
+def mean(x) -> float:
+    """Mean over all entries of ``x`` (any shape, typically ``[S, I, E]``)."""
+    return float(np.mean(_finite_array(x, "x")))
+
+
+def _iqm_last_axis(sorted_x: np.ndarray) -> np.ndarray:
+    """IQM along the last axis of an array already sorted along that axis.
+
+    This is ``scipy.stats.trim_mean(x, 0.25)``: with ``N`` entries it removes
+    ``int(0.25 * N)`` entries from each end and averages the rest with equal weight.
+    Fractional cuts are rounded *down*; no entry is ever given a partial weight. So
+    N = 10 drops 2 from each end (not 2.5) and averages the middle 6; N <= 3 drops
+    nothing and gives the plain mean. ``int(0.25 * N) == N // 4`` exactly, because
+    0.25 is a power of two and the product has no rounding error.
+    """
+    n = sorted_x.shape[-1]
+    cut = n // 4
+    return sorted_x[..., cut : n - cut].mean(axis=-1)
+
+
+def iqm(x) -> float:
+    """Interquartile mean over all entries of ``x`` (any shape, typically ``[S, I, E]``).
+
+    The mean of the middle 50 % of the flattened, sorted scores, as rliable defines it
+    (``scipy.stats.trim_mean(x.ravel(), 0.25)``); see ``_iqm_last_axis`` for how the
+    cut is rounded when the number of entries is not a multiple of 4.
+    """
+    flat = _finite_array(x, "x").ravel()
+    return float(_iqm_last_axis(np.sort(flat)))
+
+
+# Batched forms of the built-in statistics, one value per leading row of a
+# [n, S, I, E] stack of bootstrap samples; a user callable is applied row by row.
+_BATCHED: dict[Callable, Callable[[np.ndarray], np.ndarray]] = {
+    mean: lambda batch: batch.reshape(batch.shape[0], -1).mean(axis=1),
+    iqm: lambda batch: _iqm_last_axis(np.sort(batch.reshape(batch.shape[0], -1), axis=1)),
+}
+
+
+# -------------------------------------------------------------------- bootstrap
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A point estimate with a two-sided confidence interval.
+
+    Attributes:
+        point: the statistic on the original (not resampled) data.
+        low, high: the ``(1 - level) / 2`` and ``(1 + level) / 2`` percentiles of the
+            bootstrap distribution.
+        level: the nominal coverage, e.g. 0.90.
+    """
+
+    point: float
+    low: float
+    high: float
+    level: float
+
+    @property
+    def width(self) -> float:
+        return self.high - self.low
+
+
+def _percentile_interval(point: float, replicates: np.ndarray, level: float) -> Interval:
+    low, high = np.quantile(replicates, [(1.0 - level) / 2.0, (1.0 + level) / 2.0])
+    return Interval(point=float(point), low=float(low), high=float(high), level=float(level))
+
+
+def _draw_resample(x: np.ndarray, n: int, level_of_resampling: str, gen: np.random.Generator):
+    """``n`` bootstrap samples of ``x`` [S, I, E], stacked as ``[n, S, I, E]``.
+
+    * ``"seeds_and_instances"``: draw S seeds with replacement; for each drawn seed,
+      draw I instance indices with replacement, independently per drawn seed (the
+      instances are shared by the seeds, so any seed can be paired with any instance).
+      All E episodes of a chosen (seed, instance) are kept together.
+    * ``"seeds"``: draw S seeds with replacement, keep all their instances and episodes.
+    * ``"episodes"``: draw S*I*E entries from the flattened array, ignoring all
+      structure (the naive i.i.d. baseline); reshaped to [S, I, E] only so that a
+      user statistic sees the usual shape.
+    """
+    s, i, _ = x.shape
+    if level_of_resampling == "seeds_and_instances":
+        seed_idx = gen.integers(0, s, size=(n, s))
+        inst_idx = gen.integers(0, i, size=(n, s, i))
+        # x[seed_idx[b, s], inst_idx[b, s, i], :] for every (b, s, i).
+        return x[seed_idx[:, :, None], inst_idx]
+    if level_of_resampling == "seeds":
+        return x[gen.integers(0, s, size=(n, s))]
+    flat = x.ravel()
+    return flat[gen.integers(0, flat.size, size=(n, flat.size))].reshape((n,) + x.shape)
+
+
+def bootstrap_ci(
+    x,
+    statistic: Callable = mean,
+    *,
+    level: float = 0.90,
+    n_boot: int = 2000,
+    rng,
+    level_of_resampling: str = "seeds_and_instances",
+) -> Interval:
+    """Percentile bootstrap confidence interval of ``statistic`` over ``[S, I, E]`` scores.
+
+    Args:
+        x: ``[S, I, E]`` scores (usually normalised returns) of one method.
+        statistic: ``mean``, ``iqm`` (both vectorised over the replicates) or any
+            callable mapping an ``[S, I, E]`` array to a float (called once per
+            replicate).
+        level: coverage of the two-sided interval, in (0, 1).
+        n_boot: number of bootstrap replicates.
+        rng: a ``numpy.random.Generator`` (advanced in place) or an int seed. The
+            result is reproducible for a fixed seed, data shape and ``n_boot``.
+        level_of_resampling: ``"seeds_and_instances"`` (hierarchical: seeds, then
+            instances within each resampled seed), ``"seeds"`` (seeds only) or
+            ``"episodes"`` (every entry independently; the naive baseline). See
+            ``_draw_resample``.
+
+    Returns:
+        ``Interval(point=statistic(x), low, high, level)``.
+    """
+    data = _scores(x, "x")
+    _check_bootstrap_args(level, n_boot)
+    if level_of_resampling not in RESAMPLING_LEVELS:
+        raise ValueError(
+            f"level_of_resampling must be one of {RESAMPLING_LEVELS}, got {level_of_resampling!r}"
+        )
+    if not callable(statistic):
+        raise TypeError(f"statistic must be callable, got {type(statistic).__name__}")
+    gen = _generator(rng)
+
+    batched = _BATCHED.get(statistic)
+    if batched is None:
+        # A user statistic sees one [S, I, E] sample at a time.
+        def batched(batch):
+            return np.array([float(statistic(sample)) for sample in batch])
+
+    # The indices are drawn chunk by chunk in a fixed order, and the chunk size depends
+    # only on the data shape, so the replicates do not depend on which statistic is used.
+    chunk = max(1, _CHUNK_ENTRIES // data.size)
+    replicates = np.empty(n_boot)
+    for start in range(0, n_boot, chunk):
+        n = min(chunk, n_boot - start)
+        replicates[start : start + n] = batched(_draw_resample(data, n, level_of_resampling, gen))
+    return _percentile_interval(float(statistic(data)), replicates, level)
+
+
+# ---------------------------------------------------- probability of improvement
+
+
+def _matched_pair(x, y) -> tuple[np.ndarray, np.ndarray]:
+    a = _scores(x, "x")
+    b = _scores(y, "y")
+    if a.shape[1] != b.shape[1]:
+        raise ValueError(
+            f"x and y must be scored on the same instances: x has {a.shape[1]}, y has {b.shape[1]}"
+        )
+    return a, b
+
+
+def _pairwise_wins(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``W[i, s, t]`` = sum over episodes e of x, f of y of ``[x>y] + 0.5 [x==y]``.
+
+    ``x`` is [S, I, E], ``y`` is [T, I, F]; the result is [I, S, T]. The counts are
+    aggregated per seed pair so that any resampling of seeds and instances can be
+    evaluated from ``W`` alone (see ``_poi_replicates``). Instances are processed in
+    chunks to bound the size of the [i, S, E, T, F] comparison temporary.
+    """
+    xs = np.moveaxis(x, 1, 0)  # [I, S, E]
+    ys = np.moveaxis(y, 1, 0)  # [I, T, F]
+    n_inst = xs.shape[0]
+    per_inst = xs[0].size * ys[0].size
+    step = max(1, _CHUNK_ENTRIES // per_inst)
+    wins = np.empty((n_inst, xs.shape[1], ys.shape[1]))
+    for start in range(0, n_inst, step):
+        a = xs[start : start + step, :, :, None, None]
+        b = ys[start : start + step, None, None, :, :]
+        score = (a > b) + 0.5 * (a == b)  # [i, S, E, T, F]
+        wins[start : start + step] = score.sum(axis=(2, 4))
+    return wins
+
+
+def probability_of_improvement(x, y) -> float:
+    """P(X > Y) of method X over method Y, averaged over instances (rliable's definition).
+
+    For each instance i, every score of X on i (all seeds and episodes, ``n_x = S*E``
+    values) is compared with every score of Y on i (``n_y = S'*E'`` values): the
+    Mann-Whitney U statistic, counting a win as 1 and a tie as 1/2, divided by
+    ``n_x * n_y``. The result is the mean of these per-instance probabilities.
+
+    Args:
+        x: ``[S, I, E]`` scores of method X.
+        y: ``[S', I, E']`` scores of method Y on the same I instances (S' and E' may
+            differ from S and E).
+
+    Returns:
+        A float in [0, 1]; 0.5 when the methods are indistinguishable, and
+        ``probability_of_improvement(x, y) + probability_of_improvement(y, x) == 1``.
+    """
+    a, b = _matched_pair(x, y)
+    wins = _pairwise_wins(a, b)  # [I, S, S']
+    n_pairs = a.shape[0] * a.shape[2] * b.shape[0] * b.shape[2]
+    return float(wins.sum(axis=(1, 2)).mean() / n_pairs)
+
+
+def _counts(idx: np.ndarray, k: int) -> np.ndarray:
+    """Per-row multiplicities: ``[n, m]`` indices in ``[0, k)`` -> ``[n, k]`` counts."""
+    n = idx.shape[0]
+    offset = (idx + k * np.arange(n)[:, None]).ravel()
+    return np.bincount(offset, minlength=n * k).reshape(n, k).astype(np.float64)
+
+
+def _poi_replicates(
+    wins: np.ndarray,
+    episodes: tuple[int, int],
+    seed_idx_x: np.ndarray,
+    seed_idx_y: np.ndarray,
+    inst_idx: np.ndarray,
+) -> np.ndarray:
+    """Probability of improvement of each bootstrap replicate, without resampling scores.
+
+    Replicate b takes X's seeds ``seed_idx_x[b]`` ([n, S]), Y's seeds ``seed_idx_y[b]``
+    ([n, S']) and the instances ``inst_idx[b]`` ([n, I]), shared by both methods. A
+    seed drawn c times contributes c copies of its scores, so the U count of instance
+    i is ``cx^T W_i cy`` with cx, cy the seed multiplicities, and the instance average
+    weights instance i by its multiplicity. This equals computing
+    ``probability_of_improvement`` on the explicitly resampled arrays, at a fraction
+    of the cost.
+    """
+    n_inst, s, t = wins.shape
+    cx = _counts(seed_idx_x, s)  # [n, S]
+    cy = _counts(seed_idx_y, t)  # [n, S']
+    ci = _counts(inst_idx, n_inst)  # [n, I]
+    n_pairs = s * episodes[0] * t * episodes[1]
+    per_inst = np.einsum("bs,ist,bt->bi", cx, wins, cy, optimize=True) / n_pairs
+    return (ci * per_inst).sum(axis=1) / n_inst
+
+
+def probability_of_improvement_ci(
+    x,
+    y,
+    *,
+    level: float = 0.90,
+    n_boot: int = 2000,
+    rng,
+) -> Interval:
+    """Bootstrap confidence interval of ``probability_of_improvement(x, y)``.
+
+    Each replicate resamples, with replacement, the seeds of X and the seeds of Y
+    independently (they are separate training runs) and the instances once, shared by
+    both methods (the comparison is paired by instance). All episodes of a chosen
+    (seed, instance) are kept.
+
+    Args:
+        x: ``[S, I, E]`` scores of method X.
+        y: ``[S', I, E']`` scores of method Y on the same instances.
+        level: coverage of the two-sided percentile interval, in (0, 1).
+        n_boot: number of bootstrap replicates.
+        rng: a ``numpy.random.Generator`` (advanced in place) or an int seed.
+
+    Returns:
+        ``Interval(point=probability_of_improvement(x, y), low, high, level)``.
+    """
+    a, b = _matched_pair(x, y)
+    _check_bootstrap_args(level, n_boot)
+    gen = _generator(rng)
+    s, n_inst, e = a.shape
+    t, _, f = b.shape
+    wins = _pairwise_wins(a, b)
+    seed_idx_x = gen.integers(0, s, size=(n_boot, s))
+    seed_idx_y = gen.integers(0, t, size=(n_boot, t))
+    inst_idx = gen.integers(0, n_inst, size=(n_boot, n_inst))
+    replicates = _poi_replicates(wins, (e, f), seed_idx_x, seed_idx_y, inst_idx)
+    point = wins.sum(axis=(1, 2)).mean() / (s * e * t * f)
+    return _percentile_interval(float(point), replicates, level)
+
+
+# ------------------------------------------------------------- episode quantities
+
+
+def success_rate(success) -> float:
+    """Fraction of successful episodes over all ``[S, I, E]`` entries.
+
+    Args:
+        success: ``[S, I, E]`` booleans (0/1 integers or floats are accepted too).
+    """
+    arr = np.asarray(success)
+    if arr.ndim != 3:
+        raise ValueError(f"success must have 3 dimensions [S, I, E], got shape {arr.shape}")
+    if arr.size == 0:
+        raise ValueError(f"success is empty (shape {arr.shape})")
+    if arr.dtype != np.bool_:
+        # Catches NaN too: NaN is neither 0 nor 1.
+        if not np.isin(arr, (0, 1)).all():
+            raise ValueError("success must be boolean (or contain only 0 and 1)")
+    return float(np.mean(arr.astype(bool)))
+
+
+def _check_gamma(gamma) -> float:
+    if not isinstance(gamma, numbers.Real) or not (0.0 <= float(gamma) <= 1.0):
+        raise ValueError(f"gamma must be a real number in [0, 1], got {gamma!r}")
+    return float(gamma)
+
+
+def discounted_return(rewards, gamma: float):
+    """Discounted return ``sum_t gamma**t * r_t`` along the last (time) axis.
+
+    Args:
+        rewards: ``[T]`` or ``[..., T]`` per-step rewards, T >= 1.
+        gamma: discount factor in [0, 1].
+
+    Returns:
+        A float for ``[T]`` input, else an array of the leading shape ``[...]``.
+    """
+    r = _finite_array(rewards, "rewards")
+    if r.ndim < 1:
+        raise ValueError("rewards must have a time axis (at least 1 dimension)")
+    g = _check_gamma(gamma)
+    weights = g ** np.arange(r.shape[-1])  # 0**0 == 1, so gamma = 0 keeps r_0
+    out = r @ weights
+    return float(out) if r.ndim == 1 else out
+
+
+def return_variance_vs_horizon(rewards, gammas) -> dict[float, np.ndarray]:
+    """Variance across rollouts of the truncated discounted return, per horizon.
+
+    For each gamma and each horizon h = 1..T, the sample variance (``ddof=1``) over
+    the R rollouts of ``sum_{t<h} gamma**t * r_t``. This is the quantity plotted in
+    the paper's Fig. 3: how the spread of the return target grows with the horizon.
+
+    Args:
+        rewards: ``[R, T]`` rewards of R >= 2 rollouts of length T.
+        gammas: a discount factor or an iterable of them, each in [0, 1].
+
+    Returns:
+        ``{gamma: [T] array}``; entry ``h - 1`` is the variance at horizon h.
+    """
+    r = _finite_array(rewards, "rewards", ndim=2)
+    if r.shape[0] < 2:
+        raise ValueError(f"need at least 2 rollouts for a sample variance, got {r.shape[0]}")
+    if isinstance(gammas, numbers.Real):
+        gammas = [gammas]
+    elif not isinstance(gammas, Iterable):
+        raise ValueError(f"gammas must be a number or an iterable of numbers, got {gammas!r}")
+    gammas = [_check_gamma(g) for g in gammas]
+    if not gammas:
+        raise ValueError("gammas is empty")
+    steps = np.arange(r.shape[1])
+    out = {}
+    for g in gammas:
+        partial = np.cumsum(r * g**steps, axis=1)  # [R, T]: return truncated at h = t + 1
+        out[g] = np.var(partial, axis=0, ddof=1)
+    return out
