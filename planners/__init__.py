@@ -6,7 +6,7 @@ python-tsp. ``plan_instance`` and ``upper_bound`` work on env instances; ``run_p
 plans with the scripted controller (that module, alone here, runs the env).
 """
 
-from .controller import ControllerParams, EpisodeResult, run_plans
+from .controller import ControllerParams, PlanFollower, run_plans
 from .files import FormatError, read_problem, read_tsplib, read_tsptw
 from .problems import (
     ColourProblem,
@@ -26,7 +26,7 @@ __all__ = [
     "ColourProblem",
     "ControllerParams",
     "DeadlineTSPProblem",
-    "EpisodeResult",
+    "PlanFollower",
     "FormatError",
     "LowerBoundModel",
     "Plan",

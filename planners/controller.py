@@ -16,11 +16,12 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from envs import HORIZON, Instance, TaskVectorEnv, ZONE_RADIUS
+from envs import Instance, TaskVectorEnv, ZONE_RADIUS
+from envs.play import EpisodeRecord, play_episodes
 
 from .problems import ColourProblem, Plan, SolverOptions
 
-__all__ = ["ControllerParams", "EpisodeResult", "run_plans"]
+__all__ = ["ControllerParams", "PlanFollower", "run_plans"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,20 +61,6 @@ class ControllerParams:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
-@dataclasses.dataclass(frozen=True)
-class EpisodeResult:
-    """One executed episode."""
-
-    instance_seed: int | None
-    episode_return: float
-    steps: int
-    success: bool
-    entries: tuple[int, ...]
-    """Step at which each zone change happened, in order."""
-    trajectory: np.ndarray | None = None
-    """[T + 1, 2] robot positions, when recorded."""
-
-
 def _steer(xy, yaw, velocity, aim, hold, corner, params: ControllerParams) -> np.ndarray:
     """[B, 2] actions toward ``aim`` [B, 2]; rows with ``hold`` brake to stay at their aim.
 
@@ -95,74 +82,68 @@ def _steer(xy, yaw, velocity, aim, hold, corner, params: ControllerParams) -> np
     return np.stack([np.where(hold, held, thrust), turn], axis=1)
 
 
-def run_plans(
-    instances: Sequence[Instance],
-    plans: Sequence[Plan],
-    params: ControllerParams | None = None,
-    *,
-    replan: Callable[[ColourProblem], Plan] | None = None,
-    colour_model=None,
-    record_trajectories: bool = False,
-    integrator: str = "Euler",
-) -> list[EpisodeResult]:
-    """Execute ``plans[i]`` (zone order in ``plan.zone_order``) on ``instances[i]``, all at once."""
-    params = params or ControllerParams()
-    if len(instances) != len(plans) or not instances:
-        raise ValueError("run_plans needs one plan per instance, and at least one instance")
-    task = instances[0].task
-    b = len(instances)
-    env = TaskVectorEnv(task, b, integrator=integrator, n_zones=instances[0].n_zones)
-    env.reset(seed=0, options={"instances": list(instances)})
-    world, zones = env.world, env.task_state.zones
-    colours_task = env.task_state.colours is not None
-    queues = [list(p.zone_order) for p in plans]
-    returns = np.zeros(b)
-    done = np.zeros(b, dtype=bool)
-    steps = np.zeros(b, dtype=np.int64)
-    success = np.zeros(b, dtype=bool)
-    entries: list[list[int]] = [[] for _ in range(b)]
-    last_entered = np.full(b, -1)
-    paths = [[inst.robot_xy.copy()] for inst in instances] if record_trajectories else None
-    rows = np.arange(b)
-    if colours_task and replan is None:
-        from .exact import solve_colour
+class PlanFollower:
+    """A policy for ``envs.play_episodes``: drives row i of a batched env along ``plans[i]``.
 
-        replan = lambda problem: solve_colour(problem, SolverOptions())  # noqa: E731
-    if colours_task and colour_model is None:
-        from .travel import CalibratedModel
+    Call it with the env's observation (unused: it reads the true state the env exposes, as a
+    scripted controller may) and the env; ``observe`` advances the plans after each step.
+    """
 
-        colour_model = CalibratedModel()
+    def __init__(
+        self,
+        env: TaskVectorEnv,
+        plans: Sequence[Plan],
+        params: ControllerParams | None = None,
+        *,
+        replan: Callable[[ColourProblem], Plan] | None = None,
+        colour_model=None,
+    ):
+        if len(plans) != env.num_envs:
+            raise ValueError(f"got {len(plans)} plans for {env.num_envs} envs: one plan per env")
+        self.params = params or ControllerParams()
+        self.colours = env.task_state.colours is not None
+        self.queues = [list(p.zone_order) for p in plans]
+        self.last_entered = np.full(env.num_envs, -1)
+        self.rows = np.arange(env.num_envs)
+        if self.colours:
+            from .exact import solve_colour
+            from .travel import CalibratedModel
 
-    for _ in range(HORIZON):
-        state = env.task_state
-        physics = env.physics_state
-        xy, yaw = world.robot_xy(physics), world.robot_yaw(physics)
-        velocity = world.robot_velocity(physics)
-        target = np.full(b, -1)
-        follow = np.full(b, -1)
-        for i in rows[~done]:
-            queue = queues[i]
-            if not colours_task:
+            self.replan = replan or (lambda problem: solve_colour(problem, SolverOptions()))
+            self.colour_model = colour_model or CalibratedModel()
+
+    def _targets(self, state, xy) -> tuple[np.ndarray, np.ndarray]:
+        """[B] current target zone (-1: none) and the zone after it (-1: none)."""
+        b = len(self.queues)
+        target, follow = np.full(b, -1), np.full(b, -1)
+        for i, queue in enumerate(self.queues):
+            if not self.colours:
                 while queue and state.visited[i, queue[0]]:
                     queue.pop(0)
-                if not queue:  # plan exhausted (TimedTSP) or never given: nearest unvisited zone
+                if not queue:  # plan exhausted (TimedTSP) or empty: the nearest unvisited zone
                     left = np.flatnonzero(~state.visited[i])
                     if len(left):
-                        queue.append(int(left[np.argmin(np.linalg.norm(zones[i, left] - xy[i], axis=1))]))
+                        queue.append(int(left[np.argmin(np.linalg.norm(state.zones[i, left] - xy[i], axis=1))]))
             if queue:
                 target[i] = queue[0]
                 if len(queue) > 1 and queue[1] != queue[0]:
                     follow[i] = queue[1]
+        return target, follow
+
+    def __call__(self, obs, env: TaskVectorEnv) -> np.ndarray:
+        params, rows = self.params, self.rows
+        state, physics, world = env.task_state, env.physics_state, env.world
+        xy, yaw, velocity = world.robot_xy(physics), world.robot_yaw(physics), world.robot_velocity(physics)
+        target, follow = self._targets(state, xy)
         active = target >= 0
-        centre = zones[rows, np.maximum(target, 0)]
-        nxt = zones[rows, np.maximum(follow, 0)]
+        centre = state.zones[rows, np.maximum(target, 0)]
+        nxt = state.zones[rows, np.maximum(follow, 0)]
         toward = nxt - centre
         norm = np.linalg.norm(toward, axis=1, keepdims=True)
         shift = np.where((follow >= 0)[:, None] & (norm > 0), toward / np.maximum(norm, 1e-9), 0.0)
         aim = centre + params.lookahead * shift
-        hold = active & (target == last_entered) if colours_task else np.zeros(b, dtype=bool)
-        if colours_task:
-            aim = np.where(hold[:, None], centre, aim)
+        hold = active & (target == self.last_entered) if self.colours else np.zeros(len(rows), dtype=bool)
+        aim = np.where(hold[:, None], centre, aim)
         incoming = centre - xy
         incoming /= np.maximum(np.linalg.norm(incoming, axis=1, keepdims=True), 1e-9)
         corner = np.where(follow >= 0, np.sum(incoming * shift, axis=1), 1.0)
@@ -181,46 +162,49 @@ def run_plans(
             aim = np.where(commit[:, None], nxt, aim)
             corner = np.where(commit, 1.0, corner)
         actions = _steer(xy, yaw, velocity, aim, hold, corner, params)
-        actions[~active | done] = 0.0
-        _, reward, terminated, truncated, info = env.step(actions)
-        new_xy = world.robot_xy(env.physics_state)
+        actions[~active] = 0.0
+        return actions
+
+    def observe(self, info, env: TaskVectorEnv, live: np.ndarray) -> None:
+        """After a step: ColourMatch plans advance on the planned change, or are made anew."""
+        if not self.colours:
+            return  # TSP plans advance by the visited mask alone
         entered = info["entered"]
-        for i in rows[~done]:
-            returns[i] += reward[i]
-            steps[i] += 1
-            if paths is not None:
-                paths[i].append(new_xy[i].copy())
-            if entered[i] >= 0:
-                entries[i].append(int(steps[i]))
-                if colours_task:
-                    queue = queues[i]
-                    if queue and queue[0] == entered[i]:
-                        queue.pop(0)
-                    elif not (terminated[i] or truncated[i]):
-                        queues[i] = _replan_colours(env, i, new_xy[i], colour_model, replan)
-                    last_entered[i] = entered[i]
-            if terminated[i] or truncated[i]:
-                done[i] = True
-                success[i] = bool(info["is_success"][i])
-        if done.all():
-            break
+        ended = info["is_success"] | (info["t"] == 0)
+        for i in np.flatnonzero(live & (entered >= 0)):
+            queue = self.queues[i]
+            if queue and queue[0] == entered[i]:
+                queue.pop(0)
+            elif not ended[i]:
+                self.queues[i] = _replan_colours(env, i, self.colour_model, self.replan)
+            self.last_entered[i] = entered[i]
+
+
+def run_plans(
+    instances: Sequence[Instance],
+    plans: Sequence[Plan],
+    params: ControllerParams | None = None,
+    *,
+    replan: Callable[[ColourProblem], Plan] | None = None,
+    colour_model=None,
+    record_trajectories: bool = False,
+    integrator: str = "Euler",
+) -> list[EpisodeRecord]:
+    """Execute ``plans[i]`` (zone order in ``plan.zone_order``) on ``instances[i]``, all at once."""
+    if len(instances) != len(plans) or not instances:
+        raise ValueError("run_plans needs one plan per instance, and at least one instance")
+    env = TaskVectorEnv(instances[0].task, len(instances), integrator=integrator, n_zones=instances[0].n_zones)
+    obs, _ = env.reset(seed=0, options={"instances": list(instances)})
+    follower = PlanFollower(env, plans, params, replan=replan, colour_model=colour_model)
+    records = play_episodes(env, follower, obs, record_trajectories=record_trajectories)
     env.close()
-    return [
-        EpisodeResult(
-            instance_seed=inst.seed,
-            episode_return=float(returns[i]),
-            steps=int(steps[i]),
-            success=bool(success[i]),
-            entries=tuple(entries[i]),
-            trajectory=np.array(paths[i]) if paths is not None else None,
-        )
-        for i, inst in enumerate(instances)
-    ]
+    return records
 
 
-def _replan_colours(env, row, xy, model, replan) -> list[int]:
+def _replan_colours(env, row, model, replan) -> list[int]:
     """Plan the rest of a ColourMatch episode from the robot's position and today's colours."""
     state = env.task_state
+    xy = env.world.robot_xy(env.physics_state)[row]
     inst = env.instances[row]
     here = dataclasses.replace(inst, robot_xy=np.clip(xy, -3.0, 3.0), colours=state.colours[row])
     problem = ColourProblem(model.matrix(here), state.colours[row], cooldown=150)

@@ -1,0 +1,102 @@
+"""Play one episode in every sub-env of a batched env with any policy, and record what happened.
+
+A policy is a callable ``policy(obs, env) -> actions [B, 2]``; if it has ``observe(info, env)``,
+that is called after every step (a plan follower uses it to advance its plan). Each sub-env's
+first episode is recorded; a sub-env that has ended keeps stepping with zero actions until the
+last one ends (its later autoreset episode is ignored), so the batch stays one MuJoCo call.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from .env import TaskVectorEnv
+from .instances import HORIZON
+
+__all__ = ["EpisodeRecord", "play_episodes"]
+
+Policy = Callable[[dict, TaskVectorEnv], np.ndarray]
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeRecord:
+    """One recorded episode."""
+
+    instance_seed: int | None
+    episode_return: float
+    """Undiscounted return."""
+    discounted_return: float
+    """Return under ``gamma`` (0.99 by default), discounting from the first step."""
+    steps: int
+    success: bool
+    entries: tuple[int, ...]
+    """Env step of each zone change, in order (the step at which the i-th zone was entered)."""
+    trajectory: np.ndarray | None = None
+    """[steps + 1, 2] robot positions, when recorded."""
+    rewards: np.ndarray | None = None
+    """[steps] rewards, when recorded."""
+
+
+def play_episodes(
+    env: TaskVectorEnv,
+    policy: Policy,
+    obs: dict,
+    *,
+    gamma: float = 0.99,
+    record_trajectories: bool = False,
+    record_rewards: bool = False,
+) -> list[EpisodeRecord]:
+    """Step ``env`` (just reset, its observation ``obs``) until every sub-env's episode ended."""
+    b = env.num_envs
+    returns = np.zeros(b)
+    discounted = np.zeros(b)
+    discount = np.ones(b)
+    done = np.zeros(b, dtype=bool)
+    steps = np.zeros(b, dtype=np.int64)
+    success = np.zeros(b, dtype=bool)
+    entries: list[list[int]] = [[] for _ in range(b)]
+    seeds = [inst.seed for inst in env.instances]
+    paths = [[env.world.robot_xy(env.physics_state)[i].copy()] for i in range(b)] if record_trajectories else None
+    rewards_seen: list[list[float]] | None = [[] for _ in range(b)] if record_rewards else None
+    observe = getattr(policy, "observe", None)
+    for _ in range(HORIZON):
+        actions = np.asarray(policy(obs, env), dtype=np.float64)
+        actions = np.where(done[:, None], 0.0, actions)
+        obs, reward, terminated, truncated, info = env.step(actions)
+        live = ~done
+        returns[live] += reward[live]
+        discounted[live] += discount[live] * reward[live]
+        discount[live] *= gamma
+        steps[live] += 1
+        for i in np.flatnonzero(live & (info["entered"] >= 0)):
+            entries[i].append(int(steps[i]))
+        if paths is not None:
+            xy = env.world.robot_xy(env.physics_state)
+            for i in np.flatnonzero(live):
+                paths[i].append(xy[i].copy())
+        if rewards_seen is not None:
+            for i in np.flatnonzero(live):
+                rewards_seen[i].append(float(reward[i]))
+        ended = live & (terminated | truncated)
+        success[ended] = info["is_success"][ended]
+        if observe is not None:
+            observe(info, env, live)
+        done |= ended
+        if done.all():
+            break
+    return [
+        EpisodeRecord(
+            instance_seed=seeds[i],
+            episode_return=float(returns[i]),
+            discounted_return=float(discounted[i]),
+            steps=int(steps[i]),
+            success=bool(success[i]),
+            entries=tuple(entries[i]),
+            trajectory=np.array(paths[i]) if paths is not None else None,
+            rewards=np.array(rewards_seen[i]) if rewards_seen is not None else None,
+        )
+        for i in range(b)
+    ]
