@@ -15,10 +15,13 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 # The main job: best-known scores of the 3 x 100 evaluation maps (plan, certified bound, drive),
-# then one rendered episode per task.
+# the evaluation suite for the training-free baseline and a random policy, and its report.
 demo: $(STAMP)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl solve --task all --instances eval
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl evaluate --policy scripted --task all
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl evaluate --policy random --task all
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl demo
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl report --out results/report
 
 test: $(STAMP)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest -q
@@ -29,6 +32,7 @@ test-slow: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/env_throughput.py --out benchmarks/results/env_throughput.json
 	$(BIN)/python benchmarks/planners.py --out benchmarks/results/planners.json
+	$(BIN)/python benchmarks/evaluation.py --out benchmarks/results/evaluation.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -142,6 +142,42 @@ def _plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate(args: argparse.Namespace) -> int:
+    """Evaluate a policy on an instance set; record every episode and offer it to the best-known."""
+    import envs
+    from evaluation.runner import evaluate
+    from evaluation.store import BestKnownStore
+
+    tasks = list(envs.TASKS) if args.task == "all" else [envs.canonical_task_name(args.task)]
+    with BestKnownStore(args.store) as store:
+        for task in tasks:
+            result = evaluate(
+                args.policy, task, seeds=_parse_seeds(args.instances), episodes=args.episodes,
+                seed=args.seed, store=store, method=args.method, train_seed=args.train_seed,
+                version=_version(),
+            )
+            print(
+                f"{result.method} on {task}: {result.returns.size} episodes, mean return "
+                f"{result.returns.mean():.3f} (γ 0.99: {result.returns_099.mean():.3f}), success "
+                f"{result.success.mean():.2f}, {result.new_best} new best-known scores"
+            )
+    print(f"episodes recorded in {args.store}")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    """Write index.md with tables and figures from everything in the store."""
+    from evaluation.report import write_report
+    from evaluation.store import BestKnownStore
+
+    if not Path(args.store).exists():
+        raise ValueError(f"no store at {args.store}: run 'combrl solve' or 'combrl evaluate' first")
+    with BestKnownStore(args.store) as store:
+        index = write_report(store, args.out, runs=args.runs if Path(args.runs).is_dir() else None)
+    print(f"report written: {index}")
+    return 0
+
+
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -177,6 +213,21 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--time-limit", type=float, default=5.0, help="seconds, for OR-Tools and heuristics")
     plan.add_argument("--json", action="store_true", help="print the plan as JSON")
     plan.set_defaults(func=_plan)
+    ev = sub.add_parser("evaluate", help="evaluate a policy on the evaluation maps, record every episode")
+    ev.add_argument("--policy", required=True, help="scripted, random, package.module:factory (or a checkpoint)")
+    ev.add_argument("--task", default="all", help="pointtsp, timedtsp, colourmatch or all")
+    ev.add_argument("--episodes", type=int, default=5, help="episodes per map")
+    ev.add_argument("--instances", default="eval", help="'eval' or seeds like 1,2,10-19")
+    ev.add_argument("--seed", type=int, default=0, help="seeds the envs and the policy")
+    ev.add_argument("--method", default=None, help="name in tables (default: from the policy)")
+    ev.add_argument("--train-seed", type=int, default=0, help="training seed of a learned policy")
+    ev.add_argument("--store", default="results/best_known.sqlite")
+    ev.set_defaults(func=_evaluate)
+    rep = sub.add_parser("report", help="write tables and figures from the store")
+    rep.add_argument("--out", default="results/report", help="folder for index.md and figures")
+    rep.add_argument("--store", default="results/best_known.sqlite")
+    rep.add_argument("--runs", default="runs", help="training runs folder (for learning curves)")
+    rep.set_defaults(func=_report)
     inst = sub.add_parser("instance", help="print an instance as JSON")
     inst.add_argument("task", help="pointtsp, timedtsp or colourmatch")
     inst.add_argument("seed", type=int)

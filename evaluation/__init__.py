@@ -6,6 +6,7 @@ from .store import (
     SCHEMA_VERSION,
     BestKnown,
     BestKnownStore,
+    EpisodeRow,
     StoreError,
 )
 
@@ -15,5 +16,6 @@ __all__ = [
     "SCHEMA_VERSION",
     "BestKnown",
     "BestKnownStore",
+    "EpisodeRow",
     "StoreError",
 ]

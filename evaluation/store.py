@@ -41,6 +41,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "BestKnown",
     "BestKnownStore",
+    "EpisodeRow",
     "StoreError",
 ]
 
@@ -83,6 +84,46 @@ CREATE TABLE best_known (
     upper_bound   REAL,
     PRIMARY KEY (task, instance_seed)
 )
+"""
+
+# Every evaluation episode, one row each: the evaluation suite's raw data. A method's
+# training seeds are rows with different ``train_seed``; re-evaluating replaces rows.
+_EPISODE_COLUMNS = (
+    "method",
+    "train_seed",
+    "task",
+    "instance_seed",
+    "episode",
+    "policy_id",
+    "episode_return",
+    "return_099",
+    "length",
+    "success",
+    "entries",
+    "set_best",
+    "date",
+)
+_EPISODES_SCHEMA = """
+CREATE TABLE episodes (
+    method         TEXT    NOT NULL,
+    train_seed     INTEGER NOT NULL,
+    task           TEXT    NOT NULL,
+    instance_seed  INTEGER NOT NULL,
+    episode        INTEGER NOT NULL,
+    policy_id      TEXT    NOT NULL,
+    episode_return REAL    NOT NULL,
+    return_099     REAL    NOT NULL,
+    length         INTEGER NOT NULL,
+    success        INTEGER NOT NULL,
+    entries        TEXT    NOT NULL,
+    set_best       INTEGER NOT NULL,
+    date           TEXT    NOT NULL,
+    PRIMARY KEY (method, train_seed, task, instance_seed, episode)
+)
+"""
+_RECORD_EPISODE_SQL = f"""
+INSERT OR REPLACE INTO episodes ({', '.join(_EPISODE_COLUMNS)})
+VALUES ({', '.join('?' * len(_EPISODE_COLUMNS))})
 """
 
 # One statement, so the compare and the write cannot be split by another writer.
@@ -135,6 +176,30 @@ class BestKnown:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class EpisodeRow:
+    """One evaluation episode as stored: who played (method, training seed, policy id),
+    where (task, instance seed, episode index), and what happened."""
+
+    method: str
+    train_seed: int
+    task: str
+    instance_seed: int
+    episode: int
+    policy_id: str
+    episode_return: float
+    """Undiscounted return."""
+    return_099: float
+    """Return under γ_eval = 0.99."""
+    length: int
+    success: bool
+    entries: tuple[int, ...] = ()
+    """The env step at which the i-th zone change happened."""
+    set_best: bool = False
+    """Whether this episode raised the instance's best-known score when it was recorded."""
+    date: str | None = None
 
 
 class BestKnownStore:
@@ -283,6 +348,53 @@ class BestKnownStore:
             rows = self._conn.execute(query, params).fetchall()
         return [_to_record(row) for row in rows]
 
+    # ------------------------------------------------------------------ episodes
+
+    def record_episodes(self, episodes: Iterable[EpisodeRow]) -> int:
+        """Store evaluation episodes in one transaction (a row with the same method, train
+        seed, task, instance and episode index is replaced). Returns the number written."""
+        rows = []
+        for ep in episodes:
+            if not (math.isfinite(ep.episode_return) and math.isfinite(ep.return_099)):
+                raise ValueError(f"episode return must be finite, got {ep.episode_return}")
+            rows.append((
+                ep.method, int(ep.train_seed), _check_task(ep.task), int(ep.instance_seed),
+                int(ep.episode), ep.policy_id, float(ep.episode_return), float(ep.return_099),
+                int(ep.length), int(bool(ep.success)), json.dumps([int(e) for e in ep.entries]),
+                int(bool(ep.set_best)), _utc_iso(ep.date),
+            ))
+        with _translate_errors(self.path):
+            conn = self._conn
+            conn.execute("BEGIN IMMEDIATE")
+            try:
+                conn.executemany(_RECORD_EPISODE_SQL, rows)
+            except BaseException:
+                _rollback(conn)
+                raise
+            conn.execute("COMMIT")
+        return len(rows)
+
+    def episodes(self, method: str | None = None, task: str | None = None) -> list[EpisodeRow]:
+        """Recorded episodes, optionally of one method and/or task, in key order."""
+        query = f"SELECT {', '.join(_EPISODE_COLUMNS)} FROM episodes"
+        where, params = [], []
+        if method is not None:
+            where.append("method = ?")
+            params.append(method)
+        if task is not None:
+            where.append("task = ?")
+            params.append(_check_task(task))
+        if where:
+            query += " WHERE " + " AND ".join(where)
+        query += " ORDER BY method, task, train_seed, instance_seed, episode"
+        with _translate_errors(self.path):
+            rows = self._conn.execute(query, params).fetchall()
+        return [
+            EpisodeRow(*row[:9], success=bool(row[9]), entries=tuple(json.loads(row[10])),
+                       set_best=bool(row[11]), date=row[12])
+            for row in rows
+        ]
+
     # ------------------------------------------------------------------- exports
 
     def export_csv(self, path: str | os.PathLike[str]) -> Path:
@@ -397,13 +509,14 @@ def _check_schema(conn: sqlite3.Connection, path: Path) -> None:
             f"(expected {SCHEMA_VERSION}); it is damaged. Restore it from an export or "
             "delete it to start a new store."
         )
-    columns = tuple(row[1] for row in conn.execute("PRAGMA table_info(best_known)"))
-    if columns != _COLUMNS:
-        raise StoreError(
-            f"{path} is marked as a best-known store but its best_known table has "
-            f"columns {list(columns)} instead of {list(_COLUMNS)}; it is damaged. "
-            "Restore it from an export or delete it to start a new store."
-        )
+    for table, expected in (("best_known", _COLUMNS), ("episodes", _EPISODE_COLUMNS)):
+        columns = tuple(row[1] for row in conn.execute(f"PRAGMA table_info({table})"))
+        if columns != expected:
+            raise StoreError(
+                f"{path} is marked as a best-known store but its {table} table has "
+                f"columns {list(columns)} instead of {list(expected)}; it is damaged. "
+                "Restore it from an export or delete it to start a new store."
+            )
 
 
 def _create_schema(conn: sqlite3.Connection, path: Path) -> None:
@@ -414,6 +527,7 @@ def _create_schema(conn: sqlite3.Connection, path: Path) -> None:
         # file, and only the first one to get the lock may create the table.
         if _needs_schema(conn, path):
             conn.execute(_SCHEMA)
+            conn.execute(_EPISODES_SCHEMA)
             # Both pragmas are part of this transaction, so a file is never left
             # marked as ours without its table, or the reverse.
             conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")

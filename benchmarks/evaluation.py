@@ -1,0 +1,73 @@
+"""Wall time of one evaluation (100 maps x 5 episodes, one task) per policy.
+
+Beside each policy's time, the same run times the batched env alone stepping the same number of
+env steps with constant actions, so the policy's own cost shows as a ratio.
+
+    python benchmarks/evaluation.py --out benchmarks/results/evaluation.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import envs  # noqa: E402
+from evaluation.runner import evaluate  # noqa: E402
+
+
+def env_only(task: str, batch: int, steps: int) -> float:
+    env = envs.TaskVectorEnv(task, batch)
+    env.reset(seed=0, options={"instances": [1_000_000 + i % 100 for i in range(batch)]})
+    actions = np.zeros((batch, 2))
+    start = time.perf_counter()
+    for _ in range(steps):
+        env.step(actions)
+    env.close()
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="PointTSP")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", default="benchmarks/results/evaluation.json")
+    args = parser.parse_args()
+    rows = []
+    for policy in ("scripted", "random"):
+        times, env_times, steps = [], [], 0
+        for _ in range(args.repeats):
+            start = time.perf_counter()
+            result = evaluate(policy, args.task, episodes=5)
+            times.append(time.perf_counter() - start)
+            steps = int(result.lengths.max())  # the batch steps until its longest episode ends
+            env_times.append(env_only(args.task, result.lengths.size, steps))
+        row = {
+            "policy": policy,
+            "episodes": int(result.lengths.size),
+            "env_steps": int(result.lengths.sum()),
+            "batch_steps": steps,
+            "wall_s_median": statistics.median(times),
+            "env_only_s_median": statistics.median(env_times),
+        }
+        row["ratio_to_env_only"] = row["wall_s_median"] / row["env_only_s_median"]
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    report = {"benchmark": "evaluation", "task": args.task, "repeats": args.repeats,
+              "date": time.strftime("%Y-%m-%d"), "results": rows}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(json.dumps(report, indent=1))
+    tmp.replace(out)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,292 @@
+"""The evaluation report: tables and figures from everything in the store.
+
+Thin I/O around pure functions: the store's episodes become [S, I, E] score arrays per
+(method, task) (training seeds × instances × episodes), ``statistics`` turns them into numbers,
+``figures`` into PNGs, and ``index.md`` puts them together. Every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+import envs
+
+from . import statistics as stats
+from .store import BestKnownStore
+
+__all__ = ["ReportError", "ScoreTable", "collect_scores", "summarise", "write_report"]
+
+VARIANCE_GAMMAS = (0.99, 0.9975, 1.0)
+
+
+class ReportError(RuntimeError):
+    """Nothing to report, or the store's data cannot make a report."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ScoreTable:
+    """The episodes of one method on one task as arrays [S, I, E]."""
+
+    method: str
+    task: str
+    train_seeds: tuple[int, ...]
+    instance_seeds: tuple[int, ...]
+    returns: np.ndarray
+    returns_099: np.ndarray
+    success: np.ndarray
+    entries: list
+    """[S][I][E] tuples of entry steps."""
+    new_best: int
+
+
+def collect_scores(store: BestKnownStore) -> list[ScoreTable]:
+    """Group the store's episodes by (method, task) into full [S, I, E] arrays.
+
+    Only instances every training seed was evaluated on, and the episode indices every
+    (seed, instance) has, are kept, so that the arrays are rectangular.
+    """
+    rows = store.episodes()
+    if not rows:
+        raise ReportError(
+            f"the store {store.path} has no evaluation episodes: run 'combrl evaluate' first"
+        )
+    groups = defaultdict(list)
+    for row in rows:
+        groups[(row.method, row.task)].append(row)
+    tables = []
+    for (method, task), group in sorted(groups.items()):
+        by_key = {(r.train_seed, r.instance_seed, r.episode): r for r in group}
+        train_seeds = sorted({r.train_seed for r in group})
+        per_seed = [{r.instance_seed for r in group if r.train_seed == s} for s in train_seeds]
+        instance_seeds = sorted(set.intersection(*per_seed))
+        episode_sets = [
+            {e for (s2, i2, e) in by_key if s2 == s and i2 == i} for s in train_seeds for i in instance_seeds
+        ]
+        episodes = sorted(set.intersection(*episode_sets))
+        shape = (len(train_seeds), len(instance_seeds), len(episodes))
+        pick = lambda field: np.array(  # noqa: E731
+            [[[getattr(by_key[(s, i, e)], field) for e in episodes] for i in instance_seeds] for s in train_seeds],
+            dtype=np.float64,
+        ).reshape(shape)
+        tables.append(ScoreTable(
+            method=method, task=task, train_seeds=tuple(train_seeds), instance_seeds=tuple(instance_seeds),
+            returns=pick("episode_return"), returns_099=pick("return_099"), success=pick("success").astype(bool),
+            entries=[[[by_key[(s, i, e)].entries for e in episodes] for i in instance_seeds] for s in train_seeds],
+            new_best=sum(r.set_best for r in group),
+        ))
+    return tables
+
+
+def summarise(table: ScoreTable, store: BestKnownStore, *, n_boot: int = 2000, seed: int = 0) -> dict:
+    """One row of the results table: normalised mean and IQM with 90 % CIs, raw returns, etc."""
+    best = store.best_returns(table.task, table.instance_seeds)
+    records = [store.get(table.task, s) for s in table.instance_seeds]
+    bounds = np.array(
+        [r.upper_bound if r is not None and r.upper_bound is not None else np.nan for r in records]
+    )
+    usable = np.isfinite(best) & (best > 0)
+    row = {
+        "method": table.method,
+        "task": table.task,
+        "seeds": len(table.train_seeds),
+        "instances": len(table.instance_seeds),
+        "episodes": int(table.returns.shape[2]),
+        "return_mean": float(table.returns.mean()),
+        "return_099_mean": float(table.returns_099.mean()),
+        "success_rate": stats.success_rate(table.success),
+        "new_best": table.new_best,
+        "instances_without_positive_best": int((~usable).sum()),
+    }
+    if usable.any():
+        normalised = stats.normalise(table.returns[:, usable], best[usable])
+        if normalised.max() > 1 + 1e-9:
+            raise ReportError(
+                f"{table.method} on {table.task}: a return exceeds its instance's best-known score; "
+                "the store was not updated with every evaluation"
+            )
+        for name, fn in (("mean", stats.mean), ("iqm", stats.iqm)):
+            ci = stats.bootstrap_ci(normalised, fn, n_boot=n_boot, rng=seed)
+            row[f"normalised_{name}"] = ci.point
+            row[f"normalised_{name}_ci"] = [ci.low, ci.high]
+    has_bound = np.isfinite(bounds) & (bounds > 0)
+    if has_bound.all():
+        row["fraction_of_bound"] = stats.fraction_of_bound(table.returns, bounds)
+    return row
+
+
+def _fmt(row: dict, key: str) -> str:
+    if key not in row:
+        return "—"
+    ci = row.get(f"{key}_ci")
+    value = f"{row[key]:.3f}"
+    return f"{value} [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else value
+
+
+_COLUMNS = [
+    ("method", "method"), ("task", "task"), ("normalised_iqm", "normalised IQM [90 % CI]"),
+    ("normalised_mean", "normalised mean [90 % CI]"), ("return_mean", "return (γ = 1)"),
+    ("return_099_mean", "return (γ = 0.99)"), ("success_rate", "success"),
+    ("fraction_of_bound", "return / upper bound"), ("new_best", "episodes that set a new best"),
+    ("seeds", "seeds"), ("instances", "maps"), ("episodes", "episodes per map"),
+]
+
+
+def markdown_table(rows: list[dict]) -> str:
+    head = "| " + " | ".join(label for _, label in _COLUMNS) + " |"
+    rule = "|" + "---|" * len(_COLUMNS)
+    body = []
+    for row in rows:
+        cells = []
+        for key, _ in _COLUMNS:
+            if key in ("method", "task", "seeds", "instances", "episodes", "new_best"):
+                cells.append(str(row.get(key, "—")))
+            else:
+                cells.append(_fmt(row, key))
+        body.append("| " + " | ".join(cells) + " |")
+    return "\n".join([head, rule, *body])
+
+
+def _atomic_write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    return path
+
+
+def _csv_text(rows: list[dict]) -> str:
+    keys = [k for k, _ in _COLUMNS]
+    out = io.StringIO()
+    writer = csv.writer(out)
+    writer.writerow(keys + ["normalised_iqm_low", "normalised_iqm_high"])
+    for row in rows:
+        ci = row.get("normalised_iqm_ci", [None, None])
+        writer.writerow([row.get(k, "") for k in keys] + list(ci))
+    return out.getvalue()
+
+
+def _visit_times(table: ScoreTable, n_zones: int) -> np.ndarray:
+    """[episodes, n_zones] step of the i-th zone entry (nan if never reached)."""
+    flat = [e for seed in table.entries for inst in seed for e in inst]
+    out = np.full((len(flat), n_zones), np.nan)
+    for k, entries in enumerate(flat):
+        entries = entries[:n_zones]
+        out[k, : len(entries)] = entries
+    return out
+
+
+def _example_trajectories(task: str, methods: list[str]) -> tuple[envs.Instance, dict]:
+    """Re-drive the first evaluation map with each built-in method, recording the paths."""
+    from envs.play import play_episodes
+
+    from .runner import policy_factory
+
+    inst = envs.make_instance(task, envs.EVALUATION_SEEDS[0])
+    paths = {}
+    for method in methods:
+        if method not in ("scripted", "random"):
+            continue
+        factory, _ = policy_factory(method, task)
+        env = envs.TaskVectorEnv(task, 1)
+        obs, _ = env.reset(seed=0, options={"instances": [inst]})
+        record = play_episodes(env, factory(env, 0), obs, record_trajectories=True)[0]
+        env.close()
+        paths[method] = record.trajectory
+    return inst, paths
+
+
+def _return_variance(task: str, rollouts: int = 20) -> dict:
+    """Variance of the truncated return over ``rollouts`` random-policy rollouts from one start."""
+    from envs.play import play_episodes
+
+    from .runner import RandomPolicy
+
+    inst = envs.make_instance(task, envs.EVALUATION_SEEDS[0])
+    env = envs.TaskVectorEnv(task, rollouts)
+    obs, _ = env.reset(seed=0, options={"instances": [inst] * rollouts})
+    records = play_episodes(env, RandomPolicy(0), obs, record_rewards=True)
+    env.close()
+    horizon = max(len(r.rewards) for r in records)
+    rewards = np.zeros((rollouts, horizon))
+    for k, r in enumerate(records):
+        rewards[k, : len(r.rewards)] = r.rewards
+    return stats.return_variance_vs_horizon(rewards, VARIANCE_GAMMAS)
+
+
+def write_report(store: BestKnownStore, out: str | Path, *, runs: str | Path | None = None) -> Path:
+    """Write ``out/index.md`` with the tables (also as CSV and JSON) and the figures."""
+    from . import figures
+
+    out = Path(out)
+    tables = collect_scores(store)
+    rows = [summarise(t, store) for t in tables]
+    _atomic_write(out / "results.md", markdown_table(rows) + "\n")
+    _atomic_write(out / "results.csv", _csv_text(rows))
+    _atomic_write(out / "results.json", json.dumps(rows, indent=1))
+
+    fig_dir = out / "figures"
+    made = []
+    intervals = defaultdict(dict)
+    for row in rows:
+        if "normalised_iqm" in row:
+            lo, hi = row["normalised_iqm_ci"]
+            intervals[row["method"]][row["task"]] = stats.Interval(row["normalised_iqm"], lo, hi, 0.90)
+    if intervals:
+        made.append(("Normalised return (IQM, 90 % CI) per method and task",
+                     figures.plot_normalised_returns(dict(intervals), fig_dir / "normalised_returns.png")))
+    for task in sorted({t.task for t in tables}):
+        task_tables = [t for t in tables if t.task == task]
+        n = envs.task_spec(task).n_zones
+        times = {t.method: _visit_times(t, n) for t in task_tables}
+        made.append((f"{task}: cumulative time to visit i zones",
+                     figures.plot_cumulative_visit_times(times, fig_dir / f"{task.lower()}_visit_times.png", n_zones=n)))
+        inst, paths = _example_trajectories(task, [t.method for t in task_tables])
+        if paths:
+            made.append((f"{task}: trajectories on map {inst.seed}",
+                         figures.plot_trajectories(inst, paths, fig_dir / f"{task.lower()}_trajectories.png")))
+        made.append((f"{task}: variance of the return vs horizon (20 random-policy rollouts, one start)",
+                     figures.plot_return_variance(_return_variance(task), fig_dir / f"{task.lower()}_return_variance.png")))
+    curves = _learning_curves(Path(runs)) if runs is not None else {}
+    if curves:
+        made.append(("Learning curves (mean and band over seeds)",
+                     figures.plot_learning_curves(curves, fig_dir / "learning_curves.png")))
+
+    total_new = sum(t.new_best for t in tables)
+    total_eps = sum(t.returns.size for t in tables)
+    lines = [
+        "# combrl evaluation report",
+        "",
+        f"From `{store.path}`: {total_eps} evaluation episodes of {len({t.method for t in tables})} "
+        f"method(s); **{total_new} of all recorded episodes set a new best-known score** when they "
+        "were recorded. Normalised return = return / best-known return of its instance (the best "
+        "ever recorded, so it never exceeds 1); confidence intervals resample training seeds and "
+        "instances within seeds (2000 bootstrap samples).",
+        "",
+        "Tables: [Markdown](results.md) · [CSV](results.csv) · [JSON](results.json)",
+        "",
+        markdown_table(rows),
+        "",
+    ]
+    if not curves:
+        lines += ["No training runs were found, so there are no learning curves yet.", ""]
+    for caption, path in made:
+        rel = path.relative_to(out)
+        lines += [f"## {caption}", "", f"![{caption}]({rel.as_posix()})", ""]
+    return _atomic_write(out / "index.md", "\n".join(lines))
+
+
+def _learning_curves(runs: Path) -> dict:
+    """{method: [(frames, returns) per seed]} from ``runs/<method>/<seed>/progress.csv``."""
+    from .figures import read_training_csv
+
+    curves = defaultdict(list)
+    for csv_path in sorted(runs.glob("*/*/progress.csv")):
+        curves[csv_path.parent.parent.name].append(read_training_csv(csv_path))
+    return dict(curves)

@@ -1,0 +1,162 @@
+"""The evaluation runner: a policy on an instance set, every episode recorded.
+
+All episodes of one evaluation (instances × episodes, 500 by default) run as one batched env,
+so the physics is one ``mujoco.rollout`` call per step whatever the policy. Every episode goes
+into the store's ``episodes`` table and is offered to the best-known scores, which only rise.
+
+Policies are named by a spec string:
+
+* ``scripted`` — the exact planner + the scripted plan-following controller (no learning);
+* ``random`` — uniform random actions;
+* ``package.module:factory`` — any callable: ``factory(env)`` returns ``policy(obs, env) ->
+  actions [B, 2]`` (optionally with ``observe(info, env, live)``);
+* (learned checkpoints will be paths; their loader comes with the training loop).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+import envs
+from envs import TaskVectorEnv
+from envs.play import play_episodes
+
+from .store import BestKnownStore, EpisodeRow
+
+__all__ = ["EvaluationResult", "PolicyError", "RandomPolicy", "evaluate", "policy_factory"]
+
+EVAL_GAMMA = 0.99
+"""γ_eval of the discounted return recorded beside the undiscounted one (the paper's Table 1)."""
+
+
+class PolicyError(ValueError):
+    """A policy spec names nothing usable: the message says what was looked for."""
+
+
+class RandomPolicy:
+    """Uniform random actions in [-1, 1]², from its own generator."""
+
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, obs, env: TaskVectorEnv) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, size=(env.num_envs, 2))
+
+
+def _scripted_factory(env: TaskVectorEnv, seed: int):
+    from planners import PlanFollower, plan_instance
+
+    plans: dict[int | None, object] = {}
+    for inst in env.instances:  # plan each distinct instance once, reuse it for every episode
+        key = inst.seed if inst.seed is not None else id(inst)
+        if key not in plans:
+            plans[key] = plan_instance(inst)
+    return PlanFollower(env, [plans[i.seed if i.seed is not None else id(i)] for i in env.instances])
+
+
+def policy_factory(spec: str, task: str) -> tuple[Callable, str]:
+    """(factory(env, seed) -> policy, method name) for a policy spec (see the module doc)."""
+    if spec == "scripted":
+        return _scripted_factory, "scripted"
+    if spec == "random":
+        return (lambda env, seed: RandomPolicy(seed)), "random"
+    if Path(spec).exists():
+        # Learned checkpoints are written by the training loop, which is not part of combrl yet.
+        raise PolicyError(
+            f"{spec} is a file, but combrl cannot load training checkpoints yet (they come with "
+            "the rl package); evaluate 'scripted', 'random' or a module:callable instead"
+        )
+    if ":" in spec:
+        module_name, _, attr = spec.partition(":")
+        try:
+            factory = getattr(importlib.import_module(module_name), attr)
+        except (ImportError, AttributeError) as error:
+            raise PolicyError(f"cannot load policy {spec!r}: {error}") from None
+        if not callable(factory):
+            raise PolicyError(f"policy {spec!r} is not callable")
+        return (lambda env, seed: factory(env)), spec
+    raise PolicyError(
+        f"unknown policy {spec!r}: expected 'scripted', 'random', a module:callable, or the path "
+        "of an existing checkpoint file"
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluationResult:
+    """Scores of one evaluation. Arrays are [I, E] (instances × episodes)."""
+
+    method: str
+    task: str
+    instance_seeds: tuple[int, ...]
+    returns: np.ndarray
+    returns_099: np.ndarray
+    lengths: np.ndarray
+    success: np.ndarray
+    new_best: int
+    """Episodes that raised their instance's best-known score."""
+
+
+def evaluate(
+    policy: str,
+    task: str,
+    *,
+    seeds: Sequence[int] = envs.EVALUATION_SEEDS,
+    episodes: int = 5,
+    seed: int = 0,
+    store: BestKnownStore | None = None,
+    method: str | None = None,
+    train_seed: int = 0,
+    version: str = "unknown",
+) -> EvaluationResult:
+    """Evaluate ``policy`` on ``task``: ``episodes`` episodes on each instance seed.
+
+    ``seed`` seeds the env and the policy: the same arguments give identical numbers.
+    With a ``store``, every episode is recorded and offered to the best-known scores.
+    """
+    task = envs.canonical_task_name(task)
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("no instances to evaluate on")
+    factory, default_method = policy_factory(policy, task)
+    method = method or default_method
+    instances = [envs.make_instance(task, s) for s in seeds]
+    batch = [inst for inst in instances for _ in range(episodes)]  # [I * E], instance-major
+    env = TaskVectorEnv(task, len(batch))
+    obs, _ = env.reset(seed=seed, options={"instances": batch})
+    records = play_episodes(env, factory(env, seed), obs, gamma=EVAL_GAMMA)
+    env.close()
+
+    shape = (len(instances), episodes)
+    returns = np.array([r.episode_return for r in records]).reshape(shape)
+    result_rows, new_best = [], 0
+    for k, rec in enumerate(records):
+        improved = False
+        if store is not None:
+            improved = store.offer(task, rec.instance_seed, rec.episode_return, method=method,
+                                   version=version, plan={"policy": policy, "episode": k % episodes})
+            new_best += improved
+        result_rows.append(EpisodeRow(
+            method=method, train_seed=train_seed, task=task, instance_seed=rec.instance_seed,
+            episode=k % episodes, policy_id=policy, episode_return=rec.episode_return,
+            return_099=rec.discounted_return, length=rec.steps, success=rec.success,
+            entries=rec.entries, set_best=improved,
+        ))
+    if store is not None:
+        store.record_episodes(result_rows)
+    return EvaluationResult(
+        method=method,
+        task=task,
+        instance_seeds=tuple(seeds),
+        returns=returns,
+        returns_099=np.array([r.discounted_return for r in records]).reshape(shape),
+        lengths=np.array([r.steps for r in records]).reshape(shape),
+        success=np.array([r.success for r in records]).reshape(shape),
+        new_best=new_best,
+    )

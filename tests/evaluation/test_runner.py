@@ -1,0 +1,95 @@
+"""The runner and the report, end to end on a few maps, with the real store and real figures."""
+
+import json
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+import combrl_cli
+from evaluation.report import ReportError, collect_scores, summarise, write_report
+from evaluation.runner import PolicyError, evaluate
+from evaluation.store import BestKnownStore
+
+SEEDS = [1_000_000, 1_000_001, 1_000_002]
+
+
+def constant_policy(env):
+    """A module:callable policy for the runner: full thrust, gentle left turn."""
+    return lambda obs, env: np.tile([1.0, 0.3], (env.num_envs, 1))
+
+
+def test_scripted_and_random_recorded_and_normalised(tmp_path):
+    with BestKnownStore(tmp_path / "s.sqlite") as store:
+        scripted = evaluate("scripted", "PointTSP", seeds=SEEDS, episodes=2, store=store)
+        rand = evaluate("random", "PointTSP", seeds=SEEDS, episodes=2, seed=1, store=store)
+        assert scripted.returns.shape == (3, 2) and scripted.success.all()
+        assert scripted.new_best == 3  # one per map: the identical second episode ties
+        assert rand.new_best == 0 and rand.returns.max() < 15
+        rows = store.episodes(task="PointTSP")
+        assert len(rows) == 12
+        first = next(r for r in rows if r.method == "scripted")
+        assert len(first.entries) == 15 and first.entries == tuple(sorted(first.entries))
+        assert first.length == first.entries[-1] and first.set_best
+        assert first.return_099 < first.episode_return
+        tables = {t.method: t for t in collect_scores(store)}
+        summary = summarise(tables["random"], store, n_boot=200)
+        assert 0 <= summary["normalised_mean"] < 0.2
+        best = summarise(tables["scripted"], store, n_boot=200)
+        assert best["normalised_mean"] == pytest.approx(1.0)
+        lo, hi = best["normalised_iqm_ci"]
+        assert lo <= best["normalised_iqm"] <= hi
+
+
+def test_same_seed_same_numbers_and_callable_policies():
+    a = evaluate("random", "ColourMatch", seeds=SEEDS, episodes=2, seed=4)
+    b = evaluate("random", "ColourMatch", seeds=SEEDS, episodes=2, seed=4)
+    assert np.array_equal(a.returns, b.returns) and np.array_equal(a.lengths, b.lengths)
+    c = evaluate("tests.evaluation.test_runner:constant_policy", "PointTSP", seeds=SEEDS, episodes=1)
+    assert c.method == "tests.evaluation.test_runner:constant_policy" and c.returns.shape == (3, 1)
+
+
+def test_bad_policies_and_empty_store(tmp_path):
+    with pytest.raises(PolicyError, match="unknown policy 'nonsense'"):
+        evaluate("nonsense", "PointTSP", seeds=SEEDS)
+    with pytest.raises(PolicyError, match="cannot load policy"):
+        evaluate("no_such_module:make", "PointTSP", seeds=SEEDS)
+    checkpoint = tmp_path / "policy.pt"
+    checkpoint.write_bytes(b"not a checkpoint")
+    with pytest.raises(PolicyError, match="cannot load training checkpoints"):
+        evaluate(str(checkpoint), "PointTSP", seeds=SEEDS)
+    with BestKnownStore(tmp_path / "empty.sqlite") as store:
+        with pytest.raises(ReportError, match="no evaluation episodes"):
+            write_report(store, tmp_path / "report")
+
+
+def test_report_writes_tables_and_figures(tmp_path):
+    store_path = tmp_path / "s.sqlite"
+    assert combrl_cli.main(["solve", "--task", "colourmatch", "--instances", "1000000-1000002",
+                            "--store", str(store_path)]) == 0
+    for policy in ("scripted", "random"):
+        assert combrl_cli.main(["evaluate", "--policy", policy, "--task", "colourmatch", "--episodes", "2",
+                                "--instances", "1000000-1000002", "--store", str(store_path)]) == 0
+    out = tmp_path / "report"
+    assert combrl_cli.main(["report", "--store", str(store_path), "--out", str(out)]) == 0
+    index = (out / "index.md").read_text()
+    assert "episodes set a new best-known score" in index and "| scripted | ColourMatch |" in index
+    rows = json.loads((out / "results.json").read_text())
+    scripted = next(r for r in rows if r["method"] == "scripted")
+    assert 0 < scripted["fraction_of_bound"] <= 1
+    assert scripted["new_best"] == 0  # solve had already recorded these scores
+    figures = sorted((out / "figures").glob("*.png"))
+    assert len(figures) == 4
+    for figure in figures:
+        image = matplotlib.image.imread(figure)
+        assert image.shape[0] > 200 and image.shape[1] > 200
+        assert len(np.unique(image.reshape(-1, image.shape[-1]).round(2), axis=0)) > 5
+        assert figure.name in index
+
+
+def test_report_cli_errors(tmp_path, capsys):
+    assert combrl_cli.main(["report", "--store", str(tmp_path / "none.sqlite")]) == 2
+    assert "no store" in capsys.readouterr().err
+    assert combrl_cli.main(["evaluate", "--policy", "/no/such/ckpt.pt", "--task", "pointtsp",
+                            "--store", str(tmp_path / "s.sqlite")]) == 2
+    assert "unknown policy" in capsys.readouterr().err
