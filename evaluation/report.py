@@ -153,6 +153,40 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join([head, rule, *body])
 
 
+def pivot_tables(rows: list[dict]) -> str:
+    """Methods × tasks: normalised IQM with CI, then the paper's Table 1 (raw return at γ_eval
+    1 and 0.99), then success rates."""
+    tasks = sorted({r["task"] for r in rows})
+    methods = sorted({r["method"] for r in rows})
+    cell = {(r["method"], r["task"]): r for r in rows}
+
+    def table(title: str, render) -> list[str]:
+        lines = [f"**{title}**", "", "| method | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
+        for m in methods:
+            lines.append(f"| {m} | " + " | ".join(render(cell[(m, t)]) if (m, t) in cell else "—" for t in tasks) + " |")
+        return lines + [""]
+
+    out = table("Normalised return, IQM [90 % CI]", lambda r: _fmt(r, "normalised_iqm"))
+    out += table("Raw return, γ_eval = 1 / γ_eval = 0.99 (the paper's Table 1)",
+                 lambda r: f"{r['return_mean']:.2f} / {r['return_099_mean']:.3f}")
+    out += table("Success rate", lambda r: f"{r['success_rate']:.2f}")
+    return "\n".join(out)
+
+
+def improvement_table(tables: list[ScoreTable], store: BestKnownStore, *, seed: int = 0) -> str:
+    """P(method A > method B) per task, with 90 % CIs, for every pair evaluated on the same maps."""
+    lines = ["| task | A | B | P(A > B) [90 % CI] |", "|---|---|---|---|"]
+    for task in sorted({t.task for t in tables}):
+        group = [t for t in tables if t.task == task]
+        for a in group:
+            for b in group:
+                if a.method >= b.method or a.instance_seeds != b.instance_seeds:
+                    continue
+                ci = stats.probability_of_improvement_ci(a.returns, b.returns, n_boot=1000, rng=seed)
+                lines.append(f"| {task} | {a.method} | {b.method} | {ci.point:.3f} [{ci.low:.3f}, {ci.high:.3f}] |")
+    return "\n".join(lines) if len(lines) > 2 else ""
+
+
 def _atomic_write(path: Path, text: str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -271,9 +305,16 @@ def write_report(store: BestKnownStore, out: str | Path, *, runs: str | Path | N
         "",
         "Tables: [Markdown](results.md) · [CSV](results.csv) · [JSON](results.json)",
         "",
+        pivot_tables(rows),
+        "**All figures per method and task**",
+        "",
         markdown_table(rows),
         "",
     ]
+    improvements = improvement_table(tables, store)
+    if improvements:
+        lines += ["**Probability of improvement** (per map, over seeds and episodes; rliable's definition)",
+                  "", improvements, ""]
     if not curves:
         lines += ["No training runs were found, so there are no learning curves yet.", ""]
     for caption, path in made:
