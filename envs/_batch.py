@@ -7,6 +7,7 @@ autoreset around a ``TaskBatch`` of B. Neither steps anything the other does not
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -170,6 +171,27 @@ class TaskBatch:
         else:
             info["zones_visited"] = self.state.visited.sum(axis=1)
         return info
+
+    def snapshot(self) -> dict:
+        """Everything that determines the future of this batch, as plain lists and arrays."""
+        state = {k: (v.copy() if isinstance(v, np.ndarray) else v)
+                 for k, v in dataclasses.asdict(self.state).items()}
+        return {
+            "physics": self.physics.copy(),
+            "state": state,
+            "instances": [inst.to_dict() for inst in self.instances],
+        }
+
+    def restore(self, snapshot: dict) -> None:
+        """Undo everything since :meth:`snapshot` (or load one from another process)."""
+        instances = [Instance.from_dict(d) for d in snapshot["instances"]]
+        if len(instances) != self.batch_size:
+            raise ValueError(f"snapshot has {len(instances)} envs, this batch has {self.batch_size}")
+        self.physics = np.array(snapshot["physics"], dtype=np.float64).reshape(self.physics.shape)
+        fields = {k: (None if v is None else np.array(v)) for k, v in snapshot["state"].items() if k != "task"}
+        self.state = rules.TaskState(task=snapshot["state"]["task"], **fields)
+        self.instances = instances
+        self._instance_seeds = np.array([-1 if i.seed is None else i.seed for i in instances], dtype=np.int64)
 
     def instance_seeds(self) -> np.ndarray:
         """[B] int64 instance seeds, -1 for hand-made instances."""

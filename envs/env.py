@@ -224,6 +224,28 @@ class TaskVectorEnv(VectorEnv):
         """[B, nstate] MuJoCo full-physics states (a copy)."""
         return self._batch.physics.copy()
 
+    def snapshot(self) -> dict:
+        """The whole state of the batch (physics, rules, instances, every generator, pending
+        autoresets) as picklable data: :meth:`restore` continues exactly from it."""
+        return {
+            "batch": self._batch.snapshot(),
+            "rngs": [g.bit_generator.state for g in self._rngs],
+            "needs_reset": self._needs_reset.copy(),
+            "autoreset_mode": self.autoreset_mode.value,
+        }
+
+    def restore(self, snapshot: dict) -> None:
+        if AutoresetMode(snapshot["autoreset_mode"]) != self.autoreset_mode:
+            raise ValueError("the snapshot was taken with another autoreset mode")
+        self._batch.restore(snapshot["batch"])
+        for generator, state in zip(self._rngs, snapshot["rngs"]):
+            generator.bit_generator.state = state
+        self._needs_reset = np.array(snapshot["needs_reset"], dtype=bool)
+
+    def observation(self) -> dict:
+        """The current batched observation (what the last step or reset returned)."""
+        return self._batch.observation()
+
     def _draw_instances(self, rows: np.ndarray) -> list[Instance]:
         return [
             resolve_instance(

@@ -1,0 +1,81 @@
+"""Checkpoints: written atomically, read back only if they are ours, of the right task and preset.
+
+A checkpoint is one ``torch.save`` file holding plain data only (tensors, lists, numbers,
+strings), so it loads with ``weights_only=True``: nothing in it can run code. It is written to a
+temporary file in the same folder and renamed over the old one, so a process killed mid-write
+leaves the previous checkpoint intact.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+__all__ = ["FORMAT", "CheckpointError", "load_checkpoint", "save_checkpoint"]
+
+FORMAT = "combrl-checkpoint"
+VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, corrupt, foreign, or for another task or preset."""
+
+
+def to_plain(value: Any) -> Any:
+    """numpy arrays -> tensors (recursively), so that the file loads with weights_only=True."""
+    if isinstance(value, np.ndarray):
+        return {"__ndarray__": torch.from_numpy(np.ascontiguousarray(value)), "dtype": str(value.dtype)}
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: to_plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_plain(v) for v in value]
+    return value
+
+
+def from_plain(value: Any) -> Any:
+    """The inverse of :func:`to_plain`."""
+    if isinstance(value, dict):
+        if "__ndarray__" in value:
+            return value["__ndarray__"].numpy().astype(value["dtype"], copy=True)
+        return {k: from_plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [from_plain(v) for v in value]
+    return value
+
+
+def save_checkpoint(path: str | Path, payload: dict) -> Path:
+    """Write ``payload`` (plus the format marker) to ``path`` atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    torch.save({"format": FORMAT, "version": VERSION, **to_plain(payload)}, tmp)
+    with open(tmp, "rb+") as handle:  # the bytes are on disk before the rename makes them current
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | Path, *, task: str | None = None, preset: str | None = None) -> dict:
+    """Read a checkpoint; with ``task``/``preset`` given, refuse one written for others."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many types for damaged or foreign files
+        raise CheckpointError(f"{path} is not a readable checkpoint ({type(error).__name__}: {error})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a combrl checkpoint (no '{FORMAT}' marker)")
+    if data.get("version") != VERSION:
+        raise CheckpointError(f"{path} has checkpoint version {data.get('version')}, this combrl reads {VERSION}")
+    if task is not None and data.get("task") != task:
+        raise CheckpointError(f"{path} was trained on {data.get('task')}, not {task}")
+    if preset is not None and data.get("preset") != preset:
+        raise CheckpointError(f"{path} was trained with preset {data.get('preset')!r}, not {preset!r}")
+    return from_plain(data)

@@ -1,0 +1,104 @@
+"""Training configuration as typed, validated dataclasses; the paper's settings as named presets.
+
+The command line (``combrl train``) is generated from :class:`PPOConfig` with tyro, so every field
+documented here is a flag.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+__all__ = ["PRESETS", "ConfigError", "PPOConfig", "preset"]
+
+
+class ConfigError(ValueError):
+    """An impossible configuration value: the message names it and the fix."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """PPO and PPO-VD hyperparameters (the paper's Table 2 by default)."""
+
+    gamma: float = 0.99
+    """Discount factor γ in (0, 1]; 1 is the undiscounted objective."""
+    value_distribution: bool = False
+    """PPO-VD: the critic predicts a mean and a softplus standard deviation of the return and is
+    trained by Gaussian negative log-likelihood; GAE uses the mean."""
+    steps_per_update: int = 64_000
+    """Env steps collected per update (all envs together)."""
+    num_envs: int = 256
+    """Envs stepped together; steps_per_update / num_envs steps each per update."""
+    epochs: int = 10
+    """Passes over the batch per update."""
+    minibatch_size: int = 1_600
+    learning_rate: float = 3e-4
+    gae_lambda: float = 0.95
+    entropy_coef: float = 0.003
+    value_coef: float = 0.5
+    """0.5 for PPO, 0.005 for PPO-VD (its NLL loss is on another scale)."""
+    max_grad_norm: float = 0.5
+    clip_epsilon: float = 0.2
+    hidden: int = 64
+    """Width of every hidden layer (ReLU)."""
+    init_log_std: float = -0.5
+    """Initial log standard deviation of the Gaussian policy."""
+    threads: int = 2
+    """torch CPU threads (fixed, so that training is reproducible)."""
+    integrator: Literal["Euler", "implicitfast"] = "Euler"
+    time_limit: int = 2000
+    """Episodes truncate after this many steps (rewards and observations keep H = 2000)."""
+
+    def __post_init__(self):
+        if not 0 < self.gamma <= 1:
+            raise ConfigError(f"gamma must be in (0, 1], got {self.gamma}")
+        if not 0 <= self.gae_lambda <= 1:
+            raise ConfigError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
+        if not 1 <= self.time_limit <= 2000:
+            raise ConfigError(f"time_limit must be in [1, 2000] steps, got {self.time_limit}")
+        for name in ("steps_per_update", "num_envs", "epochs", "minibatch_size", "hidden", "threads"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.steps_per_update % self.num_envs:
+            raise ConfigError(
+                f"steps_per_update ({self.steps_per_update}) must be a multiple of num_envs "
+                f"({self.num_envs}): each env collects the same number of steps"
+            )
+        if self.minibatch_size > self.steps_per_update:
+            raise ConfigError(
+                f"minibatch_size ({self.minibatch_size}) is larger than the batch "
+                f"(steps_per_update = {self.steps_per_update}); lower it or collect more"
+            )
+        for name in ("learning_rate", "clip_epsilon", "max_grad_norm"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("entropy_coef", "value_coef"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+    @property
+    def rollout_length(self) -> int:
+        return self.steps_per_update // self.num_envs
+
+
+PRESETS: dict[str, PPOConfig] = {
+    "ppo-0.99": PPOConfig(gamma=0.99),
+    "ppo-0.9975": PPOConfig(gamma=0.9975),
+    "ppo-1": PPOConfig(gamma=1.0),
+    "ppo-vd-0.99": PPOConfig(gamma=0.99, value_distribution=True, value_coef=0.005),
+    "ppo-vd-1": PPOConfig(gamma=1.0, value_distribution=True, value_coef=0.005),
+}
+"""The paper's flat baselines (Table 2)."""
+
+
+def preset(name: str, task: str | None = None, **overrides) -> PPOConfig:
+    """A named preset, with the paper's task alterations: ColourMatch doubles the steps per
+    update to 128 000; PPO-VD γ 1 on PointTSP uses 6 epochs."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    config = PRESETS[name]
+    if task == "ColourMatch":
+        config = dataclasses.replace(config, steps_per_update=2 * config.steps_per_update)
+    if task == "PointTSP" and name == "ppo-vd-1":
+        config = dataclasses.replace(config, epochs=6)
+    return dataclasses.replace(config, **overrides)

@@ -1,0 +1,230 @@
+"""The training loop: collect from the batched env into preallocated storage, update with PPO,
+log (TensorBoard + CSV), checkpoint atomically, resume exactly.
+
+Collection uses SAME_STEP autoreset, so the final observation of a truncated episode is at hand
+for the time-limit bootstrap (SPEC: a time-limit end is not terminal).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from gymnasium.vector import AutoresetMode
+
+import envs
+
+from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from .config import PPOConfig
+from .networks import ActorCritic
+from .ppo import gae, gaussian_nll, policy_loss
+
+__all__ = ["Trainer"]
+
+SCALARS = [
+    "frames", "update", "episode_return_mean", "success_rate", "episodes", "policy_loss",
+    "value_loss", "entropy", "approx_kl", "clip_fraction", "value_std_mean", "frames_per_s",
+    "collect_s", "update_s",
+]
+
+
+def _obs_tensors(obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    return torch.from_numpy(obs["agent"]), torch.from_numpy(obs["zones"])
+
+
+class Trainer:
+    """One training run of one preset on one task, in ``out``."""
+
+    def __init__(self, task: str, config: PPOConfig, *, seed: int = 0, out: str | Path = "runs/run",
+                 preset: str = "custom", log: bool = True):
+        self.task = envs.canonical_task_name(task)
+        self.config, self.seed, self.preset = config, int(seed), preset
+        self.out = Path(out)
+        torch.set_num_threads(config.threads)
+        torch.manual_seed(self.seed)
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.env = envs.TaskVectorEnv(self.task, config.num_envs, autoreset_mode=AutoresetMode.SAME_STEP,
+                                      integrator=config.integrator, max_episode_steps=config.time_limit)
+        self.obs, _ = self.env.reset(seed=self.seed)
+        spec = envs.task_spec(self.task)
+        self.model = ActorCritic(8, spec.zone_features, 2, config.hidden, config.value_distribution,
+                                 config.init_log_std)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate, eps=1e-5)
+        self.frames = 0
+        self.updates = 0
+        self.episode_return = np.zeros(config.num_envs)
+        t, b, n, d = config.rollout_length, config.num_envs, spec.n_zones, spec.zone_features
+        # Rollout storage, allocated once.
+        self.buf = {
+            "agent": torch.zeros(t, b, 8), "zones": torch.zeros(t, b, n, d),
+            "actions": torch.zeros(t, b, 2), "logp": torch.zeros(t, b), "values": torch.zeros(t, b),
+            "rewards": torch.zeros(t, b), "next_values": torch.zeros(t, b),
+            "terminated": torch.zeros(t, b, dtype=torch.bool), "truncated": torch.zeros(t, b, dtype=torch.bool),
+        }
+        self.log = log
+        self._writer = None
+
+    # ---------------------------------------------------------------- collection
+    def collect(self) -> dict:
+        """Fill the rollout storage with ``steps_per_update`` env steps."""
+        cfg, buf, model = self.config, self.buf, self.model
+        finished_returns, finished_success = [], []
+        with torch.inference_mode():
+            agent, zones = _obs_tensors(self.obs)
+            for t in range(cfg.rollout_length):
+                mean, value, _ = model(agent, zones)
+                std = model.log_std.exp()
+                action = mean + std * torch.randn(mean.shape, generator=self.generator)
+                logp = model.distribution(mean).log_prob(action).sum(-1)
+                obs, reward, terminated, truncated, info = self.env.step(action.numpy())
+                buf["agent"][t], buf["zones"][t] = agent, zones
+                buf["actions"][t], buf["logp"][t], buf["values"][t] = action, logp, value
+                buf["rewards"][t] = torch.from_numpy(reward).float()
+                buf["terminated"][t] = torch.from_numpy(terminated)
+                buf["truncated"][t] = torch.from_numpy(truncated)
+                agent, zones = _obs_tensors(obs)
+                next_value = model(agent, zones)[1]
+                done = terminated | truncated
+                if truncated.any():  # bootstrap from the episode's own final observation
+                    rows = np.flatnonzero(truncated)
+                    final_agent = torch.from_numpy(np.stack([info["final_obs"][r]["agent"] for r in rows]))
+                    final_zones = torch.from_numpy(np.stack([info["final_obs"][r]["zones"] for r in rows]))
+                    next_value[torch.from_numpy(rows)] = model(final_agent, final_zones)[1]
+                buf["next_values"][t] = next_value
+                self.episode_return += reward
+                for r in np.flatnonzero(done):
+                    finished_returns.append(self.episode_return[r])
+                    finished_success.append(bool(info["final_info"]["is_success"][r]))
+                self.episode_return[done] = 0.0
+                self.obs = obs
+        self.frames += cfg.steps_per_update
+        return {
+            "episode_return_mean": float(np.mean(finished_returns)) if finished_returns else math.nan,
+            "success_rate": float(np.mean(finished_success)) if finished_success else math.nan,
+            "episodes": len(finished_returns),
+        }
+
+    # -------------------------------------------------------------------- update
+    def update(self) -> dict:
+        cfg, buf, model = self.config, self.buf, self.model
+        advantages, returns = gae(buf["rewards"], buf["values"], buf["next_values"],
+                                  buf["terminated"], buf["truncated"], cfg.gamma, cfg.gae_lambda)
+        n = cfg.steps_per_update
+        flat = {k: buf[k].reshape(n, *buf[k].shape[2:]) for k in ("agent", "zones", "actions", "logp")}
+        advantages, returns = advantages.reshape(n), returns.reshape(n)
+        keys = ["policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"]
+        stats = {k: [] for k in keys + (["value_std_mean"] if cfg.value_distribution else [])}
+        for _ in range(cfg.epochs):
+            order = torch.randperm(n, generator=self.generator)
+            for lo in range(0, n - cfg.minibatch_size + 1, cfg.minibatch_size):
+                idx = order[lo: lo + cfg.minibatch_size]
+                mean, value, value_std = model(flat["agent"][idx], flat["zones"][idx])
+                dist = model.distribution(mean)
+                new_logp = dist.log_prob(flat["actions"][idx]).sum(-1)
+                adv = advantages[idx]
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                p_loss, clip_fraction = policy_loss(new_logp, flat["logp"][idx], adv, cfg.clip_epsilon)
+                if cfg.value_distribution:
+                    v_loss = gaussian_nll(value, value_std, returns[idx])
+                else:
+                    v_loss = 0.5 * (value - returns[idx]).square().mean()
+                entropy = dist.entropy().sum(-1).mean()
+                loss = p_loss + cfg.value_coef * v_loss - cfg.entropy_coef * entropy
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
+                self.optimizer.step()
+                with torch.no_grad():
+                    stats["policy_loss"].append(p_loss.item())
+                    stats["value_loss"].append(v_loss.item())
+                    stats["entropy"].append(entropy.item())
+                    stats["approx_kl"].append((flat["logp"][idx] - new_logp).mean().item())
+                    stats["clip_fraction"].append(clip_fraction.item())
+                    if value_std is not None:
+                        stats["value_std_mean"].append(value_std.mean().item())
+        self.updates += 1
+        return {k: float(np.mean(v)) for k, v in stats.items()}
+
+    # ------------------------------------------------------------------- running
+    def train(self, frames: int, *, checkpoint_every: int = 1, progress: bool = False) -> list[dict]:
+        """Train until ``frames`` env steps in total; returns the logged rows of this call."""
+        rows = []
+        while self.frames < frames:
+            start = time.perf_counter()
+            row = self.collect()
+            collected = time.perf_counter()
+            row.update(self.update())
+            done = time.perf_counter()
+            row.update(frames=self.frames, update=self.updates, collect_s=collected - start,
+                       update_s=done - collected,
+                       frames_per_s=self.config.steps_per_update / (done - start))
+            rows.append(row)
+            if self.log:
+                self._log(row)
+            if checkpoint_every and self.updates % checkpoint_every == 0:
+                self.save()
+            if progress:
+                print(f"frames {self.frames:>10,}  return {row['episode_return_mean']:8.3f}  "
+                      f"success {row['success_rate']:.2f}  {row['frames_per_s']:,.0f} frames/s", flush=True)
+        return rows
+
+    def _log(self, row: dict) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        path = self.out / "progress.csv"
+        new = not path.exists()
+        with open(path, "a", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=SCALARS)
+            if new:
+                writer.writeheader()
+            writer.writerow({k: row.get(k, "") for k in SCALARS})
+        if self._writer is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._writer = SummaryWriter(str(self.out / "tensorboard"))
+        for key in SCALARS:
+            if key != "frames" and isinstance(row.get(key), (int, float)) and math.isfinite(row[key]):
+                self._writer.add_scalar(key, row[key], self.frames)
+        self._writer.flush()
+
+    # --------------------------------------------------------------- checkpoints
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / "checkpoint.pt"
+
+    def save(self) -> Path:
+        return save_checkpoint(self.checkpoint_path, {
+            "task": self.task, "preset": self.preset, "seed": self.seed,
+            "config": dataclasses.asdict(self.config), "frames": self.frames, "updates": self.updates,
+            "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(), "torch_rng": torch.get_rng_state(),
+            "env": self.env.snapshot(), "obs": self.obs, "episode_return": self.episode_return,
+        })
+
+    @classmethod
+    def resume(cls, out: str | Path, *, log: bool = True) -> Trainer:
+        """Continue the run in ``out`` exactly where its last checkpoint left it."""
+        data = load_checkpoint(Path(out) / "checkpoint.pt")
+        try:
+            config = PPOConfig(**data["config"])
+        except (TypeError, ValueError) as error:
+            raise CheckpointError(f"{out}: the checkpoint's configuration is invalid: {error}") from None
+        trainer = cls(data["task"], config, seed=data["seed"], out=out, preset=data["preset"], log=log)
+        trainer.model.load_state_dict(data["model"])
+        trainer.optimizer.load_state_dict(data["optimizer"])
+        trainer.generator.set_state(data["generator"])
+        torch.set_rng_state(data["torch_rng"])
+        trainer.env.restore(data["env"])
+        trainer.obs = data["obs"]
+        trainer.episode_return = np.array(data["episode_return"], dtype=np.float64)
+        trainer.frames, trainer.updates = int(data["frames"]), int(data["updates"])
+        return trainer
+
+    def close(self) -> None:
+        self.env.close()
+        if self._writer is not None:
+            self._writer.close()
