@@ -198,6 +198,7 @@ def _instance(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="combrl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("train", help="train PPO / PPO-VD (see: combrl train --help)", add_help=False)
     demo = sub.add_parser("demo", help="run one scripted episode per task and write PNGs")
     demo.add_argument("--out", default="results/demo", help="folder for the pictures")
     demo.set_defaults(func=_demo)
@@ -236,6 +237,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["train"]:  # its flags are generated from the training dataclasses by tyro
+        from rl.cli import main as train_main
+
+        return train_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -10,7 +10,8 @@ Policies are named by a spec string:
 * ``random`` — uniform random actions;
 * ``package.module:factory`` — any callable: ``factory(env)`` returns ``policy(obs, env) ->
   actions [B, 2]`` (optionally with ``observe(info, env, live)``);
-* (learned checkpoints will be paths; their loader comes with the training loop).
+* the path of a training checkpoint (``checkpoint.pt`` of ``combrl train``): its Gaussian
+  policy, sampled from a generator seeded by the evaluation seed.
 """
 
 from __future__ import annotations
@@ -59,6 +60,17 @@ def _scripted_factory(env: TaskVectorEnv, seed: int):
     return PlanFollower(env, [plans[i.seed if i.seed is not None else id(i)] for i in env.instances])
 
 
+def _checkpoint_factory(path: Path, task: str) -> tuple[Callable, str]:
+    from rl.checkpoint import CheckpointError
+    from rl.policy import CheckpointPolicy, load_policy
+
+    try:
+        model, meta = load_policy(path, task)
+    except CheckpointError as error:
+        raise PolicyError(str(error)) from None
+    return (lambda env, seed: CheckpointPolicy(model, seed)), f"{meta['preset']}@{meta['frames']}"
+
+
 def policy_factory(spec: str, task: str) -> tuple[Callable, str]:
     """(factory(env, seed) -> policy, method name) for a policy spec (see the module doc)."""
     if spec == "scripted":
@@ -66,11 +78,7 @@ def policy_factory(spec: str, task: str) -> tuple[Callable, str]:
     if spec == "random":
         return (lambda env, seed: RandomPolicy(seed)), "random"
     if Path(spec).exists():
-        # Learned checkpoints are written by the training loop, which is not part of combrl yet.
-        raise PolicyError(
-            f"{spec} is a file, but combrl cannot load training checkpoints yet (they come with "
-            "the rl package); evaluate 'scripted', 'random' or a module:callable instead"
-        )
+        return _checkpoint_factory(Path(spec), task)
     if ":" in spec:
         module_name, _, attr = spec.partition(":")
         try:

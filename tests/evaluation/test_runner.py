@@ -56,7 +56,7 @@ def test_bad_policies_and_empty_store(tmp_path):
         evaluate("no_such_module:make", "PointTSP", seeds=SEEDS)
     checkpoint = tmp_path / "policy.pt"
     checkpoint.write_bytes(b"not a checkpoint")
-    with pytest.raises(PolicyError, match="cannot load training checkpoints"):
+    with pytest.raises(PolicyError, match="not a readable checkpoint"):
         evaluate(str(checkpoint), "PointTSP", seeds=SEEDS)
     with BestKnownStore(tmp_path / "empty.sqlite") as store:
         with pytest.raises(ReportError, match="no evaluation episodes"):
@@ -93,3 +93,20 @@ def test_report_cli_errors(tmp_path, capsys):
     assert combrl_cli.main(["evaluate", "--policy", "/no/such/ckpt.pt", "--task", "pointtsp",
                             "--store", str(tmp_path / "s.sqlite")]) == 2
     assert "unknown policy" in capsys.readouterr().err
+
+
+def test_checkpoints_evaluate_reproducibly_and_only_on_their_task(tmp_path):
+    from rl import Trainer, preset
+
+    trainer = Trainer("PointTSP", preset("ppo-0.99", "PointTSP", steps_per_update=128, num_envs=16,
+                                          minibatch_size=64, epochs=1, hidden=16),
+                      seed=0, out=tmp_path / "run", preset="ppo-0.99", log=False)
+    trainer.train(128)
+    trainer.close()
+    path = str(trainer.checkpoint_path)
+    a = evaluate(path, "PointTSP", seeds=SEEDS, episodes=2, seed=5)
+    b = evaluate(path, "PointTSP", seeds=SEEDS, episodes=2, seed=5)
+    assert a.method == "ppo-0.99@128"
+    assert np.array_equal(a.returns, b.returns) and np.array_equal(a.lengths, b.lengths)
+    with pytest.raises(PolicyError, match="trained on PointTSP, not TimedTSP"):
+        evaluate(path, "TimedTSP", seeds=SEEDS)

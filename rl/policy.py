@@ -1,0 +1,40 @@
+"""A trained checkpoint as a policy for ``envs.play_episodes`` and the evaluation runner."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .checkpoint import load_checkpoint
+from .networks import ActorCritic
+
+__all__ = ["CheckpointPolicy", "load_policy"]
+
+
+class CheckpointPolicy:
+    """Samples the Gaussian policy (the paper evaluates stochastic episodes) from its own seeded
+    generator, or takes its mean with ``deterministic``."""
+
+    def __init__(self, model: ActorCritic, seed: int = 0, deterministic: bool = False):
+        self.model, self.deterministic = model.eval(), deterministic
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def __call__(self, obs, env) -> np.ndarray:
+        with torch.inference_mode():
+            mean, _, _ = self.model(torch.from_numpy(obs["agent"]), torch.from_numpy(obs["zones"]))
+            if self.deterministic:
+                return mean.numpy()
+            noise = torch.randn(mean.shape, generator=self.generator)
+            return (mean + self.model.log_std.exp() * noise).numpy()
+
+
+def load_policy(path: str | Path, task: str) -> tuple[ActorCritic, dict]:
+    """(model, checkpoint metadata) of a checkpoint trained on ``task``; other tasks are refused."""
+    data = load_checkpoint(path, task=task)
+    config = data["config"]
+    zone_features = {"PointTSP": 3, "TimedTSP": 4, "ColourMatch": 6}[task]
+    model = ActorCritic(8, zone_features, 2, config["hidden"], config["value_distribution"])
+    model.load_state_dict(data["model"])
+    return model, {k: data[k] for k in ("task", "preset", "seed", "frames")}
