@@ -67,3 +67,24 @@ def _register() -> None:
 
 
 _register()
+
+
+# --- plan-guided variants (SPEC section 5); ids as envs.variants.variant_id builds them ---------
+def _register_variants() -> None:
+    """``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0`` for the three tasks."""
+    for name in TASKS:
+        for variant in ("Ordered", "Goal"):
+            env_id = f"combrl/{name}-{variant}-v0"
+            if env_id in gymnasium.registry:
+                continue
+            gymnasium.register(
+                id=env_id,
+                entry_point=f"envs.variants:{variant}Env",
+                vector_entry_point=f"envs.variants:{variant}VectorEnv",
+                max_episode_steps=HORIZON,
+                kwargs={"task": name},
+            )
+
+
+_register_variants()
+# --- end of plan-guided variants --------------------------------------------------------------

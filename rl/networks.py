@@ -15,24 +15,26 @@ __all__ = ["ActorCritic", "OrderInvariantEncoder"]
 
 
 class OrderInvariantEncoder(nn.Module):
-    """w1 = mean_i f(concat(x, z_i)) with f a two-hidden-layer MLP; w2 = g(concat(w1, x)), g linear.
+    """w1 = mean_i f(concat(x, z_i)) with f a two-hidden-layer MLP; w2 = g(concat(w1, x)), g linear
+    (followed by a ReLU, as every layer here).
 
     The mean over zones makes the output invariant to the order of the zone rows.
     """
 
     def __init__(self, agent_dim: int, zone_dim: int, hidden: int):
         super().__init__()
-        self.f = nn.Sequential(
-            nn.Linear(agent_dim + zone_dim, hidden), nn.ReLU(),
-            nn.Linear(hidden, hidden), nn.ReLU(),
-        )
+        # f's first layer on concat(x, z_i) is W_x x + W_z z_i + b: the agent's half is computed
+        # once per observation instead of once per zone, and no [B, N, 8 + d] copy is made.
+        self.f_agent = nn.Linear(agent_dim, hidden)
+        self.f_zone = nn.Linear(zone_dim, hidden, bias=False)
+        self.f_hidden = nn.Linear(hidden, hidden)
         self.g = nn.Linear(hidden + agent_dim, hidden)
         self.out_dim = hidden
 
     def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
         """[B, 8], [B, N, d] -> [B, hidden]."""
-        x = agent.unsqueeze(1).expand(-1, zones.shape[1], -1)
-        pooled = self.f(torch.cat([x, zones], dim=-1)).mean(dim=1)
+        h = F.relu(self.f_zone(zones) + self.f_agent(agent).unsqueeze(1))
+        pooled = F.relu(self.f_hidden(h)).mean(dim=1)
         return F.relu(self.g(torch.cat([pooled, agent], dim=-1)))
 
 

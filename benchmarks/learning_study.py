@@ -1,0 +1,84 @@
+"""The learning study: PointTSP, one seed per method, mean undiscounted return on the 100
+evaluation maps (one stochastic episode each) at given frame counts; CSV + PNG.
+
+    python benchmarks/learning_study.py --frames 1000000 2000000 5000000 10000000
+
+Methods: PPO γ 0.99 and PPO-VD γ 1 (flat, the paper's settings), and the plan-following
+controller (goal-conditioned low level trained with PPO on the shaped reward; the exact planner
+picks the goals) when the goal-conditioned env is available.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from envs.rendering import save_figure  # noqa: E402
+from evaluation.runner import evaluate  # noqa: E402
+from rl import Trainer, preset  # noqa: E402
+
+METHODS = {"ppo-0.99": ("ppo-0.99", "flat"), "ppo-vd-1": ("ppo-vd-1", "flat"),
+           "plan-following": ("ppo-0.99", "goal")}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, nargs="+", default=[1_000_000, 2_000_000, 5_000_000, 10_000_000])
+    parser.add_argument("--methods", nargs="+", default=list(METHODS))
+    parser.add_argument("--runs", default="runs/study")
+    parser.add_argument("--out", default="benchmarks/results/learning_study")
+    parser.add_argument("--episodes", type=int, default=1)
+    args = parser.parse_args()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for method in args.methods:
+        preset_name, kind = METHODS[method]
+        run = Path(args.runs) / method
+        if (run / "checkpoint.pt").exists():
+            trainer = Trainer.resume(run)
+        else:
+            kwargs = {"env_kind": kind} if kind != "flat" else {}
+            trainer = Trainer("PointTSP", preset(preset_name, "PointTSP"), seed=0, out=run, preset=preset_name, **kwargs)
+        for frames in sorted(args.frames):
+            start = time.perf_counter()
+            trainer.train(frames)
+            policy = str(trainer.checkpoint_path)
+            result = evaluate(policy, "PointTSP", episodes=args.episodes, seed=0)
+            rows.append({"method": method, "frames": trainer.frames, "eval_return_mean": float(result.returns.mean()),
+                         "eval_success": float(result.success.mean()), "train_s": time.perf_counter() - start})
+            print(rows[-1], flush=True)
+            _write(rows, out)
+        trainer.close()
+
+
+def _write(rows, out: Path) -> None:
+    with open(out.with_suffix(".csv.tmp"), "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    out.with_suffix(".csv.tmp").replace(out.with_suffix(".csv"))
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
+    for method in dict.fromkeys(r["method"] for r in rows):
+        pts = [(r["frames"], r["eval_return_mean"]) for r in rows if r["method"] == method]
+        ax.plot(*zip(*pts), marker="o", label=method)
+    ax.axhline(25.46, ls="--", color="0.5", label="scripted controller (25.46)")
+    ax.set_xlabel("frames")
+    ax.set_ylabel("mean return, 100 evaluation maps")
+    ax.set_title("PointTSP learning study (one seed per method)")
+    ax.legend(fontsize=8)
+    save_figure(fig, out.with_suffix(".png"))
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
