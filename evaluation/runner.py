@@ -68,7 +68,10 @@ def _checkpoint_factory(path: Path, task: str) -> tuple[Callable, str]:
         model, meta = load_policy(path, task)
     except CheckpointError as error:
         raise PolicyError(str(error)) from None
-    return (lambda env, seed: CheckpointPolicy(model, seed)), f"{meta['preset']}@{meta['frames']}"
+    factory = lambda env, seed: CheckpointPolicy(model, seed)  # noqa: E731
+    factory.env_kind = meta["env_kind"]  # a goal-conditioned policy drives in the goal env
+    name = "plan-following" if meta["env_kind"] == "goal" else meta["preset"]
+    return factory, f"{name}@{meta['frames']}"
 
 
 def policy_factory(spec: str, task: str) -> tuple[Callable, str]:
@@ -136,7 +139,13 @@ def evaluate(
     method = method or default_method
     instances = [envs.make_instance(task, s) for s in seeds]
     batch = [inst for inst in instances for _ in range(episodes)]  # [I * E], instance-major
-    env = TaskVectorEnv(task, len(batch))
+    if getattr(factory, "env_kind", "flat") == "goal":
+        from envs.variants import GoalVectorEnv
+
+        # The planner picks the goals; the env returns the task's reward, which is what counts.
+        env = GoalVectorEnv(task, len(batch), reward="task")
+    else:
+        env = TaskVectorEnv(task, len(batch))
     obs, _ = env.reset(seed=seed, options={"instances": batch})
     records = play_episodes(env, factory(env, seed), obs, gamma=EVAL_GAMMA)
     env.close()

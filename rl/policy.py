@@ -22,8 +22,10 @@ class CheckpointPolicy:
         self.generator = torch.Generator().manual_seed(int(seed))
 
     def __call__(self, obs, env) -> np.ndarray:
+        from .train import obs_tensors
+
         with torch.inference_mode():
-            mean, _, _ = self.model(torch.from_numpy(obs["agent"]), torch.from_numpy(obs["zones"]))
+            mean, _, _ = self.model(*obs_tensors(obs))
             if self.deterministic:
                 return mean.numpy()
             noise = torch.randn(mean.shape, generator=self.generator)
@@ -34,7 +36,6 @@ def load_policy(path: str | Path, task: str) -> tuple[ActorCritic, dict]:
     """(model, checkpoint metadata) of a checkpoint trained on ``task``; other tasks are refused."""
     data = load_checkpoint(path, task=task)
     config = data["config"]
-    zone_features = {"PointTSP": 3, "TimedTSP": 4, "ColourMatch": 6}[task]
-    model = ActorCritic(8, zone_features, 2, config["hidden"], config["value_distribution"])
+    model = ActorCritic(data["agent_dim"], data["zone_dim"], 2, config["hidden"], config["value_distribution"])
     model.load_state_dict(data["model"])
-    return model, {k: data[k] for k in ("task", "preset", "seed", "frames")}
+    return model, {k: data[k] for k in ("task", "preset", "seed", "frames", "env_kind")}

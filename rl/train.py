@@ -20,7 +20,7 @@ from gymnasium.vector import AutoresetMode
 import envs
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .config import PPOConfig
+from .config import ConfigError, PPOConfig
 from .networks import ActorCritic
 from .ppo import gae, gaussian_nll, policy_loss
 
@@ -33,35 +33,61 @@ SCALARS = [
 ]
 
 
-def _obs_tensors(obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
-    return torch.from_numpy(obs["agent"]), torch.from_numpy(obs["zones"])
+ENV_KINDS = ("flat", "goal")
+"""``flat``: the task env (PPO baselines). ``goal``: the goal-conditioned env (SPEC §5), whose
+planner picks each next goal while the policy learns to reach it on the shaped reward."""
+
+
+def make_env(task: str, num_envs: int, env_kind: str, **kwargs):
+    """The batched env a policy of ``env_kind`` acts in."""
+    if env_kind == "flat":
+        return envs.TaskVectorEnv(task, num_envs, **kwargs)
+    if env_kind == "goal":
+        from envs.variants import GoalVectorEnv
+
+        return GoalVectorEnv(task, num_envs, **kwargs)
+    raise ConfigError(f"unknown env kind {env_kind!r}; choose one of {', '.join(ENV_KINDS)}")
+
+
+def obs_tensors(obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """The network's inputs: agent features (with the goal's x/3, y/3 appended when there is one)
+    [B, 8 or 10] and zone rows [B, N, d]."""
+    agent = obs["agent"]
+    if "goal" in obs:
+        agent = np.concatenate([agent, obs["goal"].astype(np.float32)], axis=-1)
+    return torch.from_numpy(np.ascontiguousarray(agent)), torch.from_numpy(obs["zones"])
+
+
+_obs_tensors = obs_tensors
 
 
 class Trainer:
     """One training run of one preset on one task, in ``out``."""
 
     def __init__(self, task: str, config: PPOConfig, *, seed: int = 0, out: str | Path = "runs/run",
-                 preset: str = "custom", log: bool = True):
+                 preset: str = "custom", log: bool = True, env_kind: str = "flat"):
         self.task = envs.canonical_task_name(task)
-        self.config, self.seed, self.preset = config, int(seed), preset
+        self.config, self.seed, self.preset, self.env_kind = config, int(seed), preset, env_kind
         self.out = Path(out)
         torch.set_num_threads(config.threads)
         torch.manual_seed(self.seed)
         self.generator = torch.Generator().manual_seed(self.seed)
-        self.env = envs.TaskVectorEnv(self.task, config.num_envs, autoreset_mode=AutoresetMode.SAME_STEP,
-                                      integrator=config.integrator, max_episode_steps=config.time_limit)
+        self.env = make_env(self.task, config.num_envs, env_kind, autoreset_mode=AutoresetMode.SAME_STEP,
+                            integrator=config.integrator, max_episode_steps=config.time_limit)
         self.obs, _ = self.env.reset(seed=self.seed)
         spec = envs.task_spec(self.task)
-        self.model = ActorCritic(8, spec.zone_features, 2, config.hidden, config.value_distribution,
+        agent_dim = obs_tensors(self.obs)[0].shape[1]
+        zone_dim = self.env.single_observation_space["zones"].shape[1]
+        self.model = ActorCritic(agent_dim, zone_dim, 2, config.hidden, config.value_distribution,
                                  config.init_log_std)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate, eps=1e-5)
         self.frames = 0
         self.updates = 0
         self.episode_return = np.zeros(config.num_envs)
-        t, b, n, d = config.rollout_length, config.num_envs, spec.n_zones, spec.zone_features
+        t, b, n, d = config.rollout_length, config.num_envs, spec.n_zones, zone_dim
         # Rollout storage, allocated once.
         self.buf = {
-            "agent": torch.zeros(t, b, 8), "zones": torch.zeros(t, b, n, d),
+            "agent": torch.zeros(t, b, agent_dim), "zones": torch.zeros(t, b, n, d),
             "actions": torch.zeros(t, b, 2), "logp": torch.zeros(t, b), "values": torch.zeros(t, b),
             "rewards": torch.zeros(t, b), "next_values": torch.zeros(t, b),
             "terminated": torch.zeros(t, b, dtype=torch.bool), "truncated": torch.zeros(t, b, dtype=torch.bool),
@@ -92,11 +118,11 @@ class Trainer:
                 done = terminated | truncated
                 if truncated.any():  # bootstrap from the episode's own final observation
                     rows = np.flatnonzero(truncated)
-                    final_agent = torch.from_numpy(np.stack([info["final_obs"][r]["agent"] for r in rows]))
-                    final_zones = torch.from_numpy(np.stack([info["final_obs"][r]["zones"] for r in rows]))
-                    next_value[torch.from_numpy(rows)] = model(final_agent, final_zones)[1]
+                    final = {k: np.stack([info["final_obs"][r][k] for r in rows]) for k in info["final_obs"][rows[0]]}
+                    next_value[torch.from_numpy(rows)] = model(*obs_tensors(final))[1]
                 buf["next_values"][t] = next_value
-                self.episode_return += reward
+                # Logged returns are the task's, whatever reward the policy learns from.
+                self.episode_return += info.get("task_reward", reward)
                 for r in np.flatnonzero(done):
                     finished_returns.append(self.episode_return[r])
                     finished_success.append(bool(info["final_info"]["is_success"][r]))
@@ -198,7 +224,9 @@ class Trainer:
 
     def save(self) -> Path:
         return save_checkpoint(self.checkpoint_path, {
-            "task": self.task, "preset": self.preset, "seed": self.seed,
+            "task": self.task, "preset": self.preset, "seed": self.seed, "env_kind": self.env_kind,
+            "agent_dim": self.model.encoder.f_agent.in_features,
+            "zone_dim": self.model.encoder.f_zone.in_features,
             "config": dataclasses.asdict(self.config), "frames": self.frames, "updates": self.updates,
             "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
             "generator": self.generator.get_state(), "torch_rng": torch.get_rng_state(),
@@ -213,7 +241,8 @@ class Trainer:
             config = PPOConfig(**data["config"])
         except (TypeError, ValueError) as error:
             raise CheckpointError(f"{out}: the checkpoint's configuration is invalid: {error}") from None
-        trainer = cls(data["task"], config, seed=data["seed"], out=out, preset=data["preset"], log=log)
+        trainer = cls(data["task"], config, seed=data["seed"], out=out, preset=data["preset"], log=log,
+                      env_kind=data.get("env_kind", "flat"))
         trainer.model.load_state_dict(data["model"])
         trainer.optimizer.load_state_dict(data["optimizer"])
         trainer.generator.set_state(data["generator"])

@@ -111,3 +111,19 @@ def test_paper_presets():
     vd = PRESETS["ppo-vd-0.99"]
     assert vd.value_distribution and vd.value_coef == 0.005
     assert PRESETS["ppo-1"].gamma == 1.0 and PRESETS["ppo-0.9975"].minibatch_size == 1600
+
+
+def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path):
+    from evaluation.runner import evaluate
+
+    config = preset("ppo-0.99", "PointTSP", **TINY)
+    trainer = Trainer("PointTSP", config, seed=0, out=tmp_path, preset="ppo-0.99", env_kind="goal")
+    trainer.train(2 * 256)
+    assert trainer.model.encoder.f_agent.in_features == 10  # agent features + the goal's x, y
+    rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
+    assert all(math.isfinite(float(rows[-1][k])) for k in ("policy_loss", "episode_return_mean"))
+    trainer.close()
+    result = evaluate(str(trainer.checkpoint_path), "PointTSP", seeds=[1_000_000, 1_000_001], episodes=1)
+    assert result.method == "plan-following@512" and result.returns.shape == (2, 1)
+    resumed = Trainer.resume(tmp_path, log=False)
+    assert resumed.env_kind == "goal" and resumed.frames == 512
