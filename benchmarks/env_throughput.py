@@ -27,6 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import envs  # noqa: E402
+from _common import write_json  # noqa: E402
 from envs.world import SUBSTEPS  # noqa: E402
 
 
@@ -129,12 +130,7 @@ def main() -> None:
         "date": time.strftime("%Y-%m-%d"),
         "results": rows,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=1))
-    tmp.replace(out)
-    print(f"wrote {out}")
+    write_json(report, args.out)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import envs  # noqa: E402
+from _common import write_json  # noqa: E402
 from evaluation.runner import evaluate  # noqa: E402
 
 
@@ -61,12 +62,7 @@ def main() -> None:
         print(json.dumps(row), flush=True)
     report = {"benchmark": "evaluation", "task": args.task, "repeats": args.repeats,
               "date": time.strftime("%Y-%m-%d"), "results": rows}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=1))
-    tmp.replace(out)
-    print(f"wrote {out}")
+    write_json(report, args.out)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import envs  # noqa: E402
+from _common import write_json  # noqa: E402
 from planners import SolverOptions, solve  # noqa: E402
 from planners.tasks import problem_for  # noqa: E402
 
@@ -70,12 +71,7 @@ def main() -> None:
                         [1e3 * t / e for t, e in zip(times, exact_ms)])
         report["tasks"][task] = rows
         print(task, json.dumps(rows), flush=True)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=1))
-    tmp.replace(out)
-    print(f"wrote {out}")
+    write_json(report, args.out)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import envs  # noqa: E402
+from _common import write_json  # noqa: E402
 from rl import Trainer, preset  # noqa: E402
 
 
@@ -47,12 +48,7 @@ def main() -> None:
         print(task, json.dumps(results[task]), flush=True)
     report = {"benchmark": "training", "preset": args.preset, "updates": args.updates,
               "statistic": "median", "date": time.strftime("%Y-%m-%d"), "results": results}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=1))
-    tmp.replace(out)
-    print(f"wrote {out}")
+    write_json(report, args.out)
 
 
 if __name__ == "__main__":

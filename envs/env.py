@@ -50,6 +50,17 @@ _COMMON_DOC = """
 """
 
 
+def _renderer_for(env):
+    """The env's offscreen renderer, made on first use (it needs a GL context)."""
+    if env._batch.state is None:
+        raise RuntimeError("call reset() before render()")
+    if env._renderer is None:
+        from .rendering import MujocoRenderer
+
+        env._renderer = MujocoRenderer(env._batch.n_zones, env._render_size, env._render_size)
+    return env._renderer
+
+
 def _check_seed_pool(instance_seeds: Sequence[int] | None) -> np.ndarray:
     seeds = np.asarray(TRAINING_SEEDS if instance_seeds is None else instance_seeds, dtype=np.int64)
     if seeds.ndim != 1 or len(seeds) == 0:
@@ -139,13 +150,7 @@ class TaskEnv(gymnasium.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        if self._batch.state is None:
-            raise RuntimeError("call reset() before render()")
-        if self._renderer is None:
-            from .rendering import MujocoRenderer
-
-            self._renderer = MujocoRenderer(self._batch.n_zones, self._render_size, self._render_size)
-        return self._renderer.render(self._batch, 0)
+        return _renderer_for(self).render(self._batch, 0)
 
     def close(self):
         if self._renderer is not None:
@@ -329,13 +334,8 @@ class TaskVectorEnv(VectorEnv):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        if self._batch.state is None:
-            raise RuntimeError("call reset() before render()")
-        if self._renderer is None:
-            from .rendering import MujocoRenderer
-
-            self._renderer = MujocoRenderer(self._batch.n_zones, self._render_size, self._render_size)
-        return tuple(self._renderer.render(self._batch, i) for i in range(self.num_envs))
+        renderer = _renderer_for(self)
+        return tuple(renderer.render(self._batch, i) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs):
         if self._renderer is not None:
