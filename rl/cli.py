@@ -32,6 +32,9 @@ class TrainArgs:
     """Folder for progress.csv, TensorBoard events and checkpoint.pt."""
     resume: str | None = None
     """Continue the run in this folder exactly from its checkpoint (other flags but --frames ignored)."""
+    controller: Literal["flat", "goal"] = "flat"
+    """flat: the task env (the paper's PPO baselines); goal: the plan-following controller, a
+    goal-conditioned low level trained on the shaped reward while the exact planner picks goals."""
     num_envs: int | None = None
     """Override the preset's number of envs."""
     threads: int | None = None
@@ -47,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
             task = envs.canonical_task_name(args.task)
             overrides = {k: v for k, v in (("num_envs", args.num_envs), ("threads", args.threads)) if v is not None}
             trainer = Trainer(task, preset(args.preset, task, **overrides), seed=args.seed, out=args.out,
-                              preset=args.preset)
+                              preset=args.preset, env_kind=args.controller)
         trainer.train(args.frames, progress=True)
         trainer.close()
     except (ConfigError, CheckpointError, envs.InstanceError) as error:

@@ -60,3 +60,10 @@ def test_solve_records_best_known_scores(tmp_path, capsys):
 def test_solve_rejects_bad_seed_lists(capsys):
     assert combrl_cli.main(["solve", "--instances", "ten"]) == 2
     assert "bad seed list" in capsys.readouterr().err
+
+
+def test_train_reports_bad_input(tmp_path, capsys):
+    assert combrl_cli.main(["train", "--task", "snake", "--out", str(tmp_path)]) == 2
+    assert "unknown task 'snake'" in capsys.readouterr().err
+    assert combrl_cli.main(["train", "--resume", str(tmp_path / "nothing")]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
