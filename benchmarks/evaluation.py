@@ -12,6 +12,7 @@ import argparse
 import json
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -41,7 +42,15 @@ def main() -> None:
     parser.add_argument("--out", default="benchmarks/results/evaluation.json")
     args = parser.parse_args()
     rows = []
-    for policy in ("scripted", "random"):
+    # A learned policy of the paper's size (trained for one tiny update: the speed is the point).
+    from rl import Trainer, preset
+
+    run = tempfile.mkdtemp()
+    trainer = Trainer(args.task, preset("ppo-0.99", args.task, steps_per_update=256, num_envs=16,
+                                        minibatch_size=64, epochs=1), out=run, preset="ppo-0.99", log=False)
+    trainer.train(256)
+    trainer.close()
+    for policy in ("scripted", "random", str(trainer.checkpoint_path)):
         times, env_times, steps = [], [], 0
         for _ in range(args.repeats):
             start = time.perf_counter()
@@ -50,7 +59,7 @@ def main() -> None:
             steps = int(result.lengths.max())  # the batch steps until its longest episode ends
             env_times.append(env_only(args.task, result.lengths.size, steps))
         row = {
-            "policy": policy,
+            "policy": policy if not policy.endswith(".pt") else "learned (ppo-0.99 network)",
             "episodes": int(result.lengths.size),
             "env_steps": int(result.lengths.sum()),
             "batch_steps": steps,
