@@ -41,6 +41,10 @@ def main() -> None:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     rows = []
+    if out.with_suffix(".csv").exists():  # a continued study keeps the points it already has
+        with open(out.with_suffix(".csv"), newline="") as handle:
+            rows = [{k: (v if k == "method" else int(v) if k == "frames" else float(v)) for k, v in r.items()}
+                    for r in csv.DictReader(handle)]
     for method in args.methods:
         preset_name, kind = METHODS[method]
         run = Path(args.runs) / method
