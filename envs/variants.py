@@ -93,6 +93,27 @@ class _GuidedBatch(TaskBatch):
         """[B] the row's episode ended on the last step (it is reset before it plays again)."""
         self._distance = np.zeros(batch_size)
 
+    def snapshot(self) -> dict:
+        """The base snapshot plus the remaining plans, targets and shaped-reward state."""
+        snap = super().snapshot()
+        snap["guided"] = {
+            "plans": [list(p) for p in self.plans],
+            "target": self.target.copy(),
+            "shaped": self.shaped.copy(),
+            "ended": self.ended.copy(),
+            "distance": self._distance.copy(),
+        }
+        return snap
+
+    def restore(self, snapshot: dict) -> None:
+        super().restore(snapshot)
+        guided = snapshot["guided"]
+        self.plans = [list(int(z) for z in p) for p in guided["plans"]]
+        self.target = np.array(guided["target"], dtype=np.int64)
+        self.shaped = np.array(guided["shaped"], dtype=np.float64)
+        self.ended = np.array(guided["ended"], dtype=bool)
+        self._distance = np.array(guided["distance"], dtype=np.float64)
+
     # --- plans ------------------------------------------------------------------------------
     def _plan_for(self, instance: Instance) -> list[int]:
         if instance in self._plan_cache:

@@ -127,3 +127,5 @@ def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path
     assert result.method == "plan-following@512" and result.returns.shape == (2, 1)
     resumed = Trainer.resume(tmp_path, log=False)
     assert resumed.env_kind == "goal" and resumed.frames == 512
+    resumed.train(3 * 256)  # the goal env's plans and goals came back with the snapshot
+    assert resumed.frames == 768
