@@ -324,10 +324,13 @@ def write_report(store: BestKnownStore, out: str | Path, *, runs: str | Path | N
 
 
 def _learning_curves(runs: Path) -> dict:
-    """{method: [(frames, returns) per seed]} from ``runs/<method>/<seed>/progress.csv``."""
+    """{method: [(frames, returns) per seed]} from ``runs/<method>/<seed>/progress.csv`` (several
+    seeds) or ``runs/<method>/progress.csv`` (one)."""
     from .figures import read_training_csv
 
     curves = defaultdict(list)
     for csv_path in sorted(runs.glob("*/*/progress.csv")):
         curves[csv_path.parent.parent.name].append(read_training_csv(csv_path))
+    for csv_path in sorted(runs.glob("*/progress.csv")):
+        curves[csv_path.parent.name].append(read_training_csv(csv_path))
     return dict(curves)

@@ -110,3 +110,18 @@ def test_checkpoints_evaluate_reproducibly_and_only_on_their_task(tmp_path):
     assert np.array_equal(a.returns, b.returns) and np.array_equal(a.lengths, b.lengths)
     with pytest.raises(PolicyError, match="trained on PointTSP, not TimedTSP"):
         evaluate(path, "TimedTSP", seeds=SEEDS)
+
+
+def test_report_draws_learning_curves_from_training_runs(tmp_path):
+    from evaluation.report import _learning_curves
+
+    for method, seeds in (("ppo", ["0", "1"]), ("vd", [None])):
+        for seed in seeds:
+            folder = tmp_path / method / seed if seed else tmp_path / method
+            folder.mkdir(parents=True)
+            (folder / "progress.csv").write_text(
+                "frames,episode_return_mean\n100,1.0\n200,2.0\n300,\n400,4.0\n")
+    curves = _learning_curves(tmp_path)
+    assert sorted(curves) == ["ppo", "vd"] and len(curves["ppo"]) == 2 and len(curves["vd"]) == 1
+    frames, returns = curves["vd"][0]
+    assert list(frames) == [100, 200, 400] and list(returns) == [1.0, 2.0, 4.0]  # blank rows skipped
