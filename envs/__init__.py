@@ -1,7 +1,8 @@
 """combrl tasks: PointTSP, TimedTSP and ColourMatch as Gymnasium environments on MuJoCo.
 
 Importing this package registers ``combrl/PointTSP-v0``, ``combrl/TimedTSP-v0`` and
-``combrl/ColourMatch-v0`` for ``gymnasium.make`` and ``gymnasium.make_vec``.
+``combrl/ColourMatch-v0`` for ``gymnasium.make`` and ``gymnasium.make_vec``, and their plan-guided
+variants ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0`` (SPEC section 5).
 """
 
 import os
