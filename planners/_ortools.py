@@ -28,7 +28,7 @@ import time
 import numpy as np
 from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
-from .problems import DeadlineTSPProblem, Plan, PlanError, SolverOptions, TSPProblem, TSPTWProblem
+from .problems import DeadlineTSPProblem, Plan, PlanError, SolverOptions, TSPProblem, TSPTWProblem, path_cost
 
 __all__ = ["solve_deadline", "solve_tsp", "solve_tsptw"]
 
@@ -103,10 +103,6 @@ def _proved_optimal(routing) -> bool:
     return routing.status() == routing_enums_pb2.RoutingSearchStatus.ROUTING_OPTIMAL
 
 
-def _path_cost(cost: np.ndarray, start: int, order, closed: bool) -> float:
-    tour = [start, *order] + ([start] if closed else [])
-    return float(sum(cost[a, b] for a, b in zip(tour, tour[1:])))
-
 
 # --------------------------------------------------------------------------- TSP
 
@@ -132,7 +128,7 @@ def solve_tsp(problem: TSPProblem, options: SolverOptions) -> Plan:
         optimal = _proved_optimal(routing)
     return Plan(
         order=tuple(order),
-        cost=_path_cost(problem.cost, start, order, problem.closed),
+        cost=path_cost(problem.cost, start, order, problem.closed),
         objective="length",
         optimal=optimal,
         method="ortools",
@@ -221,7 +217,7 @@ def solve_tsptw(problem: TSPTWProblem, options: SolverOptions) -> Plan:
         raise PlanError(f"OR-Tools' tour misses windows in floats at nodes {late}")
 
     if problem.objective == "travel":
-        cost = _path_cost(problem.travel, start, order, problem.closed)
+        cost = path_cost(problem.travel, start, order, problem.closed)
     elif problem.closed:
         cost = back
     else:

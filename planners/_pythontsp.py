@@ -15,7 +15,7 @@ import numpy as np
 from python_tsp.exact import solve_tsp_dynamic_programming
 from python_tsp.heuristics import solve_tsp_local_search
 
-from .problems import Plan, SolverOptions, TSPProblem
+from .problems import Plan, SolverOptions, TSPProblem, path_cost
 
 __all__ = ["solve_tsp"]
 
@@ -50,8 +50,7 @@ def solve_tsp(problem: TSPProblem, options: SolverOptions, heuristic: bool) -> P
         k = local.index(0)
         local = local[k:] + local[:k]
     order = [int(perm[k]) for k in local[1:]]
-    tour = [start, *order] + ([start] if problem.closed else [])
-    cost = float(sum(problem.cost[a, b] for a, b in zip(tour, tour[1:])))
+    cost = path_cost(problem.cost, start, order, problem.closed)
     return Plan(
         order=tuple(order),
         cost=cost,

@@ -24,6 +24,7 @@ from itertools import count
 import numpy as np
 
 from .problems import (
+    path_cost,
     ColourProblem,
     DeadlineTSPProblem,
     Plan,
@@ -170,7 +171,7 @@ def solve_tsp(problem: TSPProblem, options: SolverOptions | None = None) -> Plan
     order = others[labels.order(full, last)]
     return Plan(
         order=tuple(order.tolist()),
-        cost=float(_path_cost(cost, start, order, problem.closed)),
+        cost=float(path_cost(cost, start, order, problem.closed)),
         objective="length",
         optimal=True,
         method="exact",
@@ -179,10 +180,6 @@ def solve_tsp(problem: TSPProblem, options: SolverOptions | None = None) -> Plan
         closed=problem.closed,
     )
 
-
-def _path_cost(cost: np.ndarray, start: int, order, closed: bool) -> float:
-    nodes = [start, *order] + ([start] if closed else [])
-    return float(sum(cost[a, b] for a, b in zip(nodes[:-1], nodes[1:])))
 
 
 def arrival_times(travel: np.ndarray, ready: np.ndarray, start: int, order) -> list[float]:

@@ -47,6 +47,12 @@ def _vector(values, n: int, name: str, dtype=np.float64) -> np.ndarray:
     return v
 
 
+def path_cost(cost: np.ndarray, start: int, order, closed: bool) -> float:
+    """Sum of ``cost`` along start → order (→ start, for a closed tour), in floats."""
+    nodes = [start, *order] + ([start] if closed else [])
+    return float(sum(cost[a, b] for a, b in zip(nodes[:-1], nodes[1:])))
+
+
 def _check_start(start: int, n: int) -> int:
     if not 0 <= int(start) < n:
         raise PlanError(f"start node {start} is not in 0 … {n - 1}")
