@@ -71,7 +71,9 @@ def test_report_writes_tables_and_figures(tmp_path):
         assert combrl_cli.main(["evaluate", "--policy", policy, "--task", "colourmatch", "--episodes", "2",
                                 "--instances", "1000000-1000002", "--store", str(store_path)]) == 0
     out = tmp_path / "report"
-    assert combrl_cli.main(["report", "--store", str(store_path), "--out", str(out)]) == 0
+    # --runs points at an empty folder: training runs lying around the checkout must not count.
+    assert combrl_cli.main(["report", "--store", str(store_path), "--out", str(out),
+                            "--runs", str(tmp_path / "no_runs")]) == 0
     index = (out / "index.md").read_text()
     assert "episodes set a new best-known score" in index and "| scripted | ColourMatch |" in index
     rows = json.loads((out / "results.json").read_text())
