@@ -6,6 +6,10 @@ evaluation maps (one stochastic episode each) at given frame counts; CSV + PNG.
 Methods: PPO γ 0.99 and PPO-VD γ 1 (flat, the paper's settings), and the plan-following
 controller (goal-conditioned low level trained with PPO on the shaped reward; the exact planner
 picks the goals) when the goal-conditioned env is available.
+
+A study folder (``--runs``) that holds a method's checkpoint is resumed; without one the method
+starts afresh and its earlier rows in the CSV are dropped. ``train_s`` is the wall time of one
+segment: training from the previous point to this one plus the evaluation at this point.
 """
 
 from __future__ import annotations
@@ -50,7 +54,8 @@ def main() -> None:
         run = Path(args.runs) / method
         if (run / "checkpoint.pt").exists():
             trainer = Trainer.resume(run)
-        else:
+        else:  # a fresh run: points from an earlier run of this method are no longer its points
+            rows = [r for r in rows if r["method"] != method]
             kwargs = {"env_kind": kind} if kind != "flat" else {}
             trainer = Trainer("PointTSP", preset(preset_name, "PointTSP"), seed=0, out=run, preset=preset_name, **kwargs)
         for frames in sorted(args.frames):
@@ -58,6 +63,7 @@ def main() -> None:
             trainer.train(frames)
             policy = str(trainer.checkpoint_path)
             result = evaluate(policy, "PointTSP", episodes=args.episodes, seed=0)
+            rows = [r for r in rows if (r["method"], r["frames"]) != (method, trainer.frames)]
             rows.append({"method": method, "frames": trainer.frames, "eval_return_mean": float(result.returns.mean()),
                          "eval_success": float(result.success.mean()), "train_s": time.perf_counter() - start})
             print(rows[-1], flush=True)
@@ -73,7 +79,7 @@ def _write(rows, out: Path) -> None:
     out.with_suffix(".csv.tmp").replace(out.with_suffix(".csv"))
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
     for method in dict.fromkeys(r["method"] for r in rows):
-        pts = [(r["frames"], r["eval_return_mean"]) for r in rows if r["method"] == method]
+        pts = sorted((r["frames"], r["eval_return_mean"]) for r in rows if r["method"] == method)
         ax.plot(*zip(*pts), marker="o", label=method)
     ax.axhline(25.46, ls="--", color="0.5", label="scripted controller (25.46)")
     ax.set_xlabel("frames")
