@@ -1,7 +1,11 @@
 """End-to-end PPO frames/s with the paper's settings, split into collection and update time.
 
 64 000 env steps per update (128 000 on ColourMatch), 10 epochs, minibatch 1 600, 256 envs,
-2 torch threads; the median over ``--updates`` updates after one warm-up update.
+2 torch threads; the median over ``--updates`` updates after one warm-up update. The same run
+also times the env alone (``TaskVectorEnv`` with the same number of envs, random actions, the same
+number of frames as one update's collection, median of 3), so that the figures can be read as
+ratios on a machine whose speed varies: ``collect_over_env`` is what acting and storing cost on
+top of stepping, ``end_to_end_over_env`` what the whole of PPO costs.
 
     python benchmarks/training.py --out benchmarks/results/training.json
 """
@@ -15,6 +19,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import envs  # noqa: E402
@@ -38,17 +44,36 @@ def main() -> None:
             trainer.close()
         collect = statistics.median(r["collect_s"] for r in rows)
         update = statistics.median(r["update_s"] for r in rows)
+        env_rate = _env_only_rate(task, config.num_envs, config.steps_per_update)
         results[task] = {
             "steps_per_update": config.steps_per_update,
             "frames_per_s": config.steps_per_update / (collect + update),
             "collect_s": collect,
             "update_s": update,
             "collect_frames_per_s": config.steps_per_update / collect,
+            "env_only_frames_per_s": env_rate,
+            "collect_over_env": (config.steps_per_update / collect) / env_rate,
+            "end_to_end_over_env": (config.steps_per_update / (collect + update)) / env_rate,
         }
         print(task, json.dumps(results[task]), flush=True)
     report = {"benchmark": "training", "preset": args.preset, "updates": args.updates,
               "statistic": "median", "date": time.strftime("%Y-%m-%d"), "results": results}
     write_json(report, args.out)
+
+
+def _env_only_rate(task: str, num_envs: int, frames: int, repeats: int = 3) -> float:
+    """Frames/s of the batched env alone under random actions: the ceiling for collection."""
+    env = envs.TaskVectorEnv(task, num_envs)
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(64, num_envs, 2)).astype(np.float32)
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for step in range(frames // num_envs):
+            env.step(actions[step % 64])
+        rates.append(frames / (time.perf_counter() - start))
+    env.close()
+    return statistics.median(rates)
 
 
 if __name__ == "__main__":
