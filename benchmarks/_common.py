@@ -1,9 +1,15 @@
-"""Shared by the benchmark scripts: writing their JSON reports."""
+"""Shared by the benchmark scripts: timing a step function, stepping an env with random actions,
+writing the JSON reports."""
 
 from __future__ import annotations
 
+import itertools
 import json
+import statistics
+import time
 from pathlib import Path
+
+import numpy as np
 
 
 def write_json(report: dict, out: str | Path) -> Path:
@@ -15,3 +21,24 @@ def write_json(report: dict, out: str | Path) -> Path:
     tmp.replace(out)
     print(f"wrote {out}")
     return out
+
+
+def median_rate(fn, steps_per_call: int, calls: int, repeats: int) -> float:
+    """Steps/s of ``calls`` calls of ``fn`` (each ``steps_per_call`` steps): median of ``repeats``
+    timings after one warm-up call."""
+    fn()
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        rates.append(steps_per_call * calls / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def random_stepper(env, num_envs: int):
+    """A no-argument function stepping the vector ``env`` with the next of 64 fixed uniform random
+    action batches (seed 0), so that every benchmark drives its env alike."""
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(64, num_envs, 2)).astype(np.float32)
+    batches = itertools.cycle(actions)
+    return lambda: env.step(next(batches))

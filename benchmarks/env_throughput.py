@@ -27,34 +27,19 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import envs  # noqa: E402
-from _common import write_json  # noqa: E402
+from _common import median_rate, random_stepper, write_json  # noqa: E402
 from envs.world import SUBSTEPS  # noqa: E402
-
-
-def _median_rate(fn, steps_per_call: int, calls: int, repeats: int) -> float:
-    fn()  # warm up
-    rates = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        rates.append(steps_per_call * calls / (time.perf_counter() - start))
-    return statistics.median(rates)
 
 
 def bench_batch(task: str, b: int, calls: int, repeats: int) -> dict:
     env = envs.TaskVectorEnv(task, b)
     env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(-1, 1, size=(64, b, 2)).astype(np.float32)
-    counter = iter(range(10**12))
-
-    def step_env():
-        env.step(actions[next(counter) % 64])
+    step_env = random_stepper(env, b)
 
     world = env.world
     state = world.initial_state(env.instances)
-    control = np.repeat(actions[0][:, None, :].astype(np.float64), SUBSTEPS, axis=1)
+    action = np.random.default_rng(0).uniform(-1, 1, size=(b, 2))
+    control = np.repeat(action[:, None, :], SUBSTEPS, axis=1)
     trajectory = np.zeros((b, SUBSTEPS, world.nstate))
     sensordata = np.zeros((b, SUBSTEPS, 0))
     pool = mujoco.rollout.Rollout(nthread=world.num_threads)
@@ -71,8 +56,8 @@ def bench_batch(task: str, b: int, calls: int, repeats: int) -> dict:
     # Interleave the two so that machine noise hits both alike.
     raw, batched = [], []
     for _ in range(repeats):
-        raw.append(_median_rate(step_raw, b, calls, 1))
-        batched.append(_median_rate(step_env, b, calls, 1))
+        raw.append(median_rate(step_raw, b, calls, 1))
+        batched.append(median_rate(step_env, b, calls, 1))
     pool.close()
     env.close()
     result = {
@@ -88,10 +73,7 @@ def bench_batch(task: str, b: int, calls: int, repeats: int) -> dict:
 def bench_sync(task: str, n: int, calls: int, repeats: int) -> float:
     env = gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make(envs.ENV_IDS[task]) for _ in range(n)])
     env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(-1, 1, size=(64, n, 2)).astype(np.float32)
-    counter = iter(range(10**12))
-    rate = _median_rate(lambda: env.step(actions[next(counter) % 64]), n, calls, repeats)
+    rate = median_rate(random_stepper(env, n), n, calls, repeats)
     env.close()
     return rate
 

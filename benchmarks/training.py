@@ -20,11 +20,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import envs  # noqa: E402
-from _common import write_json  # noqa: E402
+from _common import median_rate, random_stepper, write_json  # noqa: E402
 from rl import Trainer, preset  # noqa: E402
 
 
@@ -45,15 +43,17 @@ def main() -> None:
         collect = statistics.median(r["collect_s"] for r in rows)
         update = statistics.median(r["update_s"] for r in rows)
         env_rate = _env_only_rate(task, config.num_envs, config.steps_per_update)
+        frames_per_s = config.steps_per_update / (collect + update)
+        collect_rate = config.steps_per_update / collect
         results[task] = {
             "steps_per_update": config.steps_per_update,
-            "frames_per_s": config.steps_per_update / (collect + update),
+            "frames_per_s": frames_per_s,
             "collect_s": collect,
             "update_s": update,
-            "collect_frames_per_s": config.steps_per_update / collect,
+            "collect_frames_per_s": collect_rate,
             "env_only_frames_per_s": env_rate,
-            "collect_over_env": (config.steps_per_update / collect) / env_rate,
-            "end_to_end_over_env": (config.steps_per_update / (collect + update)) / env_rate,
+            "collect_over_env": collect_rate / env_rate,
+            "end_to_end_over_env": frames_per_s / env_rate,
         }
         print(task, json.dumps(results[task]), flush=True)
     report = {"benchmark": "training", "preset": args.preset, "updates": args.updates,
@@ -65,15 +65,9 @@ def _env_only_rate(task: str, num_envs: int, frames: int, repeats: int = 3) -> f
     """Frames/s of the batched env alone under random actions: the ceiling for collection."""
     env = envs.TaskVectorEnv(task, num_envs)
     env.reset(seed=0)
-    actions = np.random.default_rng(0).uniform(-1, 1, size=(64, num_envs, 2)).astype(np.float32)
-    rates = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for step in range(frames // num_envs):
-            env.step(actions[step % 64])
-        rates.append(frames / (time.perf_counter() - start))
+    rate = median_rate(random_stepper(env, num_envs), num_envs, frames // num_envs, repeats)
     env.close()
-    return statistics.median(rates)
+    return rate
 
 
 if __name__ == "__main__":
