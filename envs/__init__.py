@@ -1,21 +1,21 @@
 """combrl tasks: PointTSP, TimedTSP and ColourMatch as Gymnasium environments on MuJoCo.
 
 Importing this package registers ``combrl/PointTSP-v0``, ``combrl/TimedTSP-v0`` and
-``combrl/ColourMatch-v0`` for ``gymnasium.make`` and ``gymnasium.make_vec``, and their plan-guided
-variants ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0`` (SPEC section 5).
+``combrl/ColourMatch-v0`` for ``gymnasium.make`` and ``gymnasium.make_vec``. The plan-guided
+variants (SPEC section 5) live in :mod:`envs.variants` and take their planner as an argument;
+``import planners`` registers them as ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0``
+with the exact planner as default, since this package imports nothing above it.
+
+Importing changes nothing in the process environment. Offscreen rendering without a display
+needs ``MUJOCO_GL=egl`` (or ``osmesa``) set before MuJoCo is first imported; the ``combrl``
+command sets it for itself.
 """
 
-import os
+import gymnasium
 
-# Offscreen rendering without a display needs EGL; MuJoCo picks its GL backend at import.
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
-
-import gymnasium  # noqa: E402
-
-from . import rules  # noqa: E402
-from .env import TaskEnv, TaskVectorEnv  # noqa: E402
-from .instances import (  # noqa: E402
+from . import rules
+from .env import TaskEnv, TaskVectorEnv
+from .instances import (
     EVALUATION_SEEDS,
     HORIZON,
     TASKS,
@@ -29,7 +29,7 @@ from .instances import (  # noqa: E402
     make_instance,
     task_spec,
 )
-from .world import PointWorld  # noqa: E402
+from .world import PointWorld
 
 __all__ = [
     "ENV_IDS",
@@ -69,23 +69,3 @@ def _register() -> None:
 
 _register()
 
-
-# --- plan-guided variants (SPEC section 5); ids as envs.variants.variant_id builds them ---------
-def _register_variants() -> None:
-    """``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0`` for the three tasks."""
-    for name in TASKS:
-        for variant in ("Ordered", "Goal"):
-            env_id = f"combrl/{name}-{variant}-v0"
-            if env_id in gymnasium.registry:
-                continue
-            gymnasium.register(
-                id=env_id,
-                entry_point=f"envs.variants:{variant}Env",
-                vector_entry_point=f"envs.variants:{variant}VectorEnv",
-                max_episode_steps=HORIZON,
-                kwargs={"task": name},
-            )
-
-
-_register_variants()
-# --- end of plan-guided variants --------------------------------------------------------------

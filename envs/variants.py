@@ -14,8 +14,9 @@ target zone since the previous step. The bookkeeping lives in a :class:`~envs._b
 subclass, so that the base envs' autoreset (both modes) and the single env's batch-of-one drive it
 unchanged: every reset, step and observation of a row passes through it.
 
-``planners`` imports ``envs``, so nothing here imports ``planners`` at module import time: the
-default planner is loaded when it is first needed.
+The planner is an argument (``planner(instance) -> zone order``): this layer imports nothing of
+``planners``. ``import planners`` registers ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0``
+with the exact planner as their default (``planners.zone_order``).
 """
 
 from __future__ import annotations
@@ -40,7 +41,6 @@ __all__ = [
     "OrderedEnv",
     "OrderedVectorEnv",
     "Planner",
-    "default_planner",
     "variant_id",
 ]
 
@@ -61,13 +61,6 @@ def variant_id(task: str, variant: str) -> str:
     return f"combrl/{task}-{variant}-v0"
 
 
-def default_planner(instance: Instance) -> list[int]:
-    """The zone order of ``planners.tasks.plan_instance`` (exact solver, calibrated travel model)."""
-    from planners.tasks import plan_instance  # here, not at the top: planners imports envs
-
-    return list(plan_instance(instance).zone_order)
-
-
 # --- the engine: a TaskBatch that also tracks plans, targets and the shaped reward ----------------
 
 
@@ -79,6 +72,12 @@ class _GuidedBatch(TaskBatch):
     """
 
     def __init__(self, task: str, batch_size: int, *, planner: Planner | None, use_plans: bool, **kwargs):
+        if use_plans and planner is None:
+            raise ValueError(
+                "this plan-guided env needs a planner: pass planner=… (a callable instance -> zone "
+                "order, e.g. planners.zone_order), or import planners and use the registered id "
+                f"combrl/{task}-Ordered-v0 / -Goal-v0, whose default planner is the exact one"
+            )
         super().__init__(task, batch_size, **kwargs)
         self._planner = planner
         self._use_plans = use_plans
@@ -118,7 +117,8 @@ class _GuidedBatch(TaskBatch):
     def _plan_for(self, instance: Instance) -> list[int]:
         if instance in self._plan_cache:
             return list(self._plan_cache[instance])
-        planner = self._planner or default_planner
+        planner = self._planner
+        assert planner is not None  # checked in __init__ whenever plans are used
         order = []
         for z in planner(instance):
             try:
@@ -436,8 +436,8 @@ _SHAPED_DOC = """
 _PLANNER_DOC = """
     ``planner``: a callable ``planner(instance) -> zone indices`` in the order to enter them
     (ColourMatch: a sequence of zone entries, zones may repeat), run at every reset (plans are
-    cached per instance). Default: ``planners.tasks.plan_instance(instance).zone_order``, the exact
-    solver under the calibrated travel model. Entering any zone removes it (its first occurrence)
+    cached per instance). Required wherever plans are used; the registered ids (``import planners``)
+    default to ``planners.zone_order``, the exact solver under the calibrated travel model. Entering any zone removes it (its first occurrence)
     from the remaining plan. When the plan runs out while the task is unfinished, the nearest
     zone still worth entering becomes a plan of one."""
 

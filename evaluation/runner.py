@@ -141,9 +141,10 @@ def evaluate(
     batch = [inst for inst in instances for _ in range(episodes)]  # [I * E], instance-major
     if getattr(factory, "env_kind", "flat") == "goal":
         from envs.variants import GoalVectorEnv
+        from planners import zone_order
 
         # The planner picks the goals; the env returns the task's reward, which is what counts.
-        env = GoalVectorEnv(task, len(batch), reward="task")
+        env = GoalVectorEnv(task, len(batch), reward="task", planner=zone_order)
     else:
         env = TaskVectorEnv(task, len(batch))
     obs, _ = env.reset(seed=seed, options={"instances": batch})

@@ -1,9 +1,13 @@
-"""combrl planners: problem data in, ``Plan`` out. No simulator is ever touched here.
+"""combrl planners: problem data in, ``Plan`` out.
 
 ``solve(problem, options)`` covers open/closed TSPs, TSPs with time windows, TimedTSP's deadline
 problem and ColourMatch's colour problem, with the exact dynamic programmes, OR-Tools or
-python-tsp. ``plan_instance`` and ``upper_bound`` work on env instances; ``run_plans`` drives
-plans with the scripted controller (that module, alone here, runs the env).
+python-tsp; the solvers see problem data only, never a simulator. ``plan_instance`` and
+``upper_bound`` work on env instances. Two modules combine plans with the env, one layer above
+it: ``controller`` (``run_plans``, ``PlanFollower``: the scripted controller drives plans through
+the MuJoCo env) and ``guided``, which registers the plan-guided ids ``combrl/<Task>-Ordered-v0``
+and ``combrl/<Task>-Goal-v0`` with the exact planner (``zone_order``) as their default when this
+package is imported.
 """
 
 from .controller import ControllerParams, PlanFollower, run_plans
@@ -17,6 +21,7 @@ from .problems import (
     TSPProblem,
     TSPTWProblem,
 )
+from .guided import register_guided_envs, zone_order
 from .solve import solve
 from .tasks import plan_instance, problem_for, upper_bound
 from .travel import CalibratedModel, LowerBoundModel
@@ -39,7 +44,11 @@ __all__ = [
     "read_problem",
     "read_tsplib",
     "read_tsptw",
+    "register_guided_envs",
     "run_plans",
     "solve",
     "upper_bound",
+    "zone_order",
 ]
+
+register_guided_envs()

@@ -44,8 +44,9 @@ def make_env(task: str, num_envs: int, env_kind: str, **kwargs):
         return envs.TaskVectorEnv(task, num_envs, **kwargs)
     if env_kind == "goal":
         from envs.variants import GoalVectorEnv
+        from planners import zone_order
 
-        return GoalVectorEnv(task, num_envs, **kwargs)
+        return GoalVectorEnv(task, num_envs, planner=zone_order, **kwargs)
     raise ConfigError(f"unknown env kind {env_kind!r}; choose one of {', '.join(ENV_KINDS)}")
 
 

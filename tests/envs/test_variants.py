@@ -11,8 +11,10 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 import envs
+import planners  # registers the plan-guided ids, with the exact planner as their default
 from envs import TaskVectorEnv, make_instance
 from envs.variants import GoalEnv, GoalVectorEnv, OrderedEnv, OrderedVectorEnv, variant_id
+from planners import zone_order
 
 VARIANT_IDS = [variant_id(task, variant) for task in envs.TASKS for variant in ("Ordered", "Goal")]
 
@@ -86,7 +88,7 @@ def test_ordered_feature_is_the_remaining_plan_of_the_default_planner():
 
     inst = make_instance("PointTSP", 1_000_000)
     plan = list(plan_instance(inst).zone_order)
-    env = OrderedEnv("PointTSP")
+    env = OrderedEnv("PointTSP", planner=zone_order)
     obs, info = env.reset(options={"instance": inst})
     assert obs["zones"].shape == (15, 4)
     np.testing.assert_array_equal(obs["zones"][:, 3], plan_feature(plan, 15))
@@ -135,7 +137,7 @@ def test_colourmatch_plan_with_repeated_zones_uses_first_occurrences():
 
 
 def test_shaped_reward_is_the_decrease_of_the_distance_to_the_target():
-    env = OrderedEnv("PointTSP", reward="shaped")
+    env = OrderedEnv("PointTSP", reward="shaped", planner=zone_order)
     env.reset(options={"instance": 1_000_003})
     reached, moved_closer = 0, 0
     while reached < 3:
@@ -192,7 +194,7 @@ def test_task_reward_equals_the_base_envs_reward_through_autoresets(variant, tas
     # Few zones and a short time limit, so that episodes end both ways (and autoreset) in the test.
     kwargs = dict(n_zones=2, autoreset_mode=mode, instance_seeds=range(1, 30), max_episode_steps=200)
     base = TaskVectorEnv(task, 3, **kwargs)
-    guided = variant(task, 3, reward="shaped", **kwargs)
+    guided = variant(task, 3, reward="shaped", planner=zone_order, **kwargs)
     base_obs, _ = base.reset(seed=2)
     obs, _ = guided.reset(seed=2)
     rows = np.arange(3)
@@ -325,9 +327,9 @@ def test_auto_goals_take_the_plan_and_a_new_goal_resets_the_distance():
 
 def test_bad_arguments_and_planners_raise():
     with pytest.raises(ValueError, match="reward must be one of"):
-        OrderedEnv("PointTSP", reward="sparse")
+        OrderedEnv("PointTSP", reward="sparse", planner=zone_order)
     with pytest.raises(ValueError, match="reward must be one of"):
-        GoalVectorEnv("PointTSP", 2, reward="dense")
+        GoalVectorEnv("PointTSP", 2, reward="dense", planner=zone_order)
     with pytest.raises(ValueError, match="zone 15"):
         OrderedEnv("PointTSP", planner=lambda inst: [0, 15]).reset(seed=0)
     with pytest.raises(ValueError, match="repeated"):
@@ -338,12 +340,24 @@ def test_bad_arguments_and_planners_raise():
         variant_id("PointTSP", "Options")
 
 
-def test_envs_and_variants_import_without_planners():
-    # planners imports envs: the default planner must be loaded lazily, or the import cycles.
+def test_envs_imports_nothing_above_it_and_leaves_the_environment_alone():
+    # The layering is envs <- planners <- rl <- evaluation: building every id that `import envs`
+    # registers must load none of the layers above, and importing must not touch os.environ.
     code = (
-        "import sys, envs, envs.variants, gymnasium; "
-        "gymnasium.make('combrl/PointTSP-Ordered-v0', planner=lambda i: [0]).reset(seed=0); "
-        "assert 'planners' not in sys.modules, 'planners was imported'"
+        "import os, sys; before = dict(os.environ); import envs, envs.variants, gymnasium; "
+        "assert dict(os.environ) == before, 'import envs changed os.environ'; "
+        "ids = [i for i in gymnasium.registry if i.startswith('combrl/')]; "
+        "assert len(ids) == 3, ids; [gymnasium.make(i).reset(seed=0) for i in ids]; "
+        "envs.variants.OrderedEnv('PointTSP', planner=lambda i: [0]).reset(seed=0); "
+        "above = [m for m in sys.modules if m.split('.')[0] in ('planners', 'rl', 'evaluation')]; "
+        "assert not above, above"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
+
+
+@pytest.mark.parametrize("cls", [OrderedEnv, GoalEnv])
+def test_a_guided_env_without_a_planner_says_how_to_get_one(cls):
+    with pytest.raises(ValueError, match="needs a planner: pass planner="):
+        cls("PointTSP")
+    GoalEnv("PointTSP", auto_goals=False).close()  # goals from outside: no planner needed
