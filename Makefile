@@ -33,8 +33,8 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/env_throughput.py --out benchmarks/results/env_throughput.json
-	$(BIN)/python benchmarks/planners.py --out benchmarks/results/planners.json
-	$(BIN)/python benchmarks/evaluation.py --out benchmarks/results/evaluation.json
+	$(BIN)/python benchmarks/planner_speed.py --out benchmarks/results/planners.json
+	$(BIN)/python benchmarks/evaluation_speed.py --out benchmarks/results/evaluation.json
 	$(BIN)/python benchmarks/training.py --updates 2 --out benchmarks/results/training.json
 
 clean:

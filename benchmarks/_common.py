@@ -11,14 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
+from envs._io import atomic_write  # the one atomic writer of the project (envs is the base layer)
+
 
 def write_json(report: dict, out: str | Path) -> Path:
     """Write ``report`` to ``out`` atomically (a reader never sees half a file) and say where."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=1))
-    tmp.replace(out)
+    out = atomic_write(out, json.dumps(report, indent=1))
     print(f"wrote {out}")
     return out
 

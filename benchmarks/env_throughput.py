@@ -17,18 +17,15 @@ import json
 import os
 import platform
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import gymnasium
 import mujoco
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import envs  # noqa: E402
-from _common import median_rate, random_stepper, write_json  # noqa: E402
-from envs.world import SUBSTEPS  # noqa: E402
+import envs
+from _common import median_rate, random_stepper, write_json
+from envs.world import SUBSTEPS
 
 
 def bench_batch(task: str, b: int, calls: int, repeats: int) -> dict:

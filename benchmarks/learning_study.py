@@ -16,22 +16,21 @@ from __future__ import annotations
 
 import argparse
 import csv
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import matplotlib  # noqa: E402
+import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from envs.rendering import save_figure  # noqa: E402
-from evaluation.runner import evaluate  # noqa: E402
-from rl import Trainer, preset  # noqa: E402
+from envs._io import atomic_write
+from envs.rendering import save_figure
+from evaluation.runner import evaluate
+from rl import Trainer, preset
 
 METHODS = {"ppo-0.99": ("ppo-0.99", "flat"), "ppo-vd-1": ("ppo-vd-1", "flat"),
-           "plan-following": ("ppo-0.99", "goal")}
+           "plan-following": ("ppo-0.99", "plan-following")}
 
 
 def main() -> None:
@@ -56,7 +55,7 @@ def main() -> None:
             trainer = Trainer.resume(run)
         else:  # a fresh run: points from an earlier run of this method are no longer its points
             rows = [r for r in rows if r["method"] != method]
-            kwargs = {"env_kind": kind} if kind != "flat" else {}
+            kwargs = {"controller": kind} if kind != "flat" else {}
             trainer = Trainer("PointTSP", preset(preset_name, "PointTSP"), seed=0, out=run, preset=preset_name, **kwargs)
         for frames in sorted(args.frames):
             start = time.perf_counter()
@@ -72,11 +71,12 @@ def main() -> None:
 
 
 def _write(rows, out: Path) -> None:
-    with open(out.with_suffix(".csv.tmp"), "w", newline="") as handle:
+    def write(handle) -> None:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    out.with_suffix(".csv.tmp").replace(out.with_suffix(".csv"))
+
+    atomic_write(out.with_suffix(".csv"), write, newline="")
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
     for method in dict.fromkeys(r["method"] for r in rows):
         pts = sorted((r["frames"], r["eval_return_mean"]) for r in rows if r["method"] == method)

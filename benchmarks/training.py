@@ -15,15 +15,12 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import tempfile
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import envs  # noqa: E402
-from _common import median_rate, random_stepper, write_json  # noqa: E402
-from rl import Trainer, preset  # noqa: E402
+import envs
+from _common import median_rate, random_stepper, write_json
+from rl import Trainer, preset
 
 
 def main() -> None:

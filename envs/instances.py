@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from ._io import atomic_write
+
 __all__ = [
     "ARENA_HALF_SIZE",
     "EVALUATION_SEEDS",
@@ -222,10 +224,7 @@ class Instance:
 
     def save(self, path: str | Path) -> None:
         """Write the instance as JSON, atomically (a reader never sees half a file)."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1))
-        tmp.replace(path)
+        atomic_write(path, json.dumps(self.to_dict(), indent=1))
 
     @classmethod
     def load(cls, path: str | Path) -> Instance:

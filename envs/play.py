@@ -1,7 +1,8 @@
 """Play one episode in every sub-env of a batched env with any policy, and record what happened.
 
-A policy is a callable ``policy(obs, env) -> actions [B, 2]``; if it has ``observe(info, env)``,
-that is called after every step (a plan follower uses it to advance its plan). Each sub-env's
+A policy is a callable ``policy(obs, env) -> actions [B, 2]``; if it has ``observe(info, env, live)``
+(``live`` [B] bool: the sub-envs whose recorded episode was still running at that step), that is
+called after every step (a plan follower uses it to advance its plan). Each sub-env's
 first episode is recorded; a sub-env that has ended keeps stepping with zero actions until the
 last one ends (its later autoreset episode is ignored), so the batch stays one MuJoCo call.
 """
@@ -11,7 +12,10 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
+import sys
+
 import numpy as np
+from tqdm import tqdm
 
 from .env import TaskVectorEnv
 from .instances import HORIZON
@@ -48,8 +52,11 @@ def play_episodes(
     gamma: float = 0.99,
     record_trajectories: bool = False,
     record_rewards: bool = False,
+    progress: str | None = None,
 ) -> list[EpisodeRecord]:
-    """Step ``env`` (just reset, its observation ``obs``) until every sub-env's episode ended."""
+    """Step ``env`` (just reset, its observation ``obs``) until every sub-env's episode ended.
+
+    ``progress``: a label for a bar of episodes ended, shown on a terminal only."""
     b = env.num_envs
     returns = np.zeros(b)
     discounted = np.zeros(b)
@@ -62,6 +69,8 @@ def play_episodes(
     paths = [[env.world.robot_xy(env.physics_state)[i].copy()] for i in range(b)] if record_trajectories else None
     rewards_seen: list[list[float]] | None = [[] for _ in range(b)] if record_rewards else None
     observe = getattr(policy, "observe", None)
+    bar = tqdm(total=b, desc=progress, unit="episode", leave=False,
+               disable=progress is None or not sys.stderr.isatty())
     for _ in range(HORIZON):
         actions = np.asarray(policy(obs, env), dtype=np.float64)
         actions = np.where(done[:, None], 0.0, actions)
@@ -85,8 +94,10 @@ def play_episodes(
         if observe is not None:
             observe(info, env, live)
         done |= ended
+        bar.update(int(ended.sum()))
         if done.all():
             break
+    bar.close()
     return [
         EpisodeRecord(
             instance_seed=seeds[i],

@@ -13,6 +13,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ._io import atomic_path
 from .instances import ARENA_HALF_SIZE, ZONE_RADIUS, Instance
 from .world import load_model_xml
 
@@ -129,22 +130,16 @@ def draw_instance(
 
 
 def save_figure(fig, path: str | Path) -> Path:
-    """Save a matplotlib figure as PNG atomically (write a temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, format="png", bbox_inches="tight")
-    tmp.replace(path)
-    return path
+    """Save a matplotlib figure as PNG atomically (:func:`envs._io.atomic_path`)."""
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, format="png", bbox_inches="tight")
+    return Path(path)
 
 
 def save_frame(frame: np.ndarray, path: str | Path) -> Path:
     """Save an [H, W, 3] uint8 frame as PNG atomically."""
     import matplotlib.image
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    matplotlib.image.imsave(tmp, frame, format="png")
-    tmp.replace(path)
-    return path
+    with atomic_path(path, suffix=".png") as tmp:
+        matplotlib.image.imsave(tmp, frame, format="png")
+    return Path(path)

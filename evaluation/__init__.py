@@ -1,5 +1,20 @@
-"""Evaluation support for combrl: the best-known score store shared by learners and planners."""
+"""combrl evaluation: best-known scores, the evaluation runner, the store, statistics and reports.
 
+The three uses, from Python (the ``combrl`` commands ``solve``, ``evaluate`` and ``report`` call
+exactly these)::
+
+    from evaluation import BestKnownStore, best_known, evaluate, write_report
+
+    with BestKnownStore("results/best_known.sqlite") as store:
+        scores = best_known(["PointTSP"], store=store)       # plan, bound, drive, record
+        result = evaluate("scripted", "PointTSP", store=store)
+        write_report(store, "results/report")
+"""
+
+from .best_known import BASELINE_METHOD, SoundnessError, TaskScores, best_known, format_summary
+from .demo import DemoEpisode, demo_baseline
+from .report import ReportError, write_report
+from .runner import EvaluationResult, PolicyError, RandomPolicy, evaluate, policy_factory
 from .store import (
     APPLICATION_ID,
     DEFAULT_STORE_PATH,
@@ -9,13 +24,30 @@ from .store import (
     EpisodeRow,
     StoreError,
 )
+from .video import VideoResult, record_episode
 
 __all__ = [
     "APPLICATION_ID",
+    "BASELINE_METHOD",
     "DEFAULT_STORE_PATH",
     "SCHEMA_VERSION",
     "BestKnown",
     "BestKnownStore",
+    "DemoEpisode",
     "EpisodeRow",
+    "EvaluationResult",
+    "PolicyError",
+    "RandomPolicy",
+    "ReportError",
+    "SoundnessError",
     "StoreError",
+    "TaskScores",
+    "VideoResult",
+    "best_known",
+    "demo_baseline",
+    "evaluate",
+    "format_summary",
+    "policy_factory",
+    "record_episode",
+    "write_report",
 ]

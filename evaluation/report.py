@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import envs
+from envs._io import atomic_write
 
 from . import statistics as stats
 from .store import BestKnownStore
@@ -187,14 +188,6 @@ def improvement_table(tables: list[ScoreTable], store: BestKnownStore, *, seed: 
     return "\n".join(lines) if len(lines) > 2 else ""
 
 
-def _atomic_write(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-    return path
-
-
 def _csv_text(rows: list[dict]) -> str:
     keys = [k for k, _ in _COLUMNS]
     out = io.StringIO()
@@ -254,16 +247,25 @@ def _return_variance(task: str, rollouts: int = 20) -> dict:
     return stats.return_variance_vs_horizon(rewards, VARIANCE_GAMMAS)
 
 
-def write_report(store: BestKnownStore, out: str | Path, *, runs: str | Path | None = None) -> Path:
-    """Write ``out/index.md`` with the tables (also as CSV and JSON) and the figures."""
+def write_report(
+    store: BestKnownStore, out: str | Path, *, runs: str | Path | None = None, progress: bool = False
+) -> Path:
+    """Write ``out/index.md`` with the tables (also as CSV and JSON) and the figures.
+
+    ``runs``: a folder of training runs, for learning curves. ``progress`` shows a bar of the
+    tasks whose figures are drawn, on a terminal."""
+    import sys
+
+    from tqdm import tqdm
+
     from . import figures
 
     out = Path(out)
     tables = collect_scores(store)
     rows = [summarise(t, store) for t in tables]
-    _atomic_write(out / "results.md", markdown_table(rows) + "\n")
-    _atomic_write(out / "results.csv", _csv_text(rows))
-    _atomic_write(out / "results.json", json.dumps(rows, indent=1))
+    atomic_write(out / "results.md", markdown_table(rows) + "\n")
+    atomic_write(out / "results.csv", _csv_text(rows))
+    atomic_write(out / "results.json", json.dumps(rows, indent=1))
 
     fig_dir = out / "figures"
     made = []
@@ -275,7 +277,8 @@ def write_report(store: BestKnownStore, out: str | Path, *, runs: str | Path | N
     if intervals:
         made.append(("Normalised return (IQM, 90 % CI) per method and task",
                      figures.plot_normalised_returns(dict(intervals), fig_dir / "normalised_returns.png")))
-    for task in sorted({t.task for t in tables}):
+    for task in tqdm(sorted({t.task for t in tables}), desc="report: figures", unit="task", leave=False,
+                     disable=not (progress and sys.stderr.isatty())):
         task_tables = [t for t in tables if t.task == task]
         n = envs.task_spec(task).n_zones
         times = {t.method: _visit_times(t, n) for t in task_tables}
@@ -320,7 +323,7 @@ def write_report(store: BestKnownStore, out: str | Path, *, runs: str | Path | N
     for caption, path in made:
         rel = path.relative_to(out)
         lines += [f"## {caption}", "", f"![{caption}]({rel.as_posix()})", ""]
-    return _atomic_write(out / "index.md", "\n".join(lines))
+    return atomic_write(out / "index.md", "\n".join(lines))
 
 
 def _learning_curves(runs: Path) -> dict:

@@ -20,6 +20,7 @@ import dataclasses
 import importlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +30,7 @@ from envs.play import play_episodes
 
 from .store import BestKnownStore, EpisodeRow
 
-__all__ = ["EvaluationResult", "PolicyError", "RandomPolicy", "evaluate", "policy_factory"]
+__all__ = ["EvaluationResult", "PolicyError", "RandomPolicy", "evaluate", "policy_env", "policy_factory"]
 
 EVAL_GAMMA = 0.99
 """γ_eval of the discounted return recorded beside the undiscounted one (the paper's Table 1)."""
@@ -69,8 +70,8 @@ def _checkpoint_factory(path: Path, task: str) -> tuple[Callable, str]:
     except CheckpointError as error:
         raise PolicyError(str(error)) from None
     factory = lambda env, seed: CheckpointPolicy(model, seed)  # noqa: E731
-    factory.env_kind = meta["env_kind"]  # a goal-conditioned policy drives in the goal env
-    name = "plan-following" if meta["env_kind"] == "goal" else meta["preset"]
+    factory.controller = meta["controller"]  # a plan-following policy drives in the goal env
+    name = "plan-following" if meta["controller"] == "plan-following" else meta["preset"]
     return factory, f"{name}@{meta['frames']}"
 
 
@@ -95,6 +96,19 @@ def policy_factory(spec: str, task: str) -> tuple[Callable, str]:
         f"unknown policy {spec!r}: expected 'scripted', 'random', a module:callable, or the path "
         "of an existing checkpoint file"
     )
+
+
+def policy_env(factory: Callable, task: str, num_envs: int, **env_kwargs: Any) -> TaskVectorEnv:
+    """The batched env that a factory of :func:`policy_factory` drives, ``num_envs`` wide
+    (``env_kwargs``, e.g. ``render_mode``, go to the env): the goal env for a plan-following
+    checkpoint, the task env for every other policy. The evaluation and the videos both use it."""
+    if getattr(factory, "controller", "flat") == "plan-following":
+        from envs.variants import GoalVectorEnv
+        from planners import zone_order
+
+        # The planner picks the goals; the env returns the task's reward, which is what counts.
+        return GoalVectorEnv(task, num_envs, reward="task", planner=zone_order, **env_kwargs)
+    return TaskVectorEnv(task, num_envs, **env_kwargs)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,11 +137,13 @@ def evaluate(
     method: str | None = None,
     train_seed: int = 0,
     version: str = "unknown",
+    progress: bool = False,
 ) -> EvaluationResult:
     """Evaluate ``policy`` on ``task``: ``episodes`` episodes on each instance seed.
 
     ``seed`` seeds the env and the policy: the same arguments give identical numbers.
     With a ``store``, every episode is recorded and offered to the best-known scores.
+    ``progress`` shows a bar of episodes on a terminal.
     """
     task = envs.canonical_task_name(task)
     if episodes < 1:
@@ -139,16 +155,10 @@ def evaluate(
     method = method or default_method
     instances = [envs.make_instance(task, s) for s in seeds]
     batch = [inst for inst in instances for _ in range(episodes)]  # [I * E], instance-major
-    if getattr(factory, "env_kind", "flat") == "goal":
-        from envs.variants import GoalVectorEnv
-        from planners import zone_order
-
-        # The planner picks the goals; the env returns the task's reward, which is what counts.
-        env = GoalVectorEnv(task, len(batch), reward="task", planner=zone_order)
-    else:
-        env = TaskVectorEnv(task, len(batch))
+    env = policy_env(factory, task, len(batch))
     obs, _ = env.reset(seed=seed, options={"instances": batch})
-    records = play_episodes(env, factory(env, seed), obs, gamma=EVAL_GAMMA)
+    records = play_episodes(env, factory(env, seed), obs, gamma=EVAL_GAMMA,
+                            progress=f"{method} on {task}" if progress else None)
     env.close()
 
     shape = (len(instances), episodes)

@@ -25,7 +25,6 @@ import operator
 import os
 import random
 import sqlite3
-import tempfile
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
@@ -403,6 +402,10 @@ class BestKnownStore:
         Missing values are empty cells; ``plan`` is its JSON text. Floats are written
         with ``repr`` precision, so they parse back to the exact stored values.
         """
+        # Imported here, not at the top: importing ``envs`` loads MuJoCo and Gymnasium, which a
+        # process that only opens the store (a spawned worker) does not need.
+        from envs._io import atomic_write
+
         records = self.all()
 
         def write(handle):
@@ -413,7 +416,7 @@ class BestKnownStore:
                 row["plan"] = None if rec.plan is None else json.dumps(rec.plan, allow_nan=False)
                 writer.writerow(["" if row[c] is None else row[c] for c in _COLUMNS])
 
-        return _atomic_write(Path(path), write, newline="")
+        return atomic_write(path, write, newline="")
 
     def export_json(self, path: str | os.PathLike[str]) -> Path:
         """Write every row to a JSON file, atomically; returns the path.
@@ -421,6 +424,8 @@ class BestKnownStore:
         The file is ``{"schema_version": 1, "records": [{column: value, ...}, ...]}``
         with missing values as ``null`` and ``plan`` as nested JSON.
         """
+        from envs._io import atomic_write  # lazily, as in export_csv
+
         document = {
             "schema_version": SCHEMA_VERSION,
             "records": [rec.to_dict() for rec in self.all()],
@@ -430,7 +435,7 @@ class BestKnownStore:
             json.dump(document, handle, indent=2, allow_nan=False)
             handle.write("\n")
 
-        return _atomic_write(Path(path), write)
+        return atomic_write(path, write)
 
 
 # ------------------------------------------------------------- opening the file
@@ -691,35 +696,6 @@ def _to_record(row: Sequence[Any]) -> BestKnown:
     if values["plan"] is not None:
         values["plan"] = json.loads(values["plan"])
     return BestKnown(**values)
-
-
-# ---------------------------------------------------------------------- export
-
-
-def _atomic_write(path: Path, write, newline: str | None = None) -> Path:
-    """Write through ``write(handle)`` to a temp file beside ``path``, then rename it.
-
-    Readers see either the old file or the complete new one, never a partial write:
-    ``os.replace`` is atomic within one file system, which the same folder guarantees.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        # mkstemp makes the file private (0600); give the export the permissions
-        # of the file it replaces, or the usual 0644 for a new one.
-        os.chmod(tmp_name, path.stat().st_mode & 0o777 if path.exists() else 0o644)
-        with os.fdopen(fd, "w", encoding="utf-8", newline=newline) as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        try:
-            os.unlink(tmp_name)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
 
 
 # The dataclass and the table must list the same columns in the same order: rows are

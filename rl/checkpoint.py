@@ -1,19 +1,20 @@
 """Checkpoints: written atomically, read back only if they are ours, of the right task and preset.
 
 A checkpoint is one ``torch.save`` file holding plain data only (tensors, lists, numbers,
-strings), so it loads with ``weights_only=True``: nothing in it can run code. It is written to a
-temporary file in the same folder and renamed over the old one, so a process killed mid-write
-leaves the previous checkpoint intact.
+strings), so it loads with ``weights_only=True``: nothing in it can run code. It is written with
+:func:`envs._io.atomic_write` (a temporary file in the same folder, fsynced, renamed over the old
+one), so a process killed mid-write leaves the previous checkpoint intact.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from envs._io import atomic_write
 
 __all__ = ["FORMAT", "CheckpointError", "load_checkpoint", "save_checkpoint"]
 
@@ -51,14 +52,8 @@ def from_plain(value: Any) -> Any:
 
 def save_checkpoint(path: str | Path, payload: dict) -> Path:
     """Write ``payload`` (plus the format marker) to ``path`` atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    torch.save({"format": FORMAT, "version": VERSION, **to_plain(payload)}, tmp)
-    with open(tmp, "rb+") as handle:  # the bytes are on disk before the rename makes them current
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-    return path
+    data = {"format": FORMAT, "version": VERSION, **to_plain(payload)}
+    return atomic_write(path, lambda handle: torch.save(data, handle), binary=True)
 
 
 def load_checkpoint(path: str | Path, *, task: str | None = None, preset: str | None = None) -> dict:

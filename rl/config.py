@@ -1,7 +1,8 @@
 """Training configuration as typed, validated dataclasses; the paper's settings as named presets.
 
-The command line (``combrl train``) is generated from :class:`PPOConfig` with tyro, so every field
-documented here is a flag.
+The command line (``combrl train``) is generated from :class:`PPOConfig` with tyro: every field
+below is a flag (``--entropy-coef 0.01``) on top of the chosen preset, and its docstring is the
+flag's help.
 """
 
 from __future__ import annotations
@@ -32,13 +33,19 @@ class PPOConfig:
     epochs: int = 10
     """Passes over the batch per update."""
     minibatch_size: int = 1_600
+    """Env steps per gradient step; the batch is shuffled each epoch and cut into these."""
     learning_rate: float = 3e-4
+    """Adam step size (constant)."""
     gae_lambda: float = 0.95
+    """λ of generalised advantage estimation, in [0, 1]."""
     entropy_coef: float = 0.003
+    """Weight of the policy's entropy bonus in the loss."""
     value_coef: float = 0.5
     """0.5 for PPO, 0.005 for PPO-VD (its NLL loss is on another scale)."""
     max_grad_norm: float = 0.5
+    """Gradients are clipped to this global L2 norm."""
     clip_epsilon: float = 0.2
+    """PPO's clipping range ε of the probability ratio."""
     hidden: int = 64
     """Width of every hidden layer (ReLU)."""
     init_log_std: float = -0.5
@@ -46,6 +53,8 @@ class PPOConfig:
     threads: int = 2
     """torch CPU threads (fixed, so that training is reproducible)."""
     integrator: Literal["Euler", "implicitfast"] = "Euler"
+    """MuJoCo integrator: Euler as the paper's reference; implicitfast tames the stiff yaw servo
+    (SPEC section 1)."""
     time_limit: int = 2000
     """Episodes truncate after this many steps (rewards and observations keep H = 2000)."""
 

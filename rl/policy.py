@@ -22,7 +22,7 @@ class CheckpointPolicy:
         self.generator = torch.Generator().manual_seed(int(seed))
 
     def __call__(self, obs, env) -> np.ndarray:
-        from .train import obs_tensors
+        from .training import obs_tensors
 
         with torch.inference_mode():
             mean, _, _ = self.model(*obs_tensors(obs))
@@ -38,4 +38,8 @@ def load_policy(path: str | Path, task: str) -> tuple[ActorCritic, dict]:
     config = data["config"]
     model = ActorCritic(data["agent_dim"], data["zone_dim"], 2, config["hidden"], config["value_distribution"])
     model.load_state_dict(data["model"])
-    return model, {k: data[k] for k in ("task", "preset", "seed", "frames", "env_kind")}
+    from .training import controller_of
+
+    meta = {k: data[k] for k in ("task", "preset", "seed", "frames")}
+    meta["controller"] = controller_of(data)
+    return model, meta

@@ -67,3 +67,132 @@ def test_train_reports_bad_input(tmp_path, capsys):
     assert "unknown task 'snake'" in capsys.readouterr().err
     assert combrl_cli.main(["train", "--resume", str(tmp_path / "nothing")]) == 2
     assert "no checkpoint" in capsys.readouterr().err
+
+
+# --- one front door: every bad input takes one error path -------------------------------------
+
+
+def _one_line_error(capsys, command: str) -> str:
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith(f"combrl {command}: error: " if command else "combrl: error: "), err
+    return err
+
+
+@pytest.fixture
+def not_sqlite(tmp_path):
+    path = tmp_path / "notes.sqlite"
+    path.write_text("these are my notes, not a database\n" * 20)
+    return path
+
+
+@pytest.fixture
+def foreign_checkpoint(tmp_path):
+    path = tmp_path / "foreign.pt"
+    path.write_bytes(b"PK\x03\x04 not a torch file")
+    return path
+
+
+BAD_INPUTS = [
+    (["solve", "--instances", "ten"], "solve", "bad seed list 'ten'"),
+    (["solve", "--instances", "5-"], "solve", "bad seed list '5-'"),
+    (["solve", "--instances", "10-1"], "solve", "write the low seed first, e.g. '1-10'"),
+    (["solve", "--instances", "3,3"], "solve", "list each map once"),
+    (["solve", "--task", "snake"], "solve", "unknown task 'snake'; choose one of"),
+    (["solve", "--method", "magic"], "solve", "invalid choice 'magic' for --method: choose one of exact, ortools"),
+    (["evaluate", "--policy", "scripted", "--task", "snake"], "evaluate", "unknown task 'snake'"),
+    (["evaluate", "--policy", "scripted", "--episodes", "0"], "evaluate", "--episodes must be >= 1"),
+    (["evaluate", "--policy", "scripted", "--episodes", "two"], "evaluate", "--episodes"),
+    (["evaluate", "--policy", "no_such_module:factory", "--task", "pointtsp"], "evaluate", "cannot load policy"),
+    (["evaluate", "--policy", "fancy", "--task", "pointtsp"], "evaluate", "unknown policy 'fancy'"),
+    (["evaluate"], "evaluate", "missing required argument(s): --policy"),
+    (["train", "--preset", "ppo-2"], "train", "unknown preset 'ppo-2'; choose one of ppo-0.99"),
+    (["train", "--task", "snake"], "train", "unknown task 'snake'"),
+    (["train", "--frames", "0"], "train", "frames must be >= 1"),
+    (["train", "--gamma", "1.5"], "train", "gamma must be in (0, 1]"),
+    (["train", "--resume", "/no/such/run"], "train", "no checkpoint"),
+    (["train", "--no-such-flag", "1"], "train", "unrecognized arguments: --no-such-flag 1"),
+    (["report", "--store", "/no/such/store.sqlite"], "report", "no store at /no/such/store.sqlite: run 'combrl solve'"),
+    (["plan", "/nonexistent/file.tsp"], "plan", "nonexistent"),
+    (["plan", str(DATA / "burma14.tsp"), "--method", "annealing"], "plan", "invalid choice 'annealing'"),
+    (["instance", "snake", "1"], "instance", "unknown task 'snake'"),
+    (["render", "--task", "snake"], "render", "unknown task 'snake'"),
+    (["frobnicate"], None, "unknown command 'frobnicate': choose one of solve, train"),
+    ([], None, "missing command: choose one of solve, train"),
+]
+
+
+@pytest.mark.parametrize("argv, command, expected", BAD_INPUTS, ids=[" ".join(a[0]) or "nothing" for a in BAD_INPUTS])
+def test_bad_input_is_one_line_naming_the_fix_and_exit_2(argv, command, expected, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # nothing a failed command might write lands in the checkout
+    assert combrl_cli.main(argv) == 2
+    assert expected in _one_line_error(capsys, command)
+
+
+def test_a_non_sqlite_store_and_a_foreign_checkpoint_are_refused(not_sqlite, foreign_checkpoint, capsys):
+    for argv, command in [
+        (["report", "--store", str(not_sqlite)], "report"),
+        (["evaluate", "--policy", "random", "--task", "pointtsp", "--instances", "1", "--episodes", "1",
+          "--store", str(not_sqlite)], "evaluate"),
+        (["solve", "--task", "colourmatch", "--instances", "1", "--store", str(not_sqlite)], "solve"),
+        (["evaluate", "--policy", str(foreign_checkpoint), "--task", "pointtsp", "--instances", "1"], "evaluate"),
+        (["train", "--resume", str(foreign_checkpoint)], "train"),
+    ]:
+        assert combrl_cli.main(argv) == 2, argv
+        err = _one_line_error(capsys, command)
+        assert str(not_sqlite if "notes" in err else foreign_checkpoint.parent) in err, err
+    assert not_sqlite.read_text().startswith("these are my notes")  # and nothing was written into it
+
+
+def test_version(capsys):
+    assert combrl_cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("combrl ")
+
+
+def _help_text(capsys, argv) -> str:
+    with pytest.raises(SystemExit) as exit_:
+        combrl_cli.main(argv)
+    assert exit_.value.code == 0
+    # tyro draws boxes; keep the words
+    return " ".join(capsys.readouterr().out.replace("│", " ").replace("╭", " ").split())
+
+
+def test_train_help_lists_every_configuration_field_with_its_docstring(capsys):
+    import dataclasses
+
+    from tyro._docstrings import get_field_docstring
+
+    from rl import PPOConfig
+
+    text = _help_text(capsys, ["train", "--help"])
+    for field in dataclasses.fields(PPOConfig):
+        flag = "--" + field.name.replace("_", "-")
+        assert flag in text, flag
+        doc = get_field_docstring(PPOConfig, field.name, ())
+        assert doc, f"PPOConfig.{field.name} has no docstring"
+        assert " ".join(doc.split()[:4]) in text, (field.name, doc)
+
+
+def test_train_help_shows_the_chosen_presets_values(capsys):
+    text = _help_text(capsys, ["train", "--preset", "ppo-vd-1", "--task", "colourmatch", "--help"])
+    assert "(default: 0.005)" in text and "(default: 128000)" in text  # value coef, ColourMatch steps
+
+
+def test_train_one_update_with_two_overridden_fields_records_them(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["train", "--preset", "ppo-1", "--task", "pointtsp", "--frames", "256", "--num-envs", "4",
+            "--steps-per-update", "256", "--minibatch-size", "128", "--epochs", "1",
+            "--entropy-coef", "0.01", "--hidden", "16", "--out", str(out)]
+    assert combrl_cli.main(argv) == 0
+    assert "parameters" in capsys.readouterr().out
+    config = json.loads((out / "config.json").read_text())
+    assert config["config"]["entropy_coef"] == 0.01 and config["config"]["hidden"] == 16
+    assert config["config"]["gamma"] == 1.0 and config["preset"] == "ppo-1"  # the rest from the preset
+    assert config["network"]["parameters"] > 0 and config["controller"] == "flat"
+    # The same folder again: refused, naming both ways out, and the run is untouched.
+    before = (out / "checkpoint.pt").read_bytes()
+    assert combrl_cli.main(argv) == 2
+    err = _one_line_error(capsys, "train")
+    assert "--resume" in err and "--overwrite" in err
+    assert (out / "checkpoint.pt").read_bytes() == before

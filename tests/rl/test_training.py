@@ -117,7 +117,7 @@ def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path
     from evaluation.runner import evaluate
 
     config = preset("ppo-0.99", "PointTSP", **TINY)
-    trainer = Trainer("PointTSP", config, seed=0, out=tmp_path, preset="ppo-0.99", env_kind="goal")
+    trainer = Trainer("PointTSP", config, seed=0, out=tmp_path, preset="ppo-0.99", controller="plan-following")
     trainer.train(2 * 256)
     assert trainer.model.encoder.f_agent.in_features == 10  # agent features + the goal's x, y
     rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
@@ -126,6 +126,6 @@ def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path
     result = evaluate(str(trainer.checkpoint_path), "PointTSP", seeds=[1_000_000, 1_000_001], episodes=1)
     assert result.method == "plan-following@512" and result.returns.shape == (2, 1)
     resumed = Trainer.resume(tmp_path, log=False)
-    assert resumed.env_kind == "goal" and resumed.frames == 512
+    assert resumed.controller == "plan-following" and resumed.frames == 512
     resumed.train(3 * 256)  # the goal env's plans and goals came back with the snapshot
     assert resumed.frames == 768

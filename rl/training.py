@@ -9,22 +9,28 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
+import json
 import math
+import shutil
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode
+from tqdm import tqdm
 
 import envs
+from envs._io import atomic_write
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .config import ConfigError, PPOConfig
+from .config import ConfigError, PPOConfig, preset
 from .networks import ActorCritic
 from .ppo import gae, gaussian_nll, policy_loss
 
-__all__ = ["Trainer"]
+__all__ = ["CONTROLLERS", "RunFolderError", "TrainResult", "Trainer", "resume", "train"]
 
 SCALARS = [
     "frames", "update", "episode_return_mean", "success_rate", "episodes", "policy_loss",
@@ -33,21 +39,36 @@ SCALARS = [
 ]
 
 
-ENV_KINDS = ("flat", "goal")
-"""``flat``: the task env (PPO baselines). ``goal``: the goal-conditioned env (SPEC §5), whose
-planner picks each next goal while the policy learns to reach it on the shaped reward."""
+CONTROLLERS = ("flat", "plan-following")
+"""What a run trains. ``flat``: a policy on the task env (the paper's PPO baselines).
+``plan-following``: a goal-conditioned low-level policy on the goal env (SPEC §5), trained on the
+shaped reward while the exact planner picks each next goal."""
+
+RUN_FILES = ("checkpoint.pt", "progress.csv", "config.json", "tensorboard")
+"""What a run writes in its folder; a folder holding any of them holds a run."""
 
 
-def make_env(task: str, num_envs: int, env_kind: str, **kwargs):
-    """The batched env a policy of ``env_kind`` acts in."""
-    if env_kind == "flat":
+class RunFolderError(ValueError):
+    """A fresh run was pointed at a folder that already holds one: the message names the fix."""
+
+
+def controller_of(data: dict) -> str:
+    """The controller a checkpoint trained (checkpoints before the rename said ``env_kind``)."""
+    if "controller" in data:
+        return data["controller"]
+    return "plan-following" if data.get("env_kind") == "goal" else "flat"
+
+
+def make_env(task: str, num_envs: int, controller: str, **kwargs):
+    """The batched env a policy of ``controller`` acts in."""
+    if controller == "flat":
         return envs.TaskVectorEnv(task, num_envs, **kwargs)
-    if env_kind == "goal":
+    if controller == "plan-following":
         from envs.variants import GoalVectorEnv
         from planners import zone_order
 
         return GoalVectorEnv(task, num_envs, planner=zone_order, **kwargs)
-    raise ConfigError(f"unknown env kind {env_kind!r}; choose one of {', '.join(ENV_KINDS)}")
+    raise ConfigError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLERS)}")
 
 
 def obs_tensors(obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -66,14 +87,14 @@ class Trainer:
     """One training run of one preset on one task, in ``out``."""
 
     def __init__(self, task: str, config: PPOConfig, *, seed: int = 0, out: str | Path = "runs/run",
-                 preset: str = "custom", log: bool = True, env_kind: str = "flat"):
+                 preset: str = "custom", log: bool = True, controller: str = "flat"):
         self.task = envs.canonical_task_name(task)
-        self.config, self.seed, self.preset, self.env_kind = config, int(seed), preset, env_kind
+        self.config, self.seed, self.preset, self.controller = config, int(seed), preset, controller
         self.out = Path(out)
         torch.set_num_threads(config.threads)
         torch.manual_seed(self.seed)
         self.generator = torch.Generator().manual_seed(self.seed)
-        self.env = make_env(self.task, config.num_envs, env_kind, autoreset_mode=AutoresetMode.SAME_STEP,
+        self.env = make_env(self.task, config.num_envs, controller, autoreset_mode=AutoresetMode.SAME_STEP,
                             integrator=config.integrator, max_episode_steps=config.time_limit)
         self.obs, _ = self.env.reset(seed=self.seed)
         spec = envs.task_spec(self.task)
@@ -95,6 +116,7 @@ class Trainer:
         }
         self.log = log
         self._writer = None
+        self._start_frames = 0
 
     # ---------------------------------------------------------------- collection
     def collect(self) -> dict:
@@ -178,27 +200,64 @@ class Trainer:
         return {k: float(np.mean(v)) for k, v in stats.items()}
 
     # ------------------------------------------------------------------- running
+    @property
+    def parameter_count(self) -> int:
+        return sum(p.numel() for p in self.model.parameters())
+
+    def resolved_config(self) -> dict:
+        """Everything that defines the run, as written to ``config.json`` and TensorBoard."""
+        return {
+            "task": self.task, "preset": self.preset, "seed": self.seed, "controller": self.controller,
+            "config": dataclasses.asdict(self.config),
+            "network": {"hidden": self.config.hidden, "parameters": self.parameter_count},
+            "combrl_version": _version(), "torch_version": torch.__version__,
+        }
+
     def train(self, frames: int, *, checkpoint_every: int = 1, progress: bool = False) -> list[dict]:
-        """Train until ``frames`` env steps in total; returns the logged rows of this call."""
+        """Train until ``frames`` env steps in total; returns the logged rows of this call.
+
+        ``progress`` shows a bar (frames, frames/s, return) on a terminal."""
+        if frames < 1:
+            raise ConfigError(f"frames must be >= 1, got {frames}")
         rows = []
-        while self.frames < frames:
-            start = time.perf_counter()
-            row = self.collect()
-            collected = time.perf_counter()
-            row.update(self.update())
-            done = time.perf_counter()
-            row.update(frames=self.frames, update=self.updates, collect_s=collected - start,
-                       update_s=done - collected,
-                       frames_per_s=self.config.steps_per_update / (done - start))
-            rows.append(row)
-            if self.log:
-                self._log(row)
-            if checkpoint_every and self.updates % checkpoint_every == 0:
-                self.save()
-            if progress:
-                print(f"frames {self.frames:>10,}  return {row['episode_return_mean']:8.3f}  "
-                      f"success {row['success_rate']:.2f}  {row['frames_per_s']:,.0f} frames/s", flush=True)
+        bar = tqdm(total=frames, initial=self.frames, unit="frame", unit_scale=True, desc=self.task,
+                   disable=not (progress and sys.stderr.isatty()))
+        with bar:
+            while self.frames < frames:
+                start = time.perf_counter()
+                row = self.collect()
+                collected = time.perf_counter()
+                row.update(self.update())
+                done = time.perf_counter()
+                row.update(frames=self.frames, update=self.updates, collect_s=collected - start,
+                           update_s=done - collected,
+                           frames_per_s=self.config.steps_per_update / (done - start))
+                rows.append(row)
+                if self.log:
+                    self._log(row)
+                if checkpoint_every and self.updates % checkpoint_every == 0:
+                    self.save()
+                bar.update(self.config.steps_per_update)
+                bar.set_postfix(ret=f"{row['episode_return_mean']:.2f}", fps=f"{row['frames_per_s']:,.0f}")
         return rows
+
+    def truncate_logs(self) -> None:
+        """Drop logged rows past the checkpoint's frames: a run killed between its log append
+        and its checkpoint write must not log that update twice once it resumes."""
+        path = self.out / "progress.csv"
+        if not path.exists():
+            return
+        with open(path, newline="") as handle:
+            rows = list(csv.DictReader(handle))
+        kept = [r for r in rows if _int_or_none(r.get("frames")) is not None
+                and _int_or_none(r["frames"]) <= self.frames]
+        if len(kept) == len(rows):
+            return
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=SCALARS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(kept)
+        atomic_write(path, text.getvalue(), newline="")
 
     def _log(self, row: dict) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
@@ -209,14 +268,26 @@ class Trainer:
             if new:
                 writer.writeheader()
             writer.writerow({k: row.get(k, "") for k in SCALARS})
+        writer = self._tensorboard()
+        for key in SCALARS:
+            if key != "frames" and isinstance(row.get(key), (int, float)) and math.isfinite(row[key]):
+                writer.add_scalar(key, row[key], self.frames)
+        writer.flush()
+
+    def _tensorboard(self):
         if self._writer is None:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._writer = SummaryWriter(str(self.out / "tensorboard"))
-        for key in SCALARS:
-            if key != "frames" and isinstance(row.get(key), (int, float)) and math.isfinite(row[key]):
-                self._writer.add_scalar(key, row[key], self.frames)
-        self._writer.flush()
+            # purge_step: TensorBoard drops the events that a killed earlier attempt logged past
+            # the checkpoint this run starts from.
+            self._writer = SummaryWriter(str(self.out / "tensorboard"), purge_step=self._start_frames + 1)
+        return self._writer
+
+    def write_config_text(self, resolved: dict) -> None:
+        """The resolved configuration in TensorBoard's text tab (indented: Markdown code)."""
+        text = "\n".join("    " + line for line in json.dumps(resolved, indent=1).splitlines())
+        self._tensorboard().add_text("config", text, 0)
+        self._tensorboard().flush()
 
     # --------------------------------------------------------------- checkpoints
     @property
@@ -225,7 +296,7 @@ class Trainer:
 
     def save(self) -> Path:
         return save_checkpoint(self.checkpoint_path, {
-            "task": self.task, "preset": self.preset, "seed": self.seed, "env_kind": self.env_kind,
+            "task": self.task, "preset": self.preset, "seed": self.seed, "controller": self.controller,
             "agent_dim": self.model.encoder.f_agent.in_features,
             "zone_dim": self.model.encoder.f_zone.in_features,
             "config": dataclasses.asdict(self.config), "frames": self.frames, "updates": self.updates,
@@ -243,7 +314,7 @@ class Trainer:
         except (TypeError, ValueError) as error:
             raise CheckpointError(f"{out}: the checkpoint's configuration is invalid: {error}") from None
         trainer = cls(data["task"], config, seed=data["seed"], out=out, preset=data["preset"], log=log,
-                      env_kind=data.get("env_kind", "flat"))
+                      controller=controller_of(data))
         trainer.model.load_state_dict(data["model"])
         trainer.optimizer.load_state_dict(data["optimizer"])
         trainer.generator.set_state(data["generator"])
@@ -252,9 +323,122 @@ class Trainer:
         trainer.obs = data["obs"]
         trainer.episode_return = np.array(data["episode_return"], dtype=np.float64)
         trainer.frames, trainer.updates = int(data["frames"]), int(data["updates"])
+        trainer._start_frames = trainer.frames
+        if log:
+            trainer.truncate_logs()
         return trainer
 
     def close(self) -> None:
         self.env.close()
         if self._writer is not None:
             self._writer.close()
+
+
+def _int_or_none(text) -> int | None:
+    try:
+        return int(text)
+    except (TypeError, ValueError):
+        return None
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("combrl")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainResult:
+    """Where a run ended: its folder, checkpoint, frames, and the last logged row."""
+
+    out: Path
+    checkpoint: Path
+    frames: int
+    updates: int
+    parameters: int
+    last: dict
+
+
+def _claim_run_folder(out: Path, overwrite: bool) -> None:
+    """A run folder belongs to one run: refuse a fresh run in a used one unless told to overwrite."""
+    if out.exists() and not out.is_dir():
+        raise RunFolderError(f"{out} is a file, not a run folder: choose another --out")
+    held = [name for name in RUN_FILES if (out / name).exists()]
+    if not held:
+        return
+    if not overwrite:
+        raise RunFolderError(
+            f"{out} already holds a run ({', '.join(held)}): continue it with --resume {out}, "
+            f"or start afresh with --overwrite (deletes that run's checkpoint and logs)"
+        )
+    for name in held:
+        path = out / name
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+
+def train(
+    task: str,
+    config: PPOConfig | str = "ppo-0.99",
+    *,
+    frames: int,
+    seed: int = 0,
+    out: str | Path = "runs/run",
+    controller: str = "flat",
+    preset_name: str | None = None,
+    overwrite: bool = False,
+    progress: bool = False,
+    announce=None,
+) -> TrainResult:
+    """Train a fresh run of ``config`` (a :class:`PPOConfig` or a preset name) on ``task`` for
+    ``frames`` env steps into the folder ``out``, which must not hold a run unless ``overwrite``.
+
+    The folder receives ``config.json`` (the full resolved configuration, also in TensorBoard's
+    text tab), ``progress.csv``, TensorBoard events and ``checkpoint.pt`` after every update.
+    ``announce(text)``, if given, is called once with the run's set-up line (network size).
+    """
+    task = envs.canonical_task_name(task)
+    if controller not in CONTROLLERS:
+        raise ConfigError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLERS)}")
+    if frames < 1:
+        raise ConfigError(f"frames must be >= 1, got {frames}")
+    if isinstance(config, str):
+        preset_name, config = config, preset(config, task)
+    out = Path(out)
+    _claim_run_folder(out, overwrite)
+    trainer = Trainer(task, config, seed=seed, out=out, preset=preset_name or "custom", controller=controller)
+    try:
+        resolved = trainer.resolved_config()
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write(out / "config.json", json.dumps(resolved, indent=1) + "\n")
+        trainer.write_config_text(resolved)
+        if announce is not None:
+            announce(f"{task}, {trainer.preset}, {controller}: network width {config.hidden}, "
+                     f"{trainer.parameter_count:,} parameters; run folder {out}")
+        trainer.train(frames, progress=progress)
+        return _result(trainer)
+    finally:
+        trainer.close()
+
+
+def resume(out: str | Path, *, frames: int, progress: bool = False) -> TrainResult:
+    """Continue the run in ``out`` from its checkpoint, bit for bit, until ``frames`` in total."""
+    trainer = Trainer.resume(out)
+    try:
+        trainer.train(frames, progress=progress)
+        return _result(trainer)
+    finally:
+        trainer.close()
+
+
+def _result(trainer: Trainer) -> TrainResult:
+    last = {}
+    path = trainer.out / "progress.csv"
+    if path.exists():
+        with open(path, newline="") as handle:
+            rows = list(csv.DictReader(handle))
+        last = rows[-1] if rows else {}
+    return TrainResult(out=trainer.out, checkpoint=trainer.checkpoint_path, frames=trainer.frames,
+                       updates=trainer.updates, parameters=trainer.parameter_count, last=last)

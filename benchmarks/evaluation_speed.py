@@ -3,7 +3,7 @@
 Beside each policy's time, the same run times the batched env alone stepping the same number of
 env steps with constant actions, so the policy's own cost shows as a ratio.
 
-    python benchmarks/evaluation.py --out benchmarks/results/evaluation.json
+    python benchmarks/evaluation_speed.py --out benchmarks/results/evaluation.json
 """
 
 from __future__ import annotations
@@ -11,17 +11,14 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import envs  # noqa: E402
-from _common import write_json  # noqa: E402
-from evaluation.runner import evaluate  # noqa: E402
+import envs
+from _common import write_json
+from evaluation.runner import evaluate
 
 
 def env_only(task: str, batch: int, steps: int) -> float:

@@ -3,7 +3,7 @@
 For every backend: median and max runtime, and the gap of its plan's cost to the exact programme's
 (same problem, calibrated travel model). python-tsp's exact DP is timed on a subset (it is slow).
 
-    python benchmarks/planners.py --out benchmarks/results/planners.json
+    python benchmarks/planner_speed.py --out benchmarks/results/planners.json
 """
 
 from __future__ import annotations
@@ -12,17 +12,14 @@ import argparse
 import json
 import platform
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import envs  # noqa: E402
-from _common import write_json  # noqa: E402
-from planners import SolverOptions, solve  # noqa: E402
-from planners.tasks import problem_for  # noqa: E402
+import envs
+from _common import write_json
+from planners import SolverOptions, solve
+from planners.tasks import problem_for
 
 
 def summarise(times, gaps):

@@ -1,0 +1,142 @@
+"""MP4 videos of single episodes: any evaluation policy on one instance, filmed from the top camera.
+
+The policy spec is resolved exactly as the evaluation runner resolves it (``scripted``,
+``random``, a checkpoint path, ``module:callable``) and drives a batched env of one, stepped by
+the same episode loop (:func:`envs.play.play_episodes`), so a video shows the episode the
+evaluation would play for that instance and seed (for a deterministic policy such as
+``scripted``, the same return).
+
+Frames stream into ffmpeg as they are rendered, so memory stays flat over a 2000-step episode.
+By default every second env step is filmed (``frame_every=2``) and played at 25 fps, which is
+real time (the env runs at 50 steps/s): offscreen rendering dominates the cost, and halving
+the frames halves it while the robot's motion stays smooth. The MP4 is encoded into a temporary
+file beside ``out`` and renamed over it only when complete.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import envs
+from envs._io import atomic_path
+from envs.play import play_episodes
+
+from .runner import EVAL_GAMMA, policy_env, policy_factory
+
+__all__ = ["VideoResult", "record_episode"]
+
+STEPS_PER_SECOND = 50
+"""Env steps per simulated second (the envs' ``render_fps``)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class VideoResult:
+    """What :func:`record_episode` filmed."""
+
+    path: Path
+    frames: int
+    """Frames in the MP4: the start, every ``frame_every``-th step, and the last step."""
+    fps: float
+    episode_return: float
+    """Undiscounted return of the episode."""
+    steps: int
+    success: bool
+
+
+class _Camera:
+    """Wraps a policy for :func:`play_episodes`: acts as the policy does, and after each step
+    (the ``observe`` hook, forwarded to the policy's own) hands every ``every``-th frame to
+    ``write``."""
+
+    def __init__(self, policy: Callable, env: Any, write: Callable[[np.ndarray], None], every: int):
+        self._policy = policy
+        self._observe = getattr(policy, "observe", None)
+        self._env = env
+        self._write = write
+        self._every = every
+        self.steps = 0
+        self.frames = 0
+        self._filmed_step = -1
+
+    def __call__(self, obs: dict, env: Any) -> np.ndarray:
+        return self._policy(obs, env)
+
+    def observe(self, info: dict, env: Any, live: np.ndarray) -> None:
+        if self._observe is not None:
+            self._observe(info, env, live)
+        self.steps += 1
+        if self.steps % self._every == 0:
+            self.film()
+
+    def film(self) -> None:
+        """The current frame, once per step however often it is asked for."""
+        if self._filmed_step == self.steps:
+            return
+        self._write(self._env.render()[0])
+        self._filmed_step = self.steps
+        self.frames += 1
+
+
+def record_episode(
+    policy: str,
+    task: str,
+    instance: int,
+    out: str | Path,
+    *,
+    size: int = 480,
+    frame_every: int = 2,
+    fps: float | None = None,
+    seed: int = 0,
+    max_steps: int | None = None,
+) -> VideoResult:
+    """Play one episode of ``task`` on instance seed ``instance`` with ``policy`` and film it.
+
+    Args:
+        policy: a spec as for :func:`evaluation.runner.evaluate` (``scripted``, ``random``, the
+            path of a checkpoint, ``module:callable``).
+        out: the MP4 to write (its folder is created); replaced only once the video is complete.
+        size: frame width and height in pixels (even, at least 16: H.264's 4:2:0 needs even sides).
+        frame_every: film every this many env steps (the first and the last state always).
+        fps: playback rate; ``None`` plays in real time (50 / ``frame_every``).
+        seed: seeds the env and the policy, as the evaluation's ``seed`` does.
+        max_steps: end the episode (truncated) after this many steps; ``None``: the full 2000.
+
+    Returns the video's path, frame count and rate, and the episode's return, length and success.
+    """
+    import imageio.v2 as imageio  # imported here: only videos need it, and it loads slowly
+
+    task = envs.canonical_task_name(task)
+    if size < 16 or size % 2:
+        raise ValueError(f"size must be an even number of pixels >= 16, got {size}")
+    if frame_every < 1:
+        raise ValueError(f"frame_every must be >= 1, got {frame_every}")
+    fps = STEPS_PER_SECOND / frame_every if fps is None else float(fps)
+    if not fps > 0:
+        raise ValueError(f"fps must be > 0, got {fps}")
+    factory, _ = policy_factory(policy, task)
+    env = policy_env(factory, task, 1, render_mode="rgb_array", render_size=size,
+                     max_episode_steps=max_steps)
+    try:
+        obs, _ = env.reset(seed=seed, options={"instances": [int(instance)]})
+        with atomic_path(out, suffix=".mp4") as tmp:
+            # macro_block_size=2: sizes need only be even, not padded up to multiples of 16.
+            writer = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
+                                        pixelformat="yuv420p", macro_block_size=2,
+                                        ffmpeg_log_level="error")
+            try:
+                camera = _Camera(factory(env, seed), env, writer.append_data, frame_every)
+                camera.film()  # the start
+                [record] = play_episodes(env, camera, obs, gamma=EVAL_GAMMA)
+                camera.film()  # the end, unless its step was filmed already
+            finally:
+                writer.close()  # also on errors: ffmpeg must exit before the temp file goes
+    finally:
+        env.close()
+    return VideoResult(path=Path(out), frames=camera.frames, fps=fps,
+                       episode_return=record.episode_return, steps=record.steps,
+                       success=record.success)
