@@ -17,6 +17,11 @@ from typing import Annotated, Literal, Union
 import tyro
 
 PROG = "combrl"
+DESCRIPTION = (
+    "combrl: best-known scores, training and evaluation for combinatorially hard long-horizon RL "
+    "tasks in MuJoCo. `combrl COMMAND --help` lists a command's flags; `combrl --version` prints "
+    "the version; `combrl --tyro-write-completion bash FILE` writes a shell completion script."
+)
 DEFAULT_STORE = "results/best_known.sqlite"
 
 class UsageError(ValueError):
@@ -232,8 +237,9 @@ class Render:
 
 @dataclasses.dataclass
 class Demo:
-    """The training-free baseline (planner + scripted controller) on evaluation map 0 of each task:
-    an MP4 video, the final frame and the trajectory drawing per task."""
+    """Film the training-free baseline (planner + scripted controller) on each task: MP4 + PNGs.
+
+    One episode per task on evaluation map 0: the video, its last frame and the trajectory."""
 
     out: str = "results/demo"
     """Folder for the videos and pictures."""
@@ -395,13 +401,13 @@ def _parse(argv: list[str]):
     try:
         from tyro import _errors
     except ImportError:  # another tyro than the pinned one: its own error boxes, still exit 2
-        return tyro.cli(_command_union(argv), args=argv, prog=PROG, description=__doc__)
+        return tyro.cli(_command_union(argv), args=argv, prog=PROG, description=DESCRIPTION)
 
     def hook(event) -> None:
         raise _ParseError(getattr(event, "prog", PROG), _parse_error_message(event))
 
     with _errors.on_parse_error(hook):
-        return tyro.cli(_command_union(argv), args=argv, prog=PROG, description=__doc__)
+        return tyro.cli(_command_union(argv), args=argv, prog=PROG, description=DESCRIPTION)
 
 
 def main(argv: list[str] | None = None) -> int:
