@@ -16,8 +16,12 @@ an interval that resamples only episodes understates how much a result would mov
 another set of seeds. ``bootstrap_ci`` offers the episode-level resampling too, as the
 naive baseline to compare against.
 
-Only numpy is needed; the interquartile mean reproduces ``scipy.stats.trim_mean(x,
-0.25)`` exactly without importing scipy.
+scipy does what it has: the interquartile mean is ``scipy.stats.trim_mean(x, 0.25)`` (the
+very call rliable makes), the per-instance win counts are ``scipy.stats.mannwhitneyu``'s U
+statistic, and the single-level bootstrap intervals (resampling seeds alone, or episodes
+alone) are ``scipy.stats.bootstrap``. The two-level resampling (seeds, then instances within
+each drawn seed) and the paired two-method resampling of the probability-of-improvement
+interval have no scipy equivalent and are written out here.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.stats
 
 __all__ = [
     "Interval",
@@ -150,37 +155,24 @@ def mean(x) -> float:
     return float(np.mean(_finite_array(x, "x")))
 
 
-def _iqm_last_axis(sorted_x: np.ndarray) -> np.ndarray:
-    """IQM along the last axis of an array already sorted along that axis.
-
-    This is ``scipy.stats.trim_mean(x, 0.25)``: with ``N`` entries it removes
-    ``int(0.25 * N)`` entries from each end and averages the rest with equal weight.
-    Fractional cuts are rounded *down*; no entry is ever given a partial weight. So
-    N = 10 drops 2 from each end (not 2.5) and averages the middle 6; N <= 3 drops
-    nothing and gives the plain mean. ``int(0.25 * N) == N // 4`` exactly, because
-    0.25 is a power of two and the product has no rounding error.
-    """
-    n = sorted_x.shape[-1]
-    cut = n // 4
-    return sorted_x[..., cut : n - cut].mean(axis=-1)
-
-
 def iqm(x) -> float:
     """Interquartile mean over all entries of ``x`` (any shape, typically ``[S, I, E]``).
 
-    The mean of the middle 50 % of the flattened, sorted scores, as rliable defines it
-    (``scipy.stats.trim_mean(x.ravel(), 0.25)``); see ``_iqm_last_axis`` for how the
-    cut is rounded when the number of entries is not a multiple of 4.
+    The mean of the middle 50 % of the flattened scores, as rliable defines it:
+    ``scipy.stats.trim_mean(x.ravel(), 0.25)``. With ``N`` entries that removes
+    ``int(0.25 * N)`` (= ``N // 4``) entries from each end and averages the rest with
+    equal weight; a fractional cut is rounded down and no entry gets a partial weight
+    (N = 10 keeps the middle 6; N <= 3 is the plain mean).
     """
     flat = _finite_array(x, "x").ravel()
-    return float(_iqm_last_axis(np.sort(flat)))
+    return float(scipy.stats.trim_mean(flat, 0.25))
 
 
 # Batched forms of the built-in statistics, one value per leading row of a
 # [n, S, I, E] stack of bootstrap samples; a user callable is applied row by row.
 _BATCHED: dict[Callable, Callable[[np.ndarray], np.ndarray]] = {
     mean: lambda batch: batch.reshape(batch.shape[0], -1).mean(axis=1),
-    iqm: lambda batch: _iqm_last_axis(np.sort(batch.reshape(batch.shape[0], -1), axis=1)),
+    iqm: lambda batch: scipy.stats.trim_mean(batch.reshape(batch.shape[0], -1), 0.25, axis=1),
 }
 
 
@@ -213,28 +205,91 @@ def _percentile_interval(point: float, replicates: np.ndarray, level: float) -> 
     return Interval(point=float(point), low=float(low), high=float(high), level=float(level))
 
 
-def _draw_resample(x: np.ndarray, n: int, level_of_resampling: str, gen: np.random.Generator):
-    """``n`` bootstrap samples of ``x`` [S, I, E], stacked as ``[n, S, I, E]``.
+def _hierarchical_resample(x: np.ndarray, n: int, gen: np.random.Generator) -> np.ndarray:
+    """``n`` two-level bootstrap samples of ``x`` [S, I, E], stacked as ``[n, S, I, E]``.
 
-    * ``"seeds_and_instances"``: draw S seeds with replacement; for each drawn seed,
-      draw I instance indices with replacement, independently per drawn seed (the
-      instances are shared by the seeds, so any seed can be paired with any instance).
-      All E episodes of a chosen (seed, instance) are kept together.
-    * ``"seeds"``: draw S seeds with replacement, keep all their instances and episodes.
-    * ``"episodes"``: draw S*I*E entries from the flattened array, ignoring all
-      structure (the naive i.i.d. baseline); reshaped to [S, I, E] only so that a
-      user statistic sees the usual shape.
+    Draw S seeds with replacement; for each drawn seed, draw I instance indices with
+    replacement, independently per drawn seed (the instances are shared by the seeds, so
+    any seed can be paired with any instance). All E episodes of a chosen (seed,
+    instance) are kept together. scipy's bootstrap resamples one axis of i.i.d. units
+    and has no nested form, hence this hand code.
     """
     s, i, _ = x.shape
-    if level_of_resampling == "seeds_and_instances":
-        seed_idx = gen.integers(0, s, size=(n, s))
-        inst_idx = gen.integers(0, i, size=(n, s, i))
-        # x[seed_idx[b, s], inst_idx[b, s, i], :] for every (b, s, i).
-        return x[seed_idx[:, :, None], inst_idx]
+    seed_idx = gen.integers(0, s, size=(n, s))
+    inst_idx = gen.integers(0, i, size=(n, s, i))
+    # x[seed_idx[b, s], inst_idx[b, s, i], :] for every (b, s, i).
+    return x[seed_idx[:, :, None], inst_idx]
+
+
+def _hierarchical_replicates(
+    data: np.ndarray,
+    batched: Callable[[np.ndarray], np.ndarray],
+    n_boot: int,
+    gen: np.random.Generator,
+    chunk: int,
+) -> np.ndarray:
+    """``[n_boot]`` values of the statistic on two-level resamples, ``chunk`` at a time."""
+    replicates = np.empty(n_boot)
+    for start in range(0, n_boot, chunk):
+        n = min(chunk, n_boot - start)
+        replicates[start : start + n] = batched(_hierarchical_resample(data, n, gen))
+    return replicates
+
+
+def _single_level_interval(
+    data: np.ndarray,
+    batched: Callable[[np.ndarray], np.ndarray],
+    level: float,
+    n_boot: int,
+    gen: np.random.Generator,
+    chunk: int,
+    level_of_resampling: str,
+) -> tuple[float, float]:
+    """``scipy.stats.bootstrap`` (percentile) with whole seeds or single entries as units.
+
+    scipy resamples scalar observations along one axis, while a seed is an [I, E] block.
+    So scipy resamples the unit *indices* (``paired``-style), and the statistic gathers
+    the blocks; the user statistic still sees [S, I, E] samples. scipy draws the same
+    ``integers(0, units, (batch, units))`` per batch as a hand loop would, so the result
+    is reproducible from ``gen``.
+    """
     if level_of_resampling == "seeds":
-        return x[gen.integers(0, s, size=(n, s))]
-    flat = x.ravel()
-    return flat[gen.integers(0, flat.size, size=(n, flat.size))].reshape((n,) + x.shape)
+        units = data.shape[0]
+
+        def take(idx: np.ndarray) -> np.ndarray:
+            return data[idx]  # [n, S, I, E]
+
+    else:
+        units = data.size
+        flat = data.ravel()
+
+        def take(idx: np.ndarray) -> np.ndarray:
+            # Reshaped to [S, I, E] only so that a user statistic sees the usual shape.
+            return flat[idx].reshape(idx.shape[:-1] + data.shape)
+
+    if units < 2:
+        # Every resample of one unit is the data itself: a zero-width interval would
+        # claim a certainty that one seed (or one entry) cannot give.
+        raise ValueError(
+            f"level_of_resampling={level_of_resampling!r} needs at least 2 units to resample,"
+            f" got {units} (data shape {data.shape})"
+        )
+
+    def statistic(idx: np.ndarray, axis: int = -1) -> np.ndarray:
+        # The percentile method only ever evaluates [batch, units] index rows.
+        return batched(take(idx))
+
+    result = scipy.stats.bootstrap(
+        (np.arange(units),),
+        statistic,
+        n_resamples=n_boot,
+        batch=chunk,
+        vectorized=True,
+        confidence_level=level,
+        method="percentile",
+        rng=gen,
+    )
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
 def bootstrap_ci(
@@ -257,10 +312,18 @@ def bootstrap_ci(
         n_boot: number of bootstrap replicates.
         rng: a ``numpy.random.Generator`` (advanced in place) or an int seed. The
             result is reproducible for a fixed seed, data shape and ``n_boot``.
-        level_of_resampling: ``"seeds_and_instances"`` (hierarchical: seeds, then
-            instances within each resampled seed), ``"seeds"`` (seeds only) or
-            ``"episodes"`` (every entry independently; the naive baseline). See
-            ``_draw_resample``.
+        level_of_resampling:
+
+            * ``"seeds_and_instances"`` (default): hierarchical, seeds with replacement,
+              then instances with replacement within each drawn seed, episodes of a
+              (seed, instance) kept together (``_hierarchical_resample``; hand code).
+            * ``"seeds"``: whole seeds with replacement (``scipy.stats.bootstrap``;
+              needs S >= 2).
+            * ``"episodes"``: every entry independently, the naive i.i.d. baseline
+              (``scipy.stats.bootstrap``).
+
+            All three use the percentile interval, so that their widths differ only by
+            what they resample.
 
     Returns:
         ``Interval(point=statistic(x), low, high, level)``.
@@ -274,6 +337,7 @@ def bootstrap_ci(
     if not callable(statistic):
         raise TypeError(f"statistic must be callable, got {type(statistic).__name__}")
     gen = _generator(rng)
+    level = float(level)
 
     batched = _BATCHED.get(statistic)
     if batched is None:
@@ -284,11 +348,13 @@ def bootstrap_ci(
     # The indices are drawn chunk by chunk in a fixed order, and the chunk size depends
     # only on the data shape, so the replicates do not depend on which statistic is used.
     chunk = max(1, _CHUNK_ENTRIES // data.size)
-    replicates = np.empty(n_boot)
-    for start in range(0, n_boot, chunk):
-        n = min(chunk, n_boot - start)
-        replicates[start : start + n] = batched(_draw_resample(data, n, level_of_resampling, gen))
-    return _percentile_interval(float(statistic(data)), replicates, level)
+    if level_of_resampling == "seeds_and_instances":
+        replicates = _hierarchical_replicates(data, batched, n_boot, gen, chunk)
+        return _percentile_interval(float(statistic(data)), replicates, level)
+    low, high = _single_level_interval(
+        data, batched, level, n_boot, gen, chunk, level_of_resampling
+    )
+    return Interval(point=float(statistic(data)), low=low, high=high, level=level)
 
 
 # ---------------------------------------------------- probability of improvement
@@ -304,25 +370,36 @@ def _matched_pair(x, y) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def _pairwise_wins(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``W[i, s, t]`` = sum over episodes e of x, f of y of ``[x>y] + 0.5 [x==y]``.
+def _u_statistic(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Mann-Whitney U of ``x`` over ``y`` along the last axis (other axes broadcast).
 
-    ``x`` is [S, I, E], ``y`` is [T, I, F]; the result is [I, S, T]. The counts are
-    aggregated per seed pair so that any resampling of seeds and instances can be
-    evaluated from ``W`` alone (see ``_poi_replicates``). Instances are processed in
-    chunks to bound the size of the [i, S, E, T, F] comparison temporary.
+    U counts the pairs with x > y, plus 1/2 per tie (scipy computes it from midranks).
+    Only the statistic is wanted: the asymptotic method skips the exact p-value
+    distribution, which would cost more than the statistic on small samples.
+    """
+    return scipy.stats.mannwhitneyu(x, y, axis=-1, method="asymptotic").statistic
+
+
+def _pairwise_wins(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``W[i, s, t]`` = Mann-Whitney U of seed s of x over seed t of y on instance i.
+
+    That is the sum over episodes e of x, f of y of ``[x>y] + 0.5 [x==y]``. ``x`` is
+    [S, I, E], ``y`` is [T, I, F]; the result is [I, S, T]. The counts are kept per seed
+    pair (U is additive over a split of either sample) so that any resampling of seeds
+    and instances can be evaluated from ``W`` alone (see ``_poi_replicates``).
+    Instances are processed in chunks to bound the size of the [i, S, T, E + F] arrays
+    that the ranking builds.
     """
     xs = np.moveaxis(x, 1, 0)  # [I, S, E]
     ys = np.moveaxis(y, 1, 0)  # [I, T, F]
-    n_inst = xs.shape[0]
-    per_inst = xs[0].size * ys[0].size
-    step = max(1, _CHUNK_ENTRIES // per_inst)
-    wins = np.empty((n_inst, xs.shape[1], ys.shape[1]))
+    n_inst, s, e = xs.shape
+    t, f = ys.shape[1:]
+    step = max(1, _CHUNK_ENTRIES // (s * t * (e + f)))
+    wins = np.empty((n_inst, s, t))
     for start in range(0, n_inst, step):
-        a = xs[start : start + step, :, :, None, None]
-        b = ys[start : start + step, None, None, :, :]
-        score = (a > b) + 0.5 * (a == b)  # [i, S, E, T, F]
-        wins[start : start + step] = score.sum(axis=(2, 4))
+        a = xs[start : start + step, :, None, :]  # [i, S, 1, E]
+        b = ys[start : start + step, None, :, :]  # [i, 1, T, F]
+        wins[start : start + step] = _u_statistic(a, b)
     return wins
 
 
@@ -331,8 +408,9 @@ def probability_of_improvement(x, y) -> float:
 
     For each instance i, every score of X on i (all seeds and episodes, ``n_x = S*E``
     values) is compared with every score of Y on i (``n_y = S'*E'`` values): the
-    Mann-Whitney U statistic, counting a win as 1 and a tie as 1/2, divided by
-    ``n_x * n_y``. The result is the mean of these per-instance probabilities.
+    Mann-Whitney U statistic (``scipy.stats.mannwhitneyu``), counting a win as 1 and a
+    tie as 1/2, divided by ``n_x * n_y``. The result is the mean of these per-instance
+    probabilities.
 
     Args:
         x: ``[S, I, E]`` scores of method X.
@@ -344,9 +422,11 @@ def probability_of_improvement(x, y) -> float:
         ``probability_of_improvement(x, y) + probability_of_improvement(y, x) == 1``.
     """
     a, b = _matched_pair(x, y)
-    wins = _pairwise_wins(a, b)  # [I, S, S']
-    n_pairs = a.shape[0] * a.shape[2] * b.shape[0] * b.shape[2]
-    return float(wins.sum(axis=(1, 2)).mean() / n_pairs)
+    n_inst = a.shape[1]
+    pooled_x = np.moveaxis(a, 1, 0).reshape(n_inst, -1)  # [I, S*E]
+    pooled_y = np.moveaxis(b, 1, 0).reshape(n_inst, -1)  # [I, S'*E']
+    u = _u_statistic(pooled_x, pooled_y)
+    return float(np.mean(u / (pooled_x.shape[1] * pooled_y.shape[1])))
 
 
 def _counts(idx: np.ndarray, k: int) -> np.ndarray:
@@ -410,6 +490,9 @@ def probability_of_improvement_ci(
     a, b = _matched_pair(x, y)
     _check_bootstrap_args(level, n_boot)
     gen = _generator(rng)
+    # Hand code: scipy's bootstrap resamples each sample on its own (or pairs them
+    # entry by entry); here the seeds of X and of Y are drawn independently while the
+    # instances are drawn once for both.
     s, n_inst, e = a.shape
     t, _, f = b.shape
     wins = _pairwise_wins(a, b)

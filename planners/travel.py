@@ -14,18 +14,27 @@ import dataclasses
 import math
 
 import numpy as np
+from scipy.special import lambertw
 
 from envs import ZONE_RADIUS, Instance
+from envs.world import MAX_SPEED
 
-__all__ = ["CalibratedModel", "LowerBoundModel", "max_distance_from_rest", "node_positions"]
+__all__ = [
+    "CalibratedModel",
+    "LowerBoundModel",
+    "max_distance_from_rest",
+    "node_positions",
+    "steps_from_rest",
+]
 
 ENV_DT = 0.02
 SUBSTEP_DT = 0.002
-TERMINAL_SPEED = 1.5
+TERMINAL_SPEED = MAX_SPEED
+"""Terminal speed under full thrust (m/s): the env's own constant, so the two cannot drift apart."""
 TIME_CONSTANT = 0.0051888 / 0.01  # mass / slide damping, seconds
 SPEED_MARGIN = 1.01
-"""The body's speed exceeds 1.5 m/s by at most 0.16 % under any control we tried (the off-centre
-arrow couples yaw into translation); the bound uses 1 % to stay sound."""
+"""The body's speed exceeds MAX_SPEED (1.5 m/s) by at most 0.16 % under any control we tried (the
+off-centre arrow couples yaw into translation); the bound uses 1 % to stay sound."""
 
 
 def node_positions(instance: Instance) -> np.ndarray:
@@ -33,31 +42,42 @@ def node_positions(instance: Instance) -> np.ndarray:
     return np.vstack([instance.robot_xy, instance.zones])
 
 
+def _envelope_constants() -> tuple[float, float, float]:
+    """(v, a, b): speed bound, per-substep velocity decay a = 1 - dt/τ, and b = a / (1 - a)."""
+    a = 1.0 - SUBSTEP_DT / TIME_CONSTANT
+    return TERMINAL_SPEED * SPEED_MARGIN, a, a / (1.0 - a)
+
+
 def max_distance_from_rest(steps: np.ndarray) -> np.ndarray:
     """Metres the robot can cover at most in ``steps`` env steps from rest.
 
     MuJoCo's Euler integrator updates the velocity first, so after k substeps of 2 ms the speed is
-    at most V(1 - (1 - dt/τ)^k) (slightly above the continuous envelope) and the position advances
-    by dt times that speed.
+    at most V(1 - (1 - dt/τ)^k) (slightly above the continuous envelope V(1 - e^(-t/τ))) and the
+    position advances by dt times that speed. Real-valued ``steps`` continue the closed form.
     """
-    v = TERMINAL_SPEED * SPEED_MARGIN
-    a = 1.0 - SUBSTEP_DT / TIME_CONSTANT
+    v, a, _ = _envelope_constants()
     k = np.asarray(steps, dtype=np.float64) * (ENV_DT / SUBSTEP_DT)
     # Σ_{i=1..k} dt·V(1 - a^i) = dt·V(k - a(1 - a^k)/(1 - a))
     return SUBSTEP_DT * v * (k - a * (1.0 - a**k) / (1.0 - a))
 
 
 def steps_from_rest(distance: np.ndarray) -> np.ndarray:
-    """The inverse of :func:`max_distance_from_rest` (real-valued steps), by bisection."""
-    distance = np.asarray(distance, dtype=np.float64)
-    lo = np.zeros_like(distance)
-    hi = distance / (TERMINAL_SPEED * SPEED_MARGIN * ENV_DT) + TIME_CONSTANT / ENV_DT + 1.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        short = max_distance_from_rest(mid) < distance
-        lo = np.where(short, mid, lo)
-        hi = np.where(short, hi, mid)
-    return hi
+    """The inverse of :func:`max_distance_from_rest` (real-valued steps), in closed form.
+
+    With D = distance / (dt·V) and L = -ln a > 0, the forward map is k - b(1 - e^(-Lk)) = D. Put
+    u = k - D - b: then u = -b e^(-L(u + D + b)), i.e. (Lu) e^(Lu) = -Lb e^(-L(D + b)), so
+    k = D + b + W(-Lb e^(-L(D + b))) / L with W the Lambert W function. The principal branch is
+    the one: at D = 0 it gives W = -Lb, i.e. k = 0, and Lb = -(1 - x) ln(1 - x) / x < 1 for
+    x = dt/τ in (0, 1), so the argument stays above the branch point -1/e for every D >= 0 and W
+    is real. (Lb = 0.998 here: near the branch point W loses digits, about 1e-11 substeps.)
+    """
+    v, a, b = _envelope_constants()
+    big_l = -math.log(a)
+    d = np.maximum(np.asarray(distance, dtype=np.float64), 0.0) / (SUBSTEP_DT * v)
+    w = lambertw(-big_l * b * np.exp(-big_l * (d + b))).real
+    # Clamped at 0: rounding near D = 0 must not give a negative time.
+    k = np.maximum(d + b + w / big_l, 0.0)
+    return k * (SUBSTEP_DT / ENV_DT)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,8 +85,8 @@ class LowerBoundModel:
     """Steps between zone entries that no trajectory can beat.
 
     Entries of zones i and j are at least max(0, d - 2r) apart in path length (r = 0.2, the robot
-    enters at the rim), r from the start point; no speed exceeds 1.01 x 1.5 m/s, and the first leg
-    starts from rest. Consecutive entries take at least one step.
+    enters at the rim), r from the start point; no speed exceeds SPEED_MARGIN x MAX_SPEED (1.01 x
+    1.5 m/s), and the first leg starts from rest. Consecutive entries take at least one step.
     """
 
     def matrix(self, instance: Instance) -> np.ndarray:
@@ -87,10 +107,13 @@ class CalibratedModel:
     per_radian·turn``, where ``turn`` is the change of direction at the leg's start (the first
     leg turns from the robot's initial heading and starts from rest: ``start_offset`` more).
 
-    The defaults are ``planners.calibrate.fit_calibrated_model`` on the legs the default scripted
-    controller drove on PointTSP training maps 1-60 (840 legs; residual s.d. 3.7 steps; without
-    the turn term it was 14.7 for an earlier controller). :meth:`matrix` is the turn-free part, which the exact programmes optimise;
-    :meth:`arrival_times` adds the turns, which the local search in ``planners.refine`` uses.
+    The defaults are ``planners.calibrate.fit_calibrated_model``, in its earlier plain
+    least-squares form, on the legs the default scripted controller drove on PointTSP training
+    maps 1-60 (840 legs; residual s.d. 3.7 steps; without the turn term it was 14.7 for an earlier
+    controller). They are kept as recorded: the fit (now robust) is an offline tool, and a refit
+    is a deliberate change of these numbers. :meth:`matrix` is the turn-free part, which the
+    exact programmes optimise; :meth:`arrival_times` adds the turns, which the local search in
+    ``planners.refine`` uses.
     """
 
     offset: float = 13.7

@@ -1,12 +1,18 @@
-"""Tests of evaluation.statistics against hand-computed answers and explicit loops."""
+"""Tests of evaluation.statistics against hand-computed answers, explicit loops and scipy.
+
+Where the module calls scipy (trim_mean, mannwhitneyu, the single-level bootstrap) the tests
+check it against hand computations; where it keeps hand code (the two-level bootstrap) the tests
+check it against scipy on the case where the two meet.
+"""
 
 import numpy as np
 import pytest
+import scipy.stats
 
 from evaluation.statistics import (
     Interval,
-    _poi_replicates,
     _pairwise_wins,
+    _poi_replicates,
     bootstrap_ci,
     discounted_return,
     fraction_of_bound,
@@ -18,11 +24,6 @@ from evaluation.statistics import (
     return_variance_vs_horizon,
     success_rate,
 )
-
-try:
-    import scipy.stats as scipy_stats
-except ImportError:  # scipy is optional; the literal hand computations always run
-    scipy_stats = None
 
 
 def noisy_scores(seed=0, shape=(5, 100, 5), seed_offset=0.0):
@@ -103,8 +104,6 @@ def test_iqm_rounds_a_fractional_cut_down():
     values = np.array([64.0, -50.0, 8.0, 1000.0, 0.0, 2.0, 32.0, 1.0, 16.0, 4.0])
     expected = (1.0 + 2.0 + 4.0 + 8.0 + 16.0 + 32.0) / 6.0
     assert iqm(values.reshape(2, 5, 1)) == pytest.approx(expected)  # 10.5
-    if scipy_stats is not None:
-        assert iqm(values) == pytest.approx(scipy_stats.trim_mean(values, 0.25))
 
 
 @pytest.mark.parametrize(
@@ -118,8 +117,19 @@ def test_iqm_rounds_a_fractional_cut_down():
 def test_iqm_small_sizes(values, expected):
     values = np.asarray(values)
     assert iqm(values) == pytest.approx(expected)
-    if scipy_stats is not None:
-        assert iqm(values) == pytest.approx(scipy_stats.trim_mean(values, 0.25))
+
+
+def test_iqm_is_the_rliable_cut_at_every_size():
+    # rliable's IQM is trim_mean(x, 0.25): floor(N / 4) whole entries off each end. Written
+    # out by sorting, independently of scipy's partition-based trim_mean, for N = 1 .. 41
+    # (every residue of N mod 4, several times).
+    rng = np.random.default_rng(3)
+    for n in range(1, 42):
+        values = rng.standard_exponential(n) ** 3  # heavy-tailed: the cut matters
+        ordered = sorted(values.tolist())
+        cut = n // 4
+        kept = ordered[cut : n - cut]
+        assert iqm(values) == pytest.approx(sum(kept) / len(kept), rel=1e-12), n
 
 
 @pytest.mark.parametrize("bad, match", [([], "empty"), ([1.0, np.nan], "NaN")])
@@ -271,6 +281,92 @@ def test_bootstrap_rejects_bad_scores():
         bootstrap_ci(np.full((2, 3, 1), np.nan), rng=0)
 
 
+def test_seed_resampling_needs_two_seeds():
+    # One seed resampled is the seed itself: no interval, rather than a zero-width one.
+    with pytest.raises(ValueError, match="at least 2 units"):
+        bootstrap_ci(np.ones((1, 3, 2)), rng=0, level_of_resampling="seeds")
+    # The hierarchical level still resamples the instances of that one seed.
+    ci = bootstrap_ci(noisy_scores(shape=(1, 30, 2)), rng=0)
+    assert ci.low < ci.point < ci.high
+
+
+def test_episode_level_interval_matches_normal_theory():
+    # The mean of 2500 i.i.d. normal scores: its bootstrap distribution is normal with the
+    # plug-in standard error sd(ddof=0) / sqrt(n), so the 90 % percentile interval is
+    # mean -/+ 1.645 se. Monte Carlo s.e. of an endpoint from B replicates:
+    # sqrt(p (1 - p) / B) / phi(z_p) * se = 0.015 se at B = 20 000; allowed 5 of them.
+    x = noisy_scores(seed=9)
+    n_boot = 20_000
+    ci = bootstrap_ci(x, mean, n_boot=n_boot, rng=4, level_of_resampling="episodes")
+    se = x.std() / np.sqrt(x.size)
+    z = scipy.stats.norm.ppf(0.95)
+    mc = np.sqrt(0.05 * 0.95 / n_boot) / scipy.stats.norm.pdf(z) * se
+    assert ci.low == pytest.approx(x.mean() - z * se, abs=5 * mc)
+    assert ci.high == pytest.approx(x.mean() + z * se, abs=5 * mc)
+
+
+def _scipy_instance_bootstrap(x0, statistic, n_boot, seed):
+    """scipy.stats.bootstrap of ``statistic`` with the instances of ``x0`` [I, E] as units
+    (their E episodes kept together): the instance indices are the resampled data."""
+
+    def on_indices(idx, axis=-1):
+        return statistic(x0[idx].reshape(idx.shape[0], -1))
+
+    result = scipy.stats.bootstrap(
+        (np.arange(x0.shape[0]),),
+        on_indices,
+        n_resamples=n_boot,
+        vectorized=True,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    return result.bootstrap_distribution
+
+
+@pytest.mark.parametrize(
+    "statistic, rowwise",
+    [
+        (mean, lambda a: a.mean(axis=1)),
+        (iqm, lambda a: scipy.stats.trim_mean(a, 0.25, axis=1)),
+    ],
+    ids=["mean", "iqm"],
+)
+def test_hierarchical_bootstrap_with_one_seed_is_scipys_instance_bootstrap(statistic, rowwise):
+    # With S = 1 the two-level resampling draws the one seed every time and resamples its
+    # instances (episodes kept together): exactly scipy's bootstrap over instances. Skewed
+    # instance means and 3 correlated episodes per instance make both the shape of the
+    # distribution and the grouping of episodes matter.
+    rng = np.random.default_rng(11)
+    n_inst, n_ep, n_boot = 40, 3, 20_000
+    means = rng.standard_exponential(n_inst)[:, None]
+    x = (means + 0.3 * rng.standard_normal((n_inst, n_ep)))[None]
+    reference = _scipy_instance_bootstrap(x[0], rowwise, n_boot, seed=5)
+    # The naive alternative, the I*E entries as i.i.d. units, must be told apart by the
+    # same test: it ignores that an instance's episodes move together.
+    naive = scipy.stats.bootstrap(
+        (x.ravel(),),
+        lambda a, axis=-1: rowwise(a.reshape(-1, a.shape[-1])),
+        n_resamples=n_boot,
+        vectorized=True,
+        method="percentile",
+        rng=np.random.default_rng(5),
+    ).bootstrap_distribution
+
+    def z_score(p, value):
+        # Two independent empirical p-quantiles of B replicates differ by
+        # sqrt(2 p (1 - p) / B) / density; the density is read off the reference's quantiles.
+        d = min(0.01, p / 2, (1 - p) / 2)
+        spread = np.quantile(reference, p + d) - np.quantile(reference, p - d)
+        se = np.sqrt(2 * p * (1 - p) / n_boot) * spread / (2 * d)
+        return (value - np.quantile(reference, p)) / se
+
+    for level in (0.5, 0.8, 0.9, 0.98):
+        ci = bootstrap_ci(x, statistic, level=level, n_boot=n_boot, rng=6)
+        for p, endpoint in (((1 - level) / 2, ci.low), ((1 + level) / 2, ci.high)):
+            assert abs(z_score(p, endpoint)) < 4.0, (level, p)
+            assert abs(z_score(p, np.quantile(naive, p))) > 10.0, (level, p)
+
+
 # ----------------------------------------------------- probability of improvement
 
 
@@ -304,6 +400,27 @@ def test_poi_averages_over_instances():
     x = np.array([[[1.0], [5.0]], [[2.0], [5.0]]])  # S=2, I=2, E=1
     y = np.array([[[2.0, 3.0], [1.0, 9.0]]])  # S'=1, I=2, E'=2
     assert probability_of_improvement(x, y) == pytest.approx((0.125 + 0.5) / 2)
+
+
+def _loop_u(a, b):
+    """Mann-Whitney U of sample a over sample b by comparing every pair."""
+    return sum(1.0 if u > v else 0.5 if u == v else 0.0 for u in a for v in b)
+
+
+def test_poi_and_pairwise_wins_against_a_loop_over_pairs():
+    # Rounded to one decimal so that ties are frequent; unequal seeds and episodes.
+    x = np.round(noisy_scores(seed=10, shape=(3, 7, 2)), 1)
+    y = np.round(noisy_scores(seed=11, shape=(4, 7, 3)), 1)
+    wins = _pairwise_wins(x, y)
+    assert wins.shape == (7, 3, 4)
+    per_instance = []
+    for i in range(7):
+        for s in range(3):
+            for t in range(4):
+                assert wins[i, s, t] == _loop_u(x[s, i], y[t, i])
+        per_instance.append(_loop_u(x[:, i].ravel(), y[:, i].ravel()) / (3 * 2 * 4 * 3))
+    assert probability_of_improvement(x, y) == pytest.approx(np.mean(per_instance), abs=1e-15)
+    assert probability_of_improvement(x, y) + probability_of_improvement(y, x) == pytest.approx(1.0)
 
 
 def test_poi_rejects_mismatched_instances():
