@@ -6,6 +6,7 @@ takes one path: ``combrl <command>: error: <what and how to fix it>`` on stderr 
 """
 
 
+import collections
 import dataclasses
 import json
 import os
@@ -47,7 +48,7 @@ def parse_seeds(text: str) -> list[int]:
         if hi < lo:
             raise UsageError(f"bad seed range {part.strip()!r} in {text!r}: write the low seed first, e.g. '{hi}-{lo}'")
         seeds.extend(range(lo, hi + 1))
-    repeated = sorted({s for s in seeds if seeds.count(s) > 1}) if len(set(seeds)) != len(seeds) else []
+    repeated = sorted(s for s, n in collections.Counter(seeds).items() if n > 1)
     if repeated:
         raise UsageError(f"seed list {text!r} names {', '.join(map(str, repeated[:5]))} more than once: list each map once")
     return seeds
@@ -163,7 +164,8 @@ class Evaluate:
                                   version=_version(), progress=True)
                 print(f"{result.method} on {task}: {result.returns.size} episodes, mean return "
                       f"{result.returns.mean():.3f} (γ 0.99: {result.returns_099.mean():.3f}), success "
-                      f"{result.success.mean():.2f}, {result.new_best} new best-known scores")
+                      f"{result.success.mean():.2f}, {result.new_best} new best-known scores; "
+                      f"{result.added} episode rows added, {result.replaced} replaced (same evaluation run again)")
         print(f"episodes recorded in {self.store}")
         return 0
 
@@ -184,7 +186,7 @@ class Report:
 
         if not Path(self.store).is_file():
             raise UsageError(f"no store at {self.store}: run 'combrl solve' or 'combrl evaluate' first, or pass --store")
-        with BestKnownStore(self.store) as store:
+        with BestKnownStore(self.store, create=False) as store:
             index = write_report(store, self.out, runs=self.runs if Path(self.runs).is_dir() else None,
                                  progress=True)
         print(f"report written: {index}")

@@ -45,6 +45,8 @@ class ScoreTable:
     entries: list
     """[S][I][E] tuples of entry steps."""
     new_best: int
+    incomplete_instances: int = 0
+    """Maps left out because not every training seed has the same episodes on them."""
 
 
 def collect_scores(store: BestKnownStore) -> list[ScoreTable]:
@@ -63,10 +65,12 @@ def collect_scores(store: BestKnownStore) -> list[ScoreTable]:
         groups[(row.method, row.task)].append(row)
     tables = []
     for (method, task), group in sorted(groups.items()):
-        by_key = {(r.train_seed, r.instance_seed, r.episode): r for r in group}
+        # The episode axis runs over every evaluation (its seed) and episode index within it.
+        by_key = {(r.train_seed, r.instance_seed, (r.eval_seed, r.episode)): r for r in group}
         train_seeds = sorted({r.train_seed for r in group})
         per_seed = [{r.instance_seed for r in group if r.train_seed == s} for s in train_seeds]
         instance_seeds = sorted(set.intersection(*per_seed))
+        incomplete = len(set.union(*per_seed)) - len(instance_seeds)
         episode_sets = [
             {e for (s2, i2, e) in by_key if s2 == s and i2 == i} for s in train_seeds for i in instance_seeds
         ]
@@ -80,7 +84,7 @@ def collect_scores(store: BestKnownStore) -> list[ScoreTable]:
             method=method, task=task, train_seeds=tuple(train_seeds), instance_seeds=tuple(instance_seeds),
             returns=pick("episode_return"), returns_099=pick("return_099"), success=pick("success").astype(bool),
             entries=[[[by_key[(s, i, e)].entries for e in episodes] for i in instance_seeds] for s in train_seeds],
-            new_best=sum(r.set_best for r in group),
+            new_best=sum(r.set_best for r in group), incomplete_instances=incomplete,
         ))
     return tables
 
@@ -104,6 +108,8 @@ def summarise(table: ScoreTable, store: BestKnownStore, *, n_boot: int = 2000, s
         "success_rate": stats.success_rate(table.success),
         "new_best": table.new_best,
         "instances_without_positive_best": int((~usable).sum()),
+        "normalised_instances": int(usable.sum()),
+        "instances_incomplete": table.incomplete_instances,
     }
     if usable.any():
         normalised = stats.normalise(table.returns[:, usable], best[usable])
@@ -172,6 +178,22 @@ def pivot_tables(rows: list[dict]) -> str:
                  lambda r: f"{r['return_mean']:.2f} / {r['return_099_mean']:.3f}")
     out += table("Success rate", lambda r: f"{r['success_rate']:.2f}")
     return "\n".join(out)
+
+
+def coverage_notes(rows: list[dict]) -> list[str]:
+    """What every row was computed on, and each map left out with the reason (Markdown lines)."""
+    lines = []
+    for r in rows:
+        parts = [f"{r['seeds']} training seed(s) × {r['instances']} maps × {r['episodes']} episodes"]
+        if r["normalised_instances"] != r["instances"]:
+            parts.append(f"normalised scores on {r['normalised_instances']} of the {r['instances']} maps: "
+                         f"{r['instances_without_positive_best']} have no positive best-known score "
+                         "(a return cannot be divided by it)")
+        if r["instances_incomplete"]:
+            parts.append(f"{r['instances_incomplete']} more maps left out because not every training seed "
+                         "was evaluated on them")
+        lines.append(f"- {r['method']} on {r['task']}: " + "; ".join(parts))
+    return lines
 
 
 def improvement_table(tables: list[ScoreTable], store: BestKnownStore, *, seed: int = 0) -> str:
@@ -290,7 +312,7 @@ def write_report(
                          figures.plot_trajectories(inst, paths, fig_dir / f"{task.lower()}_trajectories.png")))
         made.append((f"{task}: variance of the return vs horizon (20 random-policy rollouts, one start)",
                      figures.plot_return_variance(_return_variance(task), fig_dir / f"{task.lower()}_return_variance.png")))
-    curves = _learning_curves(Path(runs)) if runs is not None else {}
+    curves, skipped_runs = _learning_curves(Path(runs)) if runs is not None else ({}, [])
     if curves:
         made.append(("Learning curves (mean and band over seeds)",
                      figures.plot_learning_curves(curves, fig_dir / "learning_curves.png")))
@@ -309,6 +331,10 @@ def write_report(
         "Tables: [Markdown](results.md) · [CSV](results.csv) · [JSON](results.json)",
         "",
         pivot_tables(rows),
+        "**What each row was computed on**",
+        "",
+        *coverage_notes(rows),
+        "",
         "**All figures per method and task**",
         "",
         markdown_table(rows),
@@ -320,20 +346,38 @@ def write_report(
                   "", improvements, ""]
     if not curves:
         lines += ["No training runs were found, so there are no learning curves yet.", ""]
+    if skipped_runs:
+        lines += [f"**Warning: {len(skipped_runs)} training run folder(s) skipped** (their learning "
+                  "curves are missing):", "", *[f"- {reason}" for reason in skipped_runs], ""]
     for caption, path in made:
         rel = path.relative_to(out)
         lines += [f"## {caption}", "", f"![{caption}]({rel.as_posix()})", ""]
+        if path.name == "normalised_returns.png":  # beside the figure: what it was computed on
+            lines += ["Computed on:", "", *coverage_notes([r for r in rows if "normalised_iqm" in r]), ""]
     return atomic_write(out / "index.md", "\n".join(lines))
 
 
-def _learning_curves(runs: Path) -> dict:
-    """{method: [(frames, returns) per seed]} from ``runs/<method>/<seed>/progress.csv`` (several
-    seeds) or ``runs/<method>/progress.csv`` (one)."""
+def _learning_curves(runs: Path) -> tuple[dict, list[str]]:
+    """({method: [(frames, returns) per seed]}, skipped) from ``runs/<method>/<seed>/progress.csv``
+    (several seeds) or ``runs/<method>/progress.csv`` (one). A run folder whose log cannot be
+    read, or whose frames do not increase (a run logged twice), is skipped, with the reason in
+    ``skipped``: one bad folder must not cost the report."""
     from .figures import read_training_csv
 
     curves = defaultdict(list)
-    for csv_path in sorted(runs.glob("*/*/progress.csv")):
-        curves[csv_path.parent.parent.name].append(read_training_csv(csv_path))
-    for csv_path in sorted(runs.glob("*/progress.csv")):
-        curves[csv_path.parent.name].append(read_training_csv(csv_path))
-    return dict(curves)
+    skipped = []
+    found = [(p, p.parent.parent.name) for p in sorted(runs.glob("*/*/progress.csv"))]
+    found += [(p, p.parent.name) for p in sorted(runs.glob("*/progress.csv"))]
+    for csv_path, method in found:
+        try:
+            frames, returns = read_training_csv(csv_path)
+        except (ValueError, OSError, UnicodeDecodeError) as error:
+            skipped.append(f"{csv_path.parent}: {str(error).splitlines()[0]}")
+            continue
+        if frames.size > 1 and not np.all(np.diff(frames) > 0):
+            at = int(np.flatnonzero(np.diff(frames) <= 0)[0]) + 1
+            skipped.append(f"{csv_path.parent}: its frames do not increase (point {at}: {frames[at]:.0f} after "
+                           f"{frames[at - 1]:.0f}); two runs logged into one folder?")
+            continue
+        curves[method].append((frames, returns))
+    return dict(curves), skipped

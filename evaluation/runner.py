@@ -16,6 +16,7 @@ Policies are named by a spec string:
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import importlib
 from collections.abc import Callable, Sequence
@@ -81,8 +82,13 @@ def policy_factory(spec: str, task: str) -> tuple[Callable, str]:
         return _scripted_factory, "scripted"
     if spec == "random":
         return (lambda env, seed: RandomPolicy(seed)), "random"
-    if Path(spec).exists():
-        return _checkpoint_factory(Path(spec), task)
+    path = Path(spec)
+    if path.is_dir() and (path / "checkpoint.pt").is_file():  # a run folder, as train --resume takes
+        return _checkpoint_factory(path / "checkpoint.pt", task)
+    if path.is_dir():
+        raise PolicyError(f"{spec} is a folder without a checkpoint.pt: pass a training run folder or its checkpoint file")
+    if path.exists():
+        return _checkpoint_factory(path, task)
     if ":" in spec:
         module_name, _, attr = spec.partition(":")
         try:
@@ -91,11 +97,47 @@ def policy_factory(spec: str, task: str) -> tuple[Callable, str]:
             raise PolicyError(f"cannot load policy {spec!r}: {error}") from None
         if not callable(factory):
             raise PolicyError(f"policy {spec!r} is not callable")
-        return (lambda env, seed: factory(env)), spec
+        return (lambda env, seed: _UserPolicy(spec, factory, env)), spec
     raise PolicyError(
         f"unknown policy {spec!r}: expected 'scripted', 'random', a module:callable, or the path "
-        "of an existing checkpoint file"
+        "of an existing checkpoint file or training run folder"
     )
+
+
+class _UserPolicy:
+    """A ``module:callable`` policy, held to its contract: ``factory(env)`` returns
+    ``policy(obs, env) -> actions [B, 2]``. What the user's code gets wrong (a signature, an
+    exception, a wrong shape) becomes a PolicyError naming the spec, not a traceback from the
+    middle of the evaluation."""
+
+    def __init__(self, spec: str, factory: Callable, env: TaskVectorEnv):
+        self.spec = spec
+        try:
+            self.policy = factory(env)
+        except Exception as error:
+            raise PolicyError(f"policy {spec!r}: factory(env) failed: {type(error).__name__}: {error}") from error
+        if not callable(self.policy):
+            raise PolicyError(f"policy {spec!r}: factory(env) must return a callable policy(obs, env), "
+                              f"got {type(self.policy).__name__}")
+        if hasattr(self.policy, "observe"):
+            self.observe = self._observe
+
+    def __call__(self, obs, env):
+        try:
+            actions = np.asarray(self.policy(obs, env), dtype=np.float64)
+        except Exception as error:
+            raise PolicyError(f"policy {self.spec!r} raised {type(error).__name__}: {error}") from error
+        if actions.shape != (env.num_envs, 2):
+            raise PolicyError(f"policy {self.spec!r} returned actions of shape {actions.shape}; "
+                              f"expected ({env.num_envs}, 2), one [thrust, turn] row per env")
+        return actions
+
+    def _observe(self, info, env, live):
+        try:
+            self.policy.observe(info, env, live)
+        except Exception as error:
+            raise PolicyError(f"policy {self.spec!r}: observe(info, env, live) raised "
+                              f"{type(error).__name__}: {error}") from error
 
 
 def policy_env(factory: Callable, task: str, num_envs: int, **env_kwargs: Any) -> TaskVectorEnv:
@@ -124,6 +166,10 @@ class EvaluationResult:
     success: np.ndarray
     new_best: int
     """Episodes that raised their instance's best-known score."""
+    added: int = 0
+    """Episode rows new to the store (0 without a store)."""
+    replaced: int = 0
+    """Rows of this same evaluation run before (same method, seeds, maps), now replaced."""
 
 
 def evaluate(
@@ -151,6 +197,10 @@ def evaluate(
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("no instances to evaluate on")
+    repeated = sorted(s for s, n in collections.Counter(seeds).items() if n > 1)
+    if repeated:  # the episodes of a repeated map would share keys in the store
+        raise ValueError(f"maps {repeated[:5]} are listed more than once: list each map once, "
+                         "and ask for more episodes per map instead")
     factory, default_method = policy_factory(policy, task)
     method = method or default_method
     instances = [envs.make_instance(task, s) for s in seeds]
@@ -172,12 +222,11 @@ def evaluate(
             new_best += improved
         result_rows.append(EpisodeRow(
             method=method, train_seed=train_seed, task=task, instance_seed=rec.instance_seed,
-            episode=k % episodes, policy_id=policy, episode_return=rec.episode_return,
+            episode=k % episodes, eval_seed=seed, policy_id=policy, episode_return=rec.episode_return,
             return_099=rec.discounted_return, length=rec.steps, success=rec.success,
             entries=rec.entries, set_best=improved,
         ))
-    if store is not None:
-        store.record_episodes(result_rows)
+    recorded = store.record_episodes(result_rows) if store is not None else None
     return EvaluationResult(
         method=method,
         task=task,
@@ -187,4 +236,6 @@ def evaluate(
         lengths=np.array([r.steps for r in records]).reshape(shape),
         success=np.array([r.success for r in records]).reshape(shape),
         new_best=new_best,
+        added=recorded.added if recorded else 0,
+        replaced=recorded.replaced if recorded else 0,
     )

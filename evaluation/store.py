@@ -41,6 +41,7 @@ __all__ = [
     "BestKnown",
     "BestKnownStore",
     "EpisodeRow",
+    "Recorded",
     "StoreError",
 ]
 
@@ -49,8 +50,9 @@ DEFAULT_STORE_PATH = Path("results/best_known.sqlite")
 # PRAGMA application_id marks a file as ours; the value spells "CRLB" (combrl best)
 # in ASCII so it is recognisable in a hex dump of the header (offset 68).
 APPLICATION_ID = int.from_bytes(b"CRLB", "big")
-# PRAGMA user_version: bumped whenever the table layout changes.
-SCHEMA_VERSION = 1
+# PRAGMA user_version: bumped whenever the table layout changes. Version 2 added the
+# evaluation seed to the episodes' key (version-1 files are migrated when opened).
+SCHEMA_VERSION = 2
 
 # Long enough to ride out another process's transaction on a busy machine; a
 # writer holds the lock for milliseconds, so hitting this means something is stuck.
@@ -86,12 +88,14 @@ CREATE TABLE best_known (
 """
 
 # Every evaluation episode, one row each: the evaluation suite's raw data. A method's
-# training seeds are rows with different ``train_seed``; re-evaluating replaces rows.
+# training seeds are rows with different ``train_seed``; evaluations with another seed are
+# rows with a different ``eval_seed``; only re-running the same evaluation replaces rows.
 _EPISODE_COLUMNS = (
     "method",
     "train_seed",
     "task",
     "instance_seed",
+    "eval_seed",
     "episode",
     "policy_id",
     "episode_return",
@@ -108,6 +112,7 @@ CREATE TABLE episodes (
     train_seed     INTEGER NOT NULL,
     task           TEXT    NOT NULL,
     instance_seed  INTEGER NOT NULL,
+    eval_seed      INTEGER NOT NULL,
     episode        INTEGER NOT NULL,
     policy_id      TEXT    NOT NULL,
     episode_return REAL    NOT NULL,
@@ -117,9 +122,13 @@ CREATE TABLE episodes (
     entries        TEXT    NOT NULL,
     set_best       INTEGER NOT NULL,
     date           TEXT    NOT NULL,
-    PRIMARY KEY (method, train_seed, task, instance_seed, episode)
+    PRIMARY KEY (method, train_seed, task, instance_seed, eval_seed, episode)
 )
 """
+_EPISODE_KEY = ("method", "train_seed", "task", "instance_seed", "eval_seed", "episode")
+_EPISODE_EXISTS_SQL = (
+    "SELECT 1 FROM episodes WHERE " + " AND ".join(f"{c} = ?" for c in _EPISODE_KEY)
+)
 _RECORD_EPISODE_SQL = f"""
 INSERT OR REPLACE INTO episodes ({', '.join(_EPISODE_COLUMNS)})
 VALUES ({', '.join('?' * len(_EPISODE_COLUMNS))})
@@ -180,13 +189,15 @@ class BestKnown:
 @dataclass(frozen=True)
 class EpisodeRow:
     """One evaluation episode as stored: who played (method, training seed, policy id),
-    where (task, instance seed, episode index), and what happened."""
+    where (task, instance seed), in which evaluation (its seed, the episode's index on that
+    map), and what happened."""
 
     method: str
     train_seed: int
     task: str
     instance_seed: int
     episode: int
+    """Index of the episode among the evaluation's episodes on this map (0 … E - 1)."""
     policy_id: str
     episode_return: float
     """Undiscounted return."""
@@ -199,6 +210,21 @@ class EpisodeRow:
     set_best: bool = False
     """Whether this episode raised the instance's best-known score when it was recorded."""
     date: str | None = None
+    eval_seed: int = 0
+    """The seed of the evaluation that played it (envs and policy)."""
+
+
+@dataclass(frozen=True)
+class Recorded:
+    """What :meth:`BestKnownStore.record_episodes` did: rows new to the store, and rows of
+    the same evaluation (same method, seeds, map and episode index) that it replaced."""
+
+    added: int
+    replaced: int
+
+    @property
+    def written(self) -> int:
+        return self.added + self.replaced
 
 
 class BestKnownStore:
@@ -208,9 +234,17 @@ class BestKnownStore:
     :meth:`close` when done.
     """
 
-    def __init__(self, path: str | os.PathLike[str] = DEFAULT_STORE_PATH) -> None:
+    def __init__(self, path: str | os.PathLike[str] = DEFAULT_STORE_PATH, *, create: bool = True) -> None:
+        """``create=False``: open an existing store only (to read it); a missing or empty file
+        is refused rather than made into a store."""
         self.path = Path(path)
         self._connection: sqlite3.Connection | None = None
+        if not create and not (self.path.is_file() and self.path.stat().st_size > 0):
+            state = "is empty" if self.path.is_file() else "does not exist"
+            raise StoreError(
+                f"the best-known store {self.path} {state}: run 'combrl solve' or 'combrl evaluate' "
+                "to fill one, or pass the path of an existing store"
+            )
         self._connection = _open(self.path)
 
     # ----------------------------------------------------------------- lifecycle
@@ -349,29 +383,38 @@ class BestKnownStore:
 
     # ------------------------------------------------------------------ episodes
 
-    def record_episodes(self, episodes: Iterable[EpisodeRow]) -> int:
-        """Store evaluation episodes in one transaction (a row with the same method, train
-        seed, task, instance and episode index is replaced). Returns the number written."""
+    def record_episodes(self, episodes: Iterable[EpisodeRow]) -> Recorded:
+        """Store evaluation episodes in one transaction. An episode is keyed by method,
+        training seed, task, map, evaluation seed and episode index: another evaluation seed
+        adds rows, and only the same evaluation run again replaces its own rows. Returns how
+        many rows were added and replaced."""
         rows = []
         for ep in episodes:
             if not (math.isfinite(ep.episode_return) and math.isfinite(ep.return_099)):
                 raise ValueError(f"episode return must be finite, got {ep.episode_return}")
             rows.append((
                 ep.method, int(ep.train_seed), _check_task(ep.task), int(ep.instance_seed),
-                int(ep.episode), ep.policy_id, float(ep.episode_return), float(ep.return_099),
-                int(ep.length), int(bool(ep.success)), json.dumps([int(e) for e in ep.entries]),
-                int(bool(ep.set_best)), _utc_iso(ep.date),
+                int(ep.eval_seed), int(ep.episode), ep.policy_id, float(ep.episode_return),
+                float(ep.return_099), int(ep.length), int(bool(ep.success)),
+                json.dumps([int(e) for e in ep.entries]), int(bool(ep.set_best)), _utc_iso(ep.date),
             ))
+        keys = [row[:6] for row in rows]
+        if len(set(keys)) != len(keys):
+            raise ValueError(
+                "two of the episodes have the same key (method, training seed, task, map, "
+                "evaluation seed, episode index); one would silently replace the other"
+            )
         with _translate_errors(self.path):
             conn = self._conn
             conn.execute("BEGIN IMMEDIATE")
             try:
+                replaced = sum(conn.execute(_EPISODE_EXISTS_SQL, key).fetchone() is not None for key in keys)
                 conn.executemany(_RECORD_EPISODE_SQL, rows)
             except BaseException:
                 _rollback(conn)
                 raise
             conn.execute("COMMIT")
-        return len(rows)
+        return Recorded(added=len(rows) - replaced, replaced=replaced)
 
     def episodes(self, method: str | None = None, task: str | None = None) -> list[EpisodeRow]:
         """Recorded episodes, optionally of one method and/or task, in key order."""
@@ -385,14 +428,16 @@ class BestKnownStore:
             params.append(_check_task(task))
         if where:
             query += " WHERE " + " AND ".join(where)
-        query += " ORDER BY method, task, train_seed, instance_seed, episode"
+        query += " ORDER BY method, task, train_seed, instance_seed, eval_seed, episode"
         with _translate_errors(self.path):
             rows = self._conn.execute(query, params).fetchall()
-        return [
-            EpisodeRow(*row[:9], success=bool(row[9]), entries=tuple(json.loads(row[10])),
-                       set_best=bool(row[11]), date=row[12])
-            for row in rows
-        ]
+        out = []
+        for row in rows:
+            value = dict(zip(_EPISODE_COLUMNS, row))
+            value.update(success=bool(value["success"]), entries=tuple(json.loads(value["entries"])),
+                         set_best=bool(value["set_best"]))
+            out.append(EpisodeRow(**value))
+        return out
 
     # ------------------------------------------------------------------- exports
 
@@ -501,8 +546,12 @@ def _needs_schema(conn: sqlite3.Connection, path: Path) -> bool:
 
 
 def _check_schema(conn: sqlite3.Connection, path: Path) -> None:
-    """Raise StoreError unless a file marked as ours has the layout this code expects."""
+    """Raise StoreError unless a file marked as ours has the layout this code expects
+    (a version-1 file is first migrated, under the write lock)."""
     version = conn.execute("PRAGMA user_version").fetchone()[0]
+    if version == 1 and _episode_columns(conn) == _EPISODE_COLUMNS_V1:
+        _migrate_from_v1(conn, path)
+        version = conn.execute("PRAGMA user_version").fetchone()[0]
     if version > SCHEMA_VERSION:
         raise StoreError(
             f"{path} is a best-known store of schema version {version}, newer than the "
@@ -522,6 +571,37 @@ def _check_schema(conn: sqlite3.Connection, path: Path) -> None:
                 f"columns {list(columns)} instead of {list(expected)}; it is damaged. "
                 "Restore it from an export or delete it to start a new store."
             )
+
+
+_EPISODE_COLUMNS_V1 = tuple(c for c in _EPISODE_COLUMNS if c != "eval_seed")
+
+
+def _episode_columns(conn: sqlite3.Connection) -> tuple[str, ...]:
+    return tuple(row[1] for row in conn.execute("PRAGMA table_info(episodes)"))
+
+
+def _migrate_from_v1(conn: sqlite3.Connection, path: Path) -> None:
+    """Version 1 keyed episodes without the evaluation seed: rebuild the table with it (the
+    old rows were all recorded as seed 0 for lack of a better value; SQLite cannot change a
+    primary key in place). One transaction: a crash leaves the version-1 file as it was."""
+    in_transaction = conn.in_transaction
+    if in_transaction:  # the caller's read snapshot: the migration needs the write lock
+        _rollback(conn)
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        if conn.execute("PRAGMA user_version").fetchone()[0] == 1:  # nobody migrated it meanwhile
+            conn.execute(_EPISODES_SCHEMA.replace("CREATE TABLE episodes", "CREATE TABLE episodes_v2"))
+            old = ", ".join(_EPISODE_COLUMNS_V1)
+            conn.execute(f"INSERT INTO episodes_v2 ({old}, eval_seed) SELECT {old}, 0 FROM episodes")
+            conn.execute("DROP TABLE episodes")
+            conn.execute("ALTER TABLE episodes_v2 RENAME TO episodes")
+            conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+    except BaseException:
+        _rollback(conn)
+        raise
+    conn.execute("COMMIT")
+    if in_transaction:
+        conn.execute("BEGIN DEFERRED")
 
 
 def _create_schema(conn: sqlite3.Connection, path: Path) -> None:

@@ -123,7 +123,8 @@ def test_report_draws_learning_curves_from_training_runs(tmp_path):
             folder.mkdir(parents=True)
             (folder / "progress.csv").write_text(
                 "frames,episode_return_mean\n100,1.0\n200,2.0\n300,\n400,4.0\n")
-    curves = _learning_curves(tmp_path)
+    curves, skipped = _learning_curves(tmp_path)
+    assert skipped == []
     assert sorted(curves) == ["ppo", "vd"] and len(curves["ppo"]) == 2 and len(curves["vd"]) == 1
     frames, returns = curves["vd"][0]
     assert list(frames) == [100, 200, 400] and list(returns) == [1.0, 2.0, 4.0]  # blank rows skipped

@@ -78,7 +78,7 @@ def test_the_filmed_episode_is_the_evaluations_episode(tmp_path, task):
 def test_a_failure_keeps_the_old_video_and_leaves_no_temporary(tmp_path):
     out = tmp_path / "clip.mp4"
     out.write_bytes(b"the old video")
-    with pytest.raises(RuntimeError, match="policy crashed"):
+    with pytest.raises(PolicyError, match="raised RuntimeError: policy crashed"):
         record_episode("tests.evaluation.test_video:breaks", "PointTSP", MAP, out, size=32)
     with pytest.raises(PolicyError):
         record_episode("no-such-policy", "PointTSP", MAP, out, size=32)
