@@ -29,12 +29,13 @@ from .instances import (
     make_instance,
     task_spec,
 )
-from .world import PointWorld
+from .world import MAX_SPEED, PointWorld
 
 __all__ = [
     "ENV_IDS",
     "EVALUATION_SEEDS",
     "HORIZON",
+    "MAX_SPEED",
     "TASKS",
     "TRAINING_SEEDS",
     "ZONE_RADIUS",

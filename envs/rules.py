@@ -22,10 +22,16 @@ __all__ = [
     "TIME_BONUS",
     "StepOutcome",
     "TaskState",
+    "counted_entries",
+    "deadline_open",
+    "entry_counts",
     "hamming_distance",
     "initial_state",
     "merge_rows",
+    "nearest_wanted_zone",
+    "next_colour",
     "step",
+    "wanted_zones",
     "zone_observation",
 ]
 
@@ -84,11 +90,102 @@ class StepOutcome:
         return self.reward_dense + self.reward_sparse
 
 
-def hamming_distance(colours: np.ndarray) -> np.ndarray:
-    """[..., N] colours -> [...] fewest colour changes (each one step forward) to make all equal."""
+def next_colour(colour):
+    """The colour a zone takes when entered: blue -> green -> red -> blue (any shape, int or array)."""
+    return (colour + 1) % N_COLOURS
+
+
+def _changes_to_each_colour(colours: np.ndarray) -> np.ndarray:
+    """[..., N] colours -> [N_COLOURS, ...] changes (each one step forward) to make all colour k."""
     colours = np.asarray(colours)
     targets = np.arange(N_COLOURS).reshape((N_COLOURS,) + (1,) * colours.ndim)
-    return ((targets - colours) % N_COLOURS).sum(axis=-1).min(axis=0)
+    return ((targets - colours) % N_COLOURS).sum(axis=-1)
+
+
+def hamming_distance(colours: np.ndarray) -> np.ndarray:
+    """[..., N] colours -> [...] fewest colour changes (each one step forward) to make all equal."""
+    return _changes_to_each_colour(colours).min(axis=0)
+
+
+# --- TimedTSP's deadline rule -----------------------------------------------------------------
+# The env checks deadlines after each step's rewards and ends the episode once a zone still
+# unvisited has T_i <= t. So an entry at step t happens (and earns its reward) exactly while every
+# zone unvisited before it, the entered one included, has T_i >= t, or t = 1: no check comes
+# before the first step, so even a zone due at 0 ends the episode only after step 1's entry.
+# Planners reason about predicted entry times, which may be real: an entry predicted at t happens
+# on step max(1, ceil(t)), and with whole-step deadlines T >= t is T >= ceil(t), so the same
+# predicate serves both.
+
+
+def deadline_open(deadline, t):
+    """Whether a zone due at ``deadline`` still lets an entry at time ``t`` count.
+
+    True where ``deadline >= t`` or ``t <= 1`` (the entry is on the first step). Broadcasts:
+    ``deadline`` (whole steps) and ``t`` (steps, int or real) of any compatible shapes -> bool
+    array. A zone still unvisited after step s >= 1 ends the episode exactly where
+    ``deadline_open(T, s + 1)`` is False (T <= s).
+    """
+    return (np.asarray(deadline) >= t) | (np.asarray(t) <= 1)
+
+
+def entry_counts(t, own_deadline, earliest_other_deadline):
+    """Whether entering a zone at time ``t`` counts (earns its reward) in TimedTSP.
+
+    It counts iff the zone's own deadline is >= t and no other zone still unvisited has a deadline
+    < t (those would have ended the episode first), each as :func:`deadline_open` has it (an entry
+    on the first step always counts). A zone due exactly at t ends the episode right after this
+    entry, which still counts. ``earliest_other_deadline`` is inf where no other zone is
+    unvisited. All arguments broadcast (any compatible shapes) -> bool array.
+    """
+    return deadline_open(own_deadline, t) & deadline_open(earliest_other_deadline, t)
+
+
+def counted_entries(times, deadlines, unlisted_deadline=np.inf) -> np.ndarray:
+    """How many entries of a visit order count before the deadline rule ends the episode.
+
+    Args:
+        times: [..., K] entry times (steps, int or real), in visit order.
+        deadlines: [..., K] the entered zones' deadlines, in the same order.
+        unlisted_deadline: [...] (or scalar) earliest deadline of the zones the order leaves out,
+            which stay unvisited throughout; inf (the default) when the order lists every zone.
+    Returns [...] int64: the length of the prefix that counts. The first entry that does not
+    count means the episode has already ended, so no later one counts either.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    deadlines = np.asarray(deadlines, dtype=np.float64)
+    unlisted = np.broadcast_to(np.asarray(unlisted_deadline, dtype=np.float64), deadlines.shape[:-1])
+    # Earliest deadline among the zones after entry k (still unvisited when it happens).
+    listed_later = np.minimum.accumulate(deadlines[..., ::-1], axis=-1)[..., ::-1]
+    later = np.concatenate([listed_later, unlisted[..., None]], axis=-1)[..., 1:]
+    others = np.minimum(later, unlisted[..., None])
+    counts = entry_counts(times, deadlines, others)
+    return np.logical_and.accumulate(counts, axis=-1).sum(axis=-1)
+
+
+# --- the zone a simple policy heads for -----------------------------------------------------------
+
+
+def wanted_zones(state: TaskState) -> np.ndarray:
+    """[B, N] bool: zones whose entry still advances the task.
+
+    TSP tasks: the unvisited zones. ColourMatch: while unsolved, the zones off the colour that
+    needs the fewest changes (the lowest such colour on a tie), cooling down or not; none once
+    solved.
+    """
+    if state.colours is None:
+        return ~state.visited
+    target = _changes_to_each_colour(state.colours).argmin(axis=0)  # [B]
+    unsolved = hamming_distance(state.colours) > 0
+    return (state.colours != target[:, None]) & unsolved[:, None]
+
+
+def nearest_wanted_zone(state: TaskState, robot_xy: np.ndarray) -> np.ndarray:
+    """[B] int64 index of the wanted zone (:func:`wanted_zones`) nearest to ``robot_xy`` [B, 2]
+    (the lowest index on a tie), -1 where no zone is wanted."""
+    distance = np.linalg.norm(state.zones - np.asarray(robot_xy)[:, None, :], axis=-1)
+    distance = np.where(wanted_zones(state), distance, np.inf)
+    nearest = distance.argmin(axis=1)
+    return np.where(np.isfinite(distance[np.arange(len(nearest)), nearest]), nearest, -1)
 
 
 def initial_state(instances: Sequence[Instance]) -> TaskState:
@@ -148,7 +245,7 @@ def step(
         before = hamming_distance(colours)
         colours = colours.copy()
         cooldown = cooldown.copy()
-        colours[rows[hit], entered[hit]] = (colours[rows[hit], entered[hit]] + 1) % N_COLOURS
+        colours[rows[hit], entered[hit]] = next_colour(colours[rows[hit], entered[hit]])
         cooldown[rows[hit], entered[hit]] = COOLDOWN_STEPS
         progress = hamming_distance(colours)
         reward_dense = (before - progress).astype(np.float64)
@@ -164,8 +261,9 @@ def step(
         progress = visited.sum(axis=1)
         terminated = success
         if state.spec.has_deadlines:
-            # After the step's rewards: a zone still unvisited at its deadline ends the episode.
-            missed = np.any(~visited & (state.deadlines <= t[:, None]), axis=1)
+            # After the step's rewards: the episode ends where a zone still unvisited would no
+            # longer let the next step's entry count (its deadline is <= t).
+            missed = np.any(~visited & ~deadline_open(state.deadlines, t[:, None] + 1), axis=1)
             terminated = success | missed
 
     reward_sparse = np.where(success, TIME_BONUS * (horizon - t), 0.0)

@@ -31,7 +31,7 @@ from gymnasium.vector.utils import batch_space
 from ._batch import TaskBatch
 from .env import TaskEnv, TaskVectorEnv
 from .instances import Instance
-from .scripted import greedy_targets
+from .rules import nearest_wanted_zone
 
 __all__ = [
     "REWARD_MODES",
@@ -145,14 +145,14 @@ class _GuidedBatch(TaskBatch):
         entering, so that a target exists as long as the episode can still score.
         """
         heads = np.full(len(rows), -1, dtype=np.int64)
-        greedy = None
+        nearest = None
         for j, r in enumerate(rows):
             plan = self.plans[r]
             if not plan:
-                if greedy is None:
-                    greedy = greedy_targets(self.state, self.world.robot_xy(self.physics))
-                if greedy[r] >= 0:
-                    plan.append(int(greedy[r]))
+                if nearest is None:
+                    nearest = nearest_wanted_zone(self.state, self.world.robot_xy(self.physics))
+                if nearest[r] >= 0:
+                    plan.append(int(nearest[r]))
             if plan:
                 heads[j] = plan[0]
         return heads

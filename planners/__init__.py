@@ -10,7 +10,7 @@ and ``combrl/<Task>-Goal-v0`` with the exact planner (``zone_order``) as their d
 package is imported.
 """
 
-from .controller import ControllerParams, PlanFollower, run_plans
+from .controller import ControllerParams, PlanFollower, run_plans, steer
 from .files import FormatError, read_problem, read_tsplib, read_tsptw
 from .problems import (
     ColourProblem,
@@ -47,6 +47,7 @@ __all__ = [
     "register_guided_envs",
     "run_plans",
     "solve",
+    "steer",
     "upper_bound",
     "zone_order",
 ]

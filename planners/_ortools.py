@@ -28,6 +28,8 @@ import time
 import numpy as np
 from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
+from envs.rules import counted_entries
+
 from .problems import DeadlineTSPProblem, Plan, PlanError, SolverOptions, TSPProblem, TSPTWProblem, path_cost
 
 __all__ = ["solve_deadline", "solve_tsp", "solve_tsptw"]
@@ -241,23 +243,16 @@ def solve_tsptw(problem: TSPTWProblem, options: SolverOptions) -> Plan:
 def deadline_prefix(problem: DeadlineTSPProblem, order) -> tuple[list[int], list[float]]:
     """The part of ``order`` the episode really plays, and its entry times.
 
-    From node 0 at t = 0, without waiting. Entry j at t_j counts if t_j <= deadline_j and no
-    other node still unvisited has a deadline < t_j (the episode ends once an unvisited
-    deadline <= t, checked after the entries at t). The first entry that fails ends the plan.
+    From node 0 at t = 0, without waiting; which entries count is ``envs.rules.counted_entries``,
+    the nodes ``order`` leaves out staying unvisited throughout. The first entry that does not
+    count ends the plan.
     """
-    d = problem.deadlines
-    unvisited = set(range(1, problem.n))
-    t, prev = 0.0, 0
-    kept, arrivals = [], []
-    for j in order:
-        t += float(problem.travel[prev, j])
-        unvisited.discard(j)
-        if t > d[j] or any(d[k] < t for k in unvisited):
-            break
-        kept.append(j)
-        arrivals.append(t)
-        prev = j
-    return kept, arrivals
+    order = [int(j) for j in order]
+    times = np.cumsum(problem.travel[[0, *order[:-1]], order]) if order else np.zeros(0)
+    left_out = np.setdiff1d(np.arange(1, problem.n), order)
+    unlisted = problem.deadlines[left_out].min() if len(left_out) else np.inf
+    kept = counted_entries(times, problem.deadlines[order], unlisted)
+    return order[:kept], times[:kept].tolist()
 
 
 def _deadline_route(problem: DeadlineTSPProblem, options: SolverOptions, cutoff, time_limit_s):

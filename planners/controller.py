@@ -16,12 +16,14 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from envs import Instance, TaskVectorEnv, ZONE_RADIUS
+from envs import MAX_SPEED, ZONE_RADIUS, Instance, TaskVectorEnv
 from envs.play import EpisodeRecord, play_episodes
+from envs.rules import COOLDOWN_STEPS, nearest_wanted_zone
+from envs.world import MAX_YAW_RATE
 
 from .problems import ColourProblem, Plan, SolverOptions
 
-__all__ = ["ControllerParams", "PlanFollower", "run_plans"]
+__all__ = ["ControllerParams", "PlanFollower", "run_plans", "steer"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,22 +63,40 @@ class ControllerParams:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
-def _steer(xy, yaw, velocity, aim, hold, corner, params: ControllerParams) -> np.ndarray:
-    """[B, 2] actions toward ``aim`` [B, 2]; rows with ``hold`` brake to stay at their aim.
+def steer(
+    xy: np.ndarray,
+    yaw: np.ndarray,
+    velocity: np.ndarray,
+    aim: np.ndarray,
+    hold: np.ndarray | None = None,
+    corner: np.ndarray | None = None,
+    params: ControllerParams | None = None,
+) -> np.ndarray:
+    """The steering law: [B, 2] actions (thrust, yaw command) that drive each robot toward ``aim``.
 
-    ``corner`` [B] is cos of the turn the path makes at the target (1 straight on, -1 back): the
-    robot slows so that it can still brake to the corner speed by the time it reaches the zone.
+    Args:
+        xy: [B, 2] robot positions; yaw: [B] headings; velocity: [B, 2] world-frame velocities.
+        aim: [B, 2] the points to drive at.
+        hold: [B] bool, rows that brake to stay at their aim (default: none).
+        corner: [B] cos of the turn the path makes at the aim (1 straight on, the default; -1
+            back): the robot slows so that it can still brake to the corner speed by the time it
+            reaches the zone.
+        params: the gains (default :class:`ControllerParams`).
     """
+    params = params or ControllerParams()
+    if hold is None:
+        hold = np.zeros(len(xy), dtype=bool)
+    if corner is None:
+        corner = np.ones(len(xy))
     delta = aim - xy
     distance = np.linalg.norm(delta, axis=1)
     error = (np.arctan2(delta[:, 1], delta[:, 0]) - yaw + np.pi) % (2 * np.pi) - np.pi
     turn = np.clip(params.turn_gain * error, -1.0, 1.0)
     facing = np.cos(error)
     forward = velocity[:, 0] * np.cos(yaw) + velocity[:, 1] * np.sin(yaw)
-    full = 1.5
-    entry = params.corner_speed + (full - params.corner_speed) * (1 + corner) / 2
+    entry = params.corner_speed + (MAX_SPEED - params.corner_speed) * (1 + corner) / 2
     reach = np.sqrt(entry**2 + 2 * params.braking * np.maximum(0.0, distance - ZONE_RADIUS))
-    wanted = np.minimum(full, reach) * np.maximum(facing, 0.0) ** params.thrust_power
+    wanted = np.minimum(MAX_SPEED, reach) * np.maximum(facing, 0.0) ** params.thrust_power
     thrust = np.clip(params.speed_gain * (wanted - forward), -1.0, 1.0)
     held = np.clip(params.hold_gain * distance * facing - params.hold_damping * forward, -1.0, 1.0)
     return np.stack([np.where(hold, held, thrust), turn], axis=1)
@@ -116,14 +136,16 @@ class PlanFollower:
         """[B] current target zone (-1: none) and the zone after it (-1: none)."""
         b = len(self.queues)
         target, follow = np.full(b, -1), np.full(b, -1)
+        nearest = None
         for i, queue in enumerate(self.queues):
             if not self.colours:
                 while queue and state.visited[i, queue[0]]:
                     queue.pop(0)
                 if not queue:  # plan exhausted (TimedTSP) or empty: the nearest unvisited zone
-                    left = np.flatnonzero(~state.visited[i])
-                    if len(left):
-                        queue.append(int(left[np.argmin(np.linalg.norm(state.zones[i, left] - xy[i], axis=1))]))
+                    if nearest is None:
+                        nearest = nearest_wanted_zone(state, xy)
+                    if nearest[i] >= 0:
+                        queue.append(int(nearest[i]))
             if queue:
                 target[i] = queue[0]
                 if len(queue) > 1 and queue[1] != queue[0]:
@@ -156,12 +178,12 @@ class PlanFollower:
             rel = centre - xy
             along = np.sum(rel * motion, axis=1)
             offset = np.abs(rel[:, 0] * motion[:, 1] - rel[:, 1] * motion[:, 0])
-            radius = np.maximum(speed, 0.05) / 3.0
+            radius = np.maximum(speed, 0.05) / MAX_YAW_RATE
             sure = (along > 0) & (offset + along**2 / (2 * radius) <= ZONE_RADIUS - params.entry_margin)
             commit = active & (follow >= 0) & ~hold & sure
             aim = np.where(commit[:, None], nxt, aim)
             corner = np.where(commit, 1.0, corner)
-        actions = _steer(xy, yaw, velocity, aim, hold, corner, params)
+        actions = steer(xy, yaw, velocity, aim, hold, corner, params)
         actions[~active] = 0.0
         return actions
 
@@ -207,5 +229,5 @@ def _replan_colours(env, row, model, replan) -> list[int]:
     xy = env.world.robot_xy(env.physics_state)[row]
     inst = env.instances[row]
     here = dataclasses.replace(inst, robot_xy=np.clip(xy, -3.0, 3.0), colours=state.colours[row])
-    problem = ColourProblem(model.matrix(here), state.colours[row], cooldown=150)
+    problem = ColourProblem(model.matrix(here), state.colours[row], cooldown=COOLDOWN_STEPS)
     return list(replan(problem).zone_order)

@@ -23,6 +23,8 @@ from itertools import count
 
 import numpy as np
 
+from envs.rules import entry_counts, next_colour
+
 from .problems import (
     path_cost,
     ColourProblem,
@@ -324,10 +326,11 @@ def _insert_pareto(labels: list, new: tuple) -> None:
 def solve_deadline(problem: DeadlineTSPProblem, options: SolverOptions | None = None) -> Plan:
     """TimedTSP exactly: most nodes entered before a deadline ends the episode, then earliest.
 
-    Entering node j at time t (set S now visited) counts when t <= deadline_j and no node outside
-    S had its deadline pass before t (deadline >= t). A node outside S whose deadline is exactly t
-    ends the episode right after this entry (SPEC section 3: the check follows the step's reward),
-    which the recurrence gets for free: no later entry can satisfy that node's deadline.
+    Entering node j at time t (set S now visited) counts as ``envs.rules.entry_counts`` says (in
+    short: its own deadline and the earliest deadline outside S are both >= t). A node outside S
+    due exactly at t ends the episode right after this entry, which the recurrence gets for free:
+    no later entry can pass that node's deadline. An entry that does not count is infeasible
+    (inf), and so is every extension of it.
     """
     options = options or SolverOptions()
     _check_size(problem.n, options)
@@ -343,8 +346,8 @@ def solve_deadline(problem: DeadlineTSPProblem, options: SolverOptions | None = 
     outside = np.where(members, np.inf, due[None]).min(axis=1)  # [2^m]
 
     def deadline_rule(values, masks, nodes):
-        ok = (values <= due[nodes][None]) & (values <= outside[masks][None, :, None])
-        return np.where(ok, values, np.inf)
+        counts = entry_counts(values, due[nodes][None], outside[masks][None, :, None])
+        return np.where(counts, values, np.inf)
 
     labels = _layered_dp(travel[0, others], travel[np.ix_(others, others)], deadline_rule)
     by_size = _subset_plan(m)[2]
@@ -384,7 +387,7 @@ def fewest_colour_changes(colours) -> tuple[int, tuple[int, ...]]:
     while queue:
         state = queue.popleft()
         for z in range(len(state)):
-            nxt = state[:z] + ((state[z] + 1) % 3,) + state[z + 1 :]
+            nxt = state[:z] + (next_colour(state[z]),) + state[z + 1 :]
             if nxt in seen:
                 continue
             seen[nxt] = (state, z)
@@ -439,7 +442,7 @@ def solve_colour(problem: ColourProblem, options: SolverOptions | None = None) -
             )
         for z in range(n):
             step = cooldown if z == here else float(travel[here + 1, z + 1])
-            nxt = (state[:z] + ((state[z] + 1) % 3,) + state[z + 1 :], z)
+            nxt = (state[:z] + (next_colour(state[z]),) + state[z + 1 :], z)
             arrive = t + step
             if arrive < best.get(nxt, np.inf):
                 best[nxt] = arrive

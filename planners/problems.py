@@ -12,6 +12,8 @@ from typing import Literal
 
 import numpy as np
 
+from envs.rules import COOLDOWN_STEPS
+
 __all__ = [
     "ColourProblem",
     "DeadlineTSPProblem",
@@ -148,7 +150,7 @@ class ColourProblem:
     """[N + 1, N + 1] travel times in steps between the start and the zones."""
     colours: np.ndarray
     """[N] initial colours in {0, 1, 2}."""
-    cooldown: float = 150.0
+    cooldown: float = float(COOLDOWN_STEPS)
     name: str = ""
 
     def __post_init__(self):

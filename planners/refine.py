@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from envs import Instance
+from envs.rules import counted_entries
 
 __all__ = ["refine_order", "score_orders"]
 
@@ -24,15 +25,7 @@ def score_orders(instance: Instance, orders: np.ndarray, model) -> np.ndarray:
     times = model.arrival_times(instance, orders)
     if instance.deadlines is None:
         return times[:, -1]
-    deadlines = np.asarray(instance.deadlines)[orders]  # [K, N]
-    # The k-th entry at times[k] counts if no zone from k on had its deadline pass before it
-    # (deadline >= times[k]); a later zone due exactly then ends the episode after this entry,
-    # and no later entry can pass that zone's check.
-    later_min = np.minimum.accumulate(deadlines[:, ::-1], axis=1)[:, ::-1]  # min over zones k..N-1
-    after_min = np.concatenate([later_min[:, 1:], np.full((len(orders), 1), np.inf)], axis=1)
-    ok = (times <= deadlines) & (times <= after_min)
-    ok = np.logical_and.accumulate(ok, axis=1)
-    visits = np.argmin(np.concatenate([ok, np.zeros((len(orders), 1), bool)], axis=1), axis=1)
+    visits = counted_entries(times, np.asarray(instance.deadlines)[orders])  # [K]
     last = np.where(visits > 0, times[np.arange(len(orders)), np.maximum(visits - 1, 0)], 0.0)
     return -visits * 1e6 + last
 

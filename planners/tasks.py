@@ -9,10 +9,10 @@ import time
 import numpy as np
 
 from envs import HORIZON, Instance
-from envs.rules import COOLDOWN_STEPS, TIME_BONUS, hamming_distance
+from envs.rules import COOLDOWN_STEPS, TIME_BONUS, counted_entries, hamming_distance
 
 from .problems import ColourProblem, DeadlineTSPProblem, Plan, SolverOptions, TSPProblem
-from .refine import refine_order, score_orders
+from .refine import refine_order
 from .solve import solve
 from .travel import CalibratedModel, LowerBoundModel
 
@@ -58,8 +58,7 @@ def plan_instance(
     times = model.arrival_times(instance, order[None])[0]
     visits = instance.n_zones
     if instance.deadlines is not None:
-        visits = int(-np.floor(score_orders(instance, order[None], model)[0] / 1e6 + 0.5))
-        visits = max(0, min(visits, instance.n_zones))
+        visits = int(counted_entries(times, np.asarray(instance.deadlines)[order]))
     kept = order[:visits]
     return dataclasses.replace(
         plan,

@@ -8,7 +8,8 @@ from gymnasium.vector import AutoresetMode
 
 import envs
 from envs import TaskEnv, TaskVectorEnv, make_instance
-from envs.scripted import greedy_targets, steer
+from envs.rules import nearest_wanted_zone
+from planners import steer
 
 
 @pytest.mark.parametrize("env_id", sorted(envs.ENV_IDS.values()))
@@ -58,15 +59,17 @@ def test_integrator_option():
 
 
 def scripted_episode(env, instance):
-    """The greedy policy through the env; returns rewards, infos and observations."""
+    """The greedy policy through the env: the planners' steering law at the nearest wanted zone,
+    holding inside a ColourMatch zone that still cools down. Returns rewards, infos, observations."""
     obs, _ = env.reset(seed=0, options={"instance": instance})
     rewards, infos, observations = [], [], [obs]
     done = False
     while not done:
-        phys = env.physics_state[None]
-        xy, yaw = env.world.robot_xy(phys), env.world.robot_yaw(phys)
-        target = greedy_targets(env.task_state, xy)[0]
-        action = steer(xy, yaw, env.task_state.zones[0, target][None])[0]
+        state, phys = env.task_state, env.physics_state[None]
+        xy, yaw, velocity = env.world.robot_xy(phys), env.world.robot_yaw(phys), env.world.robot_velocity(phys)
+        target = nearest_wanted_zone(state, xy)
+        hold = state.cooldown[0, target] > 0 if state.cooldown is not None else None
+        action = steer(xy, yaw, velocity, state.zones[0, target], hold)[0]
         obs, reward, terminated, truncated, info = env.step(action)
         rewards.append(reward)
         infos.append(info)

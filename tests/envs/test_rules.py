@@ -170,3 +170,22 @@ def test_batched_rules_equal_row_by_row():
 def test_initial_state_refuses_mixed_batches():
     with pytest.raises(ValueError, match="the batch is PointTSP"):
         rules.initial_state([tsp_instance(), colour_instance([0, 1])])
+
+
+def test_nearest_wanted_zone_by_hand():
+    # TSP zones at x = -2, -0.8, 0.4: from (0.3, 0) the nearest is zone 2, then zone 1 once 2 is visited.
+    state = rules.initial_state([tsp_instance(), tsp_instance()])
+    xy = np.array([[0.3, 0.0], [0.3, 0.0]])
+    assert rules.nearest_wanted_zone(state, xy).tolist() == [2, 2]
+    state, _ = rules.step(state, np.array([[0.4, 0.0], [-2.0, 0.0]]))
+    assert rules.nearest_wanted_zone(state, xy).tolist() == [1, 2]
+    done = rules.initial_state([tsp_instance(n=1)])
+    done, _ = rules.step(done, np.array([[-2.0, 0.0]]))
+    assert rules.nearest_wanted_zone(done, xy[:1]).tolist() == [-1]
+    # ColourMatch [0, 1, 1, 1]: all green is cheapest (1 change), so only zone 0 is wanted, even from
+    # right beside zone 3; once solved, none.
+    colours = rules.initial_state([colour_instance([0, 1, 1, 1]), colour_instance([2, 2, 2, 2])])
+    beside_3 = np.array([[1.6, 1.0], [1.6, 1.0]])
+    assert rules.wanted_zones(colours).tolist() == [[True, False, False, False], [False] * 4]
+    assert rules.nearest_wanted_zone(colours, beside_3).tolist() == [0, -1]
+    assert rules.next_colour(np.array([0, 1, 2])).tolist() == [1, 2, 0] and rules.next_colour(2) == 0

@@ -14,16 +14,9 @@ import envs
 import planners  # registers the plan-guided ids, with the exact planner as their default
 from envs import TaskVectorEnv, make_instance
 from envs.variants import GoalEnv, GoalVectorEnv, OrderedEnv, OrderedVectorEnv, variant_id
-from planners import zone_order
+from planners import steer, zone_order
 
 VARIANT_IDS = [variant_id(task, variant) for task in envs.TASKS for variant in ("Ordered", "Goal")]
-
-
-def steer(xy, yaw, aim):
-    """[B, 2] actions: turn toward ``aim`` [B, 2], thrust = cos(heading error) clipped at 0."""
-    delta = aim - xy
-    error = (np.arctan2(delta[:, 1], delta[:, 0]) - yaw + np.pi) % (2 * np.pi) - np.pi
-    return np.stack([np.clip(np.cos(error), 0.0, 1.0), np.clip(4.0 * error, -1.0, 1.0)], axis=1)
 
 
 def robot_xy(env):
@@ -34,7 +27,8 @@ def robot_xy(env):
 def action_toward(env, zone):
     physics = env.physics_state[None]
     aim = env.task_state.zones[0, zone][None]
-    return steer(env.world.robot_xy(physics), env.world.robot_yaw(physics), aim)[0]
+    world = env.world
+    return steer(world.robot_xy(physics), world.robot_yaw(physics), world.robot_velocity(physics), aim)[0]
 
 
 def drive_until_entry(env, zone, limit=600):
@@ -204,7 +198,7 @@ def test_task_reward_equals_the_base_envs_reward_through_autoresets(variant, tas
             np.testing.assert_array_equal(obs[key][..., : base_obs[key].shape[-1]], base_obs[key])
         physics = guided.physics_state
         aim = guided.task_state.zones[rows, np.maximum(variant_targets(guided), 0)]
-        actions = steer(guided.world.robot_xy(physics), guided.world.robot_yaw(physics), aim)
+        actions = steer(guided.world.robot_xy(physics), guided.world.robot_yaw(physics), guided.world.robot_velocity(physics), aim)
         base_obs, base_reward, base_term, base_trunc, base_info = base.step(actions)
         obs, reward, term, trunc, info = guided.step(actions)
         np.testing.assert_array_equal(info["task_reward"], base_reward)
@@ -235,7 +229,7 @@ def test_goal_observation_and_mask_follow_the_episode():
         np.testing.assert_allclose(obs["goal"], state.zones[rows, env.goals] / 3, rtol=1e-6)
         physics = env.physics_state
         aim = state.zones[rows, env.goals]
-        obs, _, _, _, info = env.step(steer(env.world.robot_xy(physics), env.world.robot_yaw(physics), aim))
+        obs, _, _, _, info = env.step(steer(env.world.robot_xy(physics), env.world.robot_yaw(physics), env.world.robot_velocity(physics), aim))
         visits += int((info["entered"] >= 0).sum())
     assert visits >= 4
     assert not env.task_state.visited.all(axis=1).any()
@@ -266,7 +260,7 @@ def test_goals_set_from_outside_and_invalid_goals_name_the_env():
     for _ in range(400):
         physics = env.physics_state
         aim = env.task_state.zones[rows, np.maximum(env.goals, 0)]
-        actions = steer(env.world.robot_xy(physics), env.world.robot_yaw(physics), aim)
+        actions = steer(env.world.robot_xy(physics), env.world.robot_yaw(physics), env.world.robot_velocity(physics), aim)
         actions[env.goals < 0] = 0.0  # waiting for a goal
         _, reward, _, _, info = env.step(actions)
         if info["needs_goal"].any():

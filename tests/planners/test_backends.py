@@ -94,14 +94,15 @@ def played(p: DeadlineTSPProblem, order):
 
     Written as the episode runs: at each entry, the episode is still alive if the node is
     entered by its own deadline and every other node not entered yet has a deadline of at
-    least now (a deadline equal to now ends it only after this entry)."""
+    least now (a deadline equal to now ends it only after this entry), or if the entry falls
+    on the first step (t <= 1), which no deadline check precedes."""
     entered: list[int] = []
     times: list[float] = []
     now, here = 0.0, 0
     for j in order:
         now = now + p.travel[here, j]
         pending = [k for k in range(1, p.n) if k != j and k not in entered]
-        alive = now <= p.deadlines[j] and all(now <= p.deadlines[k] for k in pending)
+        alive = now <= 1 or (now <= p.deadlines[j] and all(now <= p.deadlines[k] for k in pending))
         if not alive:
             break
         entered.append(j)

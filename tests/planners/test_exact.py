@@ -66,7 +66,9 @@ def brute_deadline(p: DeadlineTSPProblem):
             unvisited = set(range(1, p.n)) - visited - {node}
             # Entering at t counts if t is within the node's own deadline and no other unvisited
             # deadline passed before t; one due exactly at t ends the episode after this entry.
-            if t > p.deadlines[node] or any(p.deadlines[u] < t for u in unvisited):
+            # No deadline check precedes the first step, so an entry by t = 1 always counts.
+            late = t > p.deadlines[node] or any(p.deadlines[u] < t for u in unvisited)
+            if late and t > 1:
                 break
             visited.add(node)
             here = node
