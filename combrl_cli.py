@@ -165,7 +165,8 @@ class Evaluate:
                 print(f"{result.method} on {task}: {result.returns.size} episodes, mean return "
                       f"{result.returns.mean():.3f} (γ 0.99: {result.returns_099.mean():.3f}), success "
                       f"{result.success.mean():.2f}, {result.new_best} new best-known scores; "
-                      f"{result.added} episode rows added, {result.replaced} replaced (same evaluation run again)")
+                      f"{result.added} episode rows added, {result.replaced} replaced"
+                      + (" (this same evaluation had been recorded before)" if result.replaced else ""))
         print(f"episodes recorded in {self.store}")
         return 0
 
