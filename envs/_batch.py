@@ -8,16 +8,41 @@ autoreset around a ``TaskBatch`` of B. Neither steps anything the other does not
 from __future__ import annotations
 
 import dataclasses
+import operator
 from collections.abc import Sequence
+from typing import SupportsIndex, cast
 
 import numpy as np
 from gymnasium import spaces
 
 from . import rules
-from .instances import HORIZON, Instance, TaskSpec, make_instance, task_spec
-from .world import PointWorld
+from .instances import HORIZON, Instance, InstanceError, TaskSpec, make_instance, task_spec
+from .world import INTEGRATORS, PointWorld
 
 AGENT_FEATURES = 8
+
+
+def check_integer(value: object, name: str, *, minimum: int, maximum: int | None = None) -> int:
+    """``value`` as a Python int in [minimum, maximum], or a ``ValueError`` naming ``name``.
+
+    Python and numpy integers pass, and so do floats with an integral value (2.0); bools do not
+    (``True`` is an int to Python but never a count), nor do 2.5, strings or None. Checked here,
+    at the argument, because the first use of a bad count is deep in numpy or MuJoCo, whose
+    errors name neither the argument nor the fix.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if isinstance(value, (float, np.floating)) and float(value).is_integer():
+        value = int(value)
+    try:
+        number = operator.index(cast(SupportsIndex, value))  # anything else raises TypeError here
+    except TypeError:
+        raise ValueError(f"{name} must be an integer, got {value!r}") from None
+    if maximum is not None and not minimum <= number <= maximum:
+        raise ValueError(f"{name} must be an integer in {minimum} … {maximum}, got {number}")
+    if number < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {number}")
+    return int(number)
 
 
 def observation_space(spec: TaskSpec, n_zones: int | None = None) -> spaces.Dict:
@@ -63,7 +88,10 @@ def resolve_instance(task: str, choice: Instance | int, n_zones: int | None = No
         return choice
     if isinstance(choice, (int, np.integer)) and not isinstance(choice, bool):
         return make_instance(task, int(choice), n_zones)
-    raise TypeError(f"an instance must be an Instance or an integer seed, got {type(choice).__name__}")
+    # A ValueError, like every other bad instance: callers (and the CLI) report those as input errors.
+    raise InstanceError(
+        f"an instance must be an Instance or an integer seed, got {type(choice).__name__} {choice!r}"
+    )
 
 
 class TaskBatch:
@@ -80,11 +108,28 @@ class TaskBatch:
         time_limit: int = HORIZON,
     ):
         self.spec = task_spec(task)
-        self.n_zones = self.spec.n_zones if n_zones is None else int(n_zones)
-        if not 1 <= time_limit <= HORIZON:
-            raise ValueError(f"time limit must be in [1, {HORIZON}] steps, got {time_limit}")
+        # Every argument is checked before the world is built: both envs and the variants make
+        # their batch here, so this is the one place a bad value is caught for all of them.
+        batch_size = check_integer(batch_size, "batch_size", minimum=1)
+        if n_zones is None:
+            self.n_zones = self.spec.n_zones
+        else:
+            # One zone is a valid TSP; a ColourMatch zone alone is always one colour (solved at
+            # the start). The upper limit depends on the instances: generated maps fail at
+            # reset when their keepouts do not fit, hand-made ones may hold more zones.
+            self.n_zones = check_integer(n_zones, "n_zones", minimum=1)
+            if self.spec.has_colours and self.n_zones < 2:
+                raise ValueError(
+                    f"n_zones must be >= 2 for {self.spec.name} (one zone is always one colour, "
+                    f"solved before it starts), got {self.n_zones}"
+                )
+        time_limit = check_integer(time_limit, "the time limit", minimum=1, maximum=HORIZON)
+        if not isinstance(integrator, str) or integrator not in INTEGRATORS:
+            raise ValueError(f"unknown integrator {integrator!r}; choose one of {', '.join(map(repr, INTEGRATORS))}")
+        if num_threads is not None:
+            num_threads = check_integer(num_threads, "num_threads", minimum=0)
         self.batch_size = batch_size
-        self.time_limit = int(time_limit)
+        self.time_limit = time_limit
         self.world = PointWorld(batch_size, integrator=integrator, num_threads=num_threads)
         self.instances: list[Instance | None] = [None] * batch_size
         self.physics = np.zeros((batch_size, self.world.nstate))

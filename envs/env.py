@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import Any, TypeGuard
 
 import gymnasium
 import numpy as np
@@ -11,8 +11,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ._batch import TaskBatch, action_space, observation_space, resolve_instance
+from ._batch import TaskBatch, action_space, check_integer, observation_space, resolve_instance
 from .instances import HORIZON, TRAINING_SEEDS, Instance, task_spec
+from .world import PointWorld
 
 __all__ = ["TaskEnv", "TaskVectorEnv"]
 
@@ -43,7 +44,10 @@ _COMMON_DOC = """
     ## Arguments
     ``task``; ``integrator`` "Euler" (default, as the reference) or "implicitfast";
     ``instance_seeds``: the seeds ``reset`` draws instances from (default 1 … 100 000, the
-    training seeds); ``reset(options={"instance": Instance | seed})`` plays a given instance.
+    training seeds); ``reset(options={"instance": Instance | seed})`` plays a given instance;
+    ``render_size``: frame side in pixels, 16 … 1024 (the model's offscreen buffer). Counts and
+    seeds must be integers (numpy integers too); a bad argument, or a ``reset`` option key the
+    env does not read, raises ``ValueError`` naming it.
 
     ## Version History
     * v0: first release. Post-step zone entry and a redrawn solved ColourMatch start (SPEC §3, §2).
@@ -61,17 +65,93 @@ def _renderer_for(env):
     return env._renderer
 
 
+MIN_RENDER_SIZE = 16
+"""Smallest frame side: at 16 px a 0.2 m zone of the 6 m arena is about one pixel; below, frames
+show nothing (and 0 gives an empty array rather than an error)."""
+
+MAX_INSTANCE_SEED = 2**32 - 2
+"""The map stream of seed s is ``RandomState(s + 1)`` (SPEC section 2), which takes < 2**32."""
+
+
 def _check_seed_pool(instance_seeds: Sequence[int] | None) -> np.ndarray:
-    seeds = np.asarray(TRAINING_SEEDS if instance_seeds is None else instance_seeds, dtype=np.int64)
-    if seeds.ndim != 1 or len(seeds) == 0:
-        raise ValueError("instance_seeds must be a non-empty sequence of integers")
-    return seeds
+    """The seeds ``reset`` draws from as int64, each checked here rather than at the draw that
+    hits a bad one (a plain cast to int64 would turn 1.5 and True into 1 without a word)."""
+    if instance_seeds is None:
+        instance_seeds = TRAINING_SEEDS
+    usage = "instance_seeds must be a non-empty sequence of integer seeds, e.g. range(1, 101)"
+    if isinstance(instance_seeds, (str, bytes, Mapping)) or not hasattr(instance_seeds, "__iter__"):
+        raise ValueError(f"{usage}; got {type(instance_seeds).__name__}")
+    if isinstance(instance_seeds, np.ndarray) and instance_seeds.ndim != 1:
+        raise ValueError(f"{usage}; got an array of shape {instance_seeds.shape}")
+    values: Sequence[int]
+    if isinstance(instance_seeds, range):
+        values = instance_seeds  # integers by construction: only its two ends need a look
+        ends = sorted((values[0], values[-1])) if len(values) else [0, 0]
+        if ends[0] < 0 or ends[1] > MAX_INSTANCE_SEED:
+            bad = ends[0] if ends[0] < 0 else ends[1]
+            raise ValueError(
+                f"every seed in instance_seeds must be an integer in 0 … {MAX_INSTANCE_SEED}, got {bad}"
+            )
+    else:
+        # One check per seed (about 0.4 µs each): 100 000 seeds cost 40 ms once, at construction.
+        values = [
+            check_integer(s, "every seed in instance_seeds", minimum=0, maximum=MAX_INSTANCE_SEED)
+            for s in (instance_seeds.tolist() if isinstance(instance_seeds, np.ndarray) else instance_seeds)
+        ]
+    if len(values) == 0:
+        raise ValueError(f"{usage}; got an empty one")
+    return np.asarray(values, dtype=np.int64)
+
+
+def _is_sequence(value: object) -> TypeGuard[Sequence[Any] | np.ndarray]:
+    """A list, tuple, range or 1-d+ array: what may hold one entry per sub-env (a str may not)."""
+    if isinstance(value, np.ndarray):
+        return value.ndim > 0
+    return isinstance(value, Sequence) and not isinstance(value, (str, bytes))
+
+
+def _check_render_size(render_size: int, world: PointWorld) -> int:
+    """A frame side that MuJoCo's offscreen framebuffer (the model's ``offwidth``/``offheight``,
+    which the renderer shares) can hold; checked now, not at the first ``render()``."""
+    limit = min(world.model.vis.global_.offwidth, world.model.vis.global_.offheight)
+    return check_integer(render_size, "render_size", minimum=MIN_RENDER_SIZE, maximum=limit)
+
+
+def _check_options(
+    options: Mapping[str, Any] | None, valid: Sequence[str], env_name: str, hint: str
+) -> Mapping[str, Any]:
+    """``reset``'s options, refusing keys the env does not read: a misspelt key would otherwise
+    be ignored and the episode would play a random map instead of the one asked for."""
+    if options is None:
+        return {}
+    listing = ", ".join(map(repr, valid))
+    if not isinstance(options, Mapping):
+        raise ValueError(f"reset options must be a dict with keys {listing}, got {type(options).__name__}")
+    unknown = [key for key in options if key not in valid]
+    if unknown:
+        raise ValueError(f"unknown reset option {unknown[0]!r}: {env_name} takes only {listing} ({hint})")
+    return options
+
+
+def _check_autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
+    """NEXT_STEP or SAME_STEP, as the enum or its value; DISABLED would be stepped as SAME_STEP
+    without a word, so it is refused with the rest."""
+    supported = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+    for choice in supported:
+        if mode is choice or mode == choice.value:
+            return choice
+    raise ValueError(
+        f"autoreset_mode must be AutoresetMode.NEXT_STEP or AutoresetMode.SAME_STEP "
+        f"(or {supported[0].value!r}, {supported[1].value!r}), got {mode!r}"
+    )
 
 
 class TaskEnv(gymnasium.Env):
     __doc__ = "One episode of a combrl task (a :class:`TaskBatch` of one).\n" + _COMMON_DOC
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    reset_options: tuple[str, ...] = ("instance",)
+    """The keys ``reset(options=...)`` reads; any other key is an error."""
 
     def __init__(
         self,
@@ -89,9 +169,13 @@ class TaskEnv(gymnasium.Env):
         self.render_mode = render_mode
         self._seeds = _check_seed_pool(instance_seeds)
         self._batch = TaskBatch(task, 1, n_zones=n_zones, integrator=integrator, num_threads=0)
+        try:
+            self._render_size = _check_render_size(render_size, self._batch.world)
+        except ValueError:
+            self._batch.close()
+            raise
         self.observation_space = observation_space(self.spec_task, self._batch.n_zones)
         self.action_space = action_space()
-        self._render_size = render_size
         self._renderer = None
         self._done = True
 
@@ -115,10 +199,14 @@ class TaskEnv(gymnasium.Env):
         return self._batch.physics[0].copy()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        options = options or {}
-        if "instance" in options:
-            inst = resolve_instance(self.spec_task.name, options["instance"], self._batch.n_zones)
+        # Gymnasium takes only Python ints (a numpy seed fails with its own non-ValueError error).
+        super().reset(seed=None if seed is None else check_integer(seed, "seed", minimum=0))
+        chosen = _check_options(
+            options, self.reset_options, type(self).__name__,
+            "the single env takes options={'instance': an Instance or a seed}",
+        )
+        if "instance" in chosen:
+            inst = resolve_instance(self.spec_task.name, chosen["instance"], self._batch.n_zones)
         else:
             inst = resolve_instance(
                 self.spec_task.name, int(self.np_random.choice(self._seeds)), self._batch.n_zones
@@ -170,6 +258,8 @@ class TaskVectorEnv(VectorEnv):
     )
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
+    reset_options: tuple[str, ...] = ("instances",)
+    """The keys ``reset(options=...)`` reads; any other key is an error."""
 
     def __init__(
         self,
@@ -185,11 +275,14 @@ class TaskVectorEnv(VectorEnv):
         n_zones: int | None = None,
         render_size: int = 480,
     ):
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        num_envs = check_integer(num_envs, "num_envs", minimum=1)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.autoreset_mode = _check_autoreset_mode(autoreset_mode)
+        if max_episode_steps is not None:
+            max_episode_steps = check_integer(
+                max_episode_steps, "max_episode_steps", minimum=1, maximum=HORIZON
+            )
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         self.spec_task = task_spec(task)
         self.num_envs = num_envs
@@ -201,15 +294,19 @@ class TaskVectorEnv(VectorEnv):
             n_zones=n_zones,
             integrator=integrator,
             num_threads=num_threads,
-            time_limit=HORIZON if max_episode_steps is None else int(max_episode_steps),
+            time_limit=HORIZON if max_episode_steps is None else max_episode_steps,
         )
+        try:
+            self._render_size = _check_render_size(render_size, self._batch.world)
+        except ValueError:
+            self._batch.close()
+            raise
         self.single_observation_space = observation_space(self.spec_task, self._batch.n_zones)
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
         self._needs_reset = np.zeros(num_envs, dtype=bool)
-        self._render_size = render_size
         self._renderer = None
 
     @property
@@ -261,15 +358,22 @@ class TaskVectorEnv(VectorEnv):
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
-            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
+            seeds = self._sub_env_seeds(seed)
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
             self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
         rows = np.arange(self.num_envs)
-        options = options or {}
-        if "instances" in options:
-            given = list(options["instances"])
+        chosen = _check_options(
+            options, self.reset_options, type(self).__name__,
+            "the vector env takes options={'instances': [one Instance or seed per sub-env]}",
+        )
+        if "instances" in chosen:
+            given = chosen["instances"]
+            if not _is_sequence(given):
+                raise ValueError(
+                    f"options['instances'] must be a list of {self.num_envs} Instances or seeds, one "
+                    f"per sub-env, got {type(given).__name__}"
+                )
+            given = list(given)
             if len(given) != self.num_envs:
                 raise ValueError(f"got {len(given)} instances for {self.num_envs} envs")
             instances = [resolve_instance(self.spec_task.name, g, self._batch.n_zones) for g in given]
@@ -321,6 +425,16 @@ class TaskVectorEnv(VectorEnv):
         infos["final_info"] = {k: v for k, v in self._with_masks(final_info, done_mask).items()}
         infos["_final_info"] = done_mask
         return self._batch.observation(), rewards, terminated, truncated, infos
+
+    def _sub_env_seeds(self, seed: int | Sequence[int]) -> list[int]:
+        """One seed per sub-env: ``seed + i`` from one integer, or one from each of a sequence."""
+        if not _is_sequence(seed):
+            first = check_integer(seed, "seed", minimum=0)
+            return [first + i for i in range(self.num_envs)]
+        seeds = [check_integer(s, f"seed[{i}]", minimum=0) for i, s in enumerate(seed)]
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
+        return seeds
 
     @staticmethod
     def _with_masks(infos: dict[str, np.ndarray], mask: np.ndarray | None = None) -> dict[str, Any]:

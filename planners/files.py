@@ -19,6 +19,8 @@ the node count ``n`` (depot 0 included), ``n`` rows of ``n`` travel times, then 
 ``ready due``.
 
 Every malformed file raises ``FormatError``, whose message starts ``"<file name>, line <N>: "``.
+Nothing is allocated from a header's node count until the data it announces has been read (a
+typo'd count fails on the data, not in numpy), and counts above :data:`MAX_NODES` are refused.
 """
 
 from __future__ import annotations
@@ -32,7 +34,13 @@ import numpy as np
 
 from .problems import PlanError, TSPProblem, TSPTWProblem
 
-__all__ = ["FormatError", "read_problem", "read_tsplib", "read_tsptw"]
+__all__ = ["MAX_NODES", "FormatError", "read_problem", "read_tsplib", "read_tsptw"]
+
+MAX_NODES = 10_000
+"""The most nodes a file may declare. Problems hold dense n × n cost matrices, and reading a
+coordinate file holds about six of them at once (measured: +1.2 GB at 5 000 nodes), so 10 000
+nodes peak near 5 GB; a larger count (TSPLIB's pla85900 would need ~350 GB) or a typo'd one
+would end in a MemoryError or the OOM killer."""
 
 
 class FormatError(PlanError):
@@ -102,6 +110,17 @@ _MATRIX_FORMATS = {
     "LOWER_DIAG_COL": "UPPER_DIAG_ROW",
 }
 _KEYWORD_LINE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\s*(:?)\s*(.*?)\s*$")
+
+
+def _matrix_size(fmt: str, n: int) -> int:
+    """How many entries an EDGE_WEIGHT_SECTION of ``fmt`` holds for n nodes (no arrays made)."""
+    return {
+        "FULL_MATRIX": n * n,
+        "UPPER_ROW": n * (n - 1) // 2,
+        "LOWER_ROW": n * (n - 1) // 2,
+        "UPPER_DIAG_ROW": n * (n + 1) // 2,
+        "LOWER_DIAG_ROW": n * (n + 1) // 2,
+    }[fmt]
 
 
 def _matrix_cells(fmt: str, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -238,6 +257,8 @@ def read_tsplib(path: str | os.PathLike) -> TSPProblem:
         raise f.error(dim_entry[1], f"DIMENSION must be an integer, got {dim_entry[0]!r}") from None
     if n < 1:
         raise f.error(dim_entry[1], f"DIMENSION must be at least 1, got {n}")
+    if n > MAX_NODES:
+        raise f.error(dim_entry[1], _too_many_nodes("DIMENSION", n))
 
     ewt_entry = f.value("EDGE_WEIGHT_TYPE")
     if ewt_entry is None:
@@ -279,12 +300,25 @@ def read_tsplib(path: str | os.PathLike) -> TSPProblem:
     return TSPProblem(cost=cost, start=0, closed=True, name=name)
 
 
+def _too_many_nodes(what: str, n: int) -> str:
+    return (
+        f"{what} {n} is more than the {MAX_NODES} nodes these readers support (the cost matrix "
+        f"is dense, n × n); check the value"
+    )
+
+
+def _dimension_note(f: _TSPLIBFile) -> str:
+    """Where DIMENSION was given, for count mismatches (a typo'd DIMENSION is the usual cause)."""
+    entry = f.value("DIMENSION")
+    return f" on line {entry[1]}" if entry else ""
+
+
 def _read_coords(f: _TSPLIBFile, n: int, kind: str) -> np.ndarray:
     section = f.sections.get("NODE_COORD_SECTION")
     if section is None:
         raise f.error(f.last_line, f"EDGE_WEIGHT_TYPE {kind} needs a NODE_COORD_SECTION, found none")
     header, rows, last = section
-    xy = np.full((n, 2), np.nan)
+    coords: dict[int, list[float]] = {}
     seen: dict[int, int] = {}
     for line_no, tokens in rows:
         if len(tokens) != 3:
@@ -299,13 +333,19 @@ def _read_coords(f: _TSPLIBFile, n: int, kind: str) -> np.ndarray:
         if node in seen:
             raise f.error(line_no, f"node {node} appears twice (first on line {seen[node]})")
         seen[node] = line_no
-        xy[node - 1] = numbers
+        coords[node] = numbers
     if len(seen) < n:
-        missing = min(set(range(1, n + 1)) - set(seen))
+        # With k < n distinct ids, one of 1 … k + 1 is absent: search only those, never range(n).
+        missing = next(k for k in range(1, len(seen) + 2) if k not in seen)
         raise f.error(
             last,
-            f"NODE_COORD_SECTION lists {len(seen)} nodes but DIMENSION is {n} (node {missing} missing)",
+            f"NODE_COORD_SECTION lists {len(seen)} nodes but DIMENSION is {n}{_dimension_note(f)} "
+            f"(node {missing} missing)",
         )
+    # Only now, with one row per node read, is an [n, 2] array as large as the data.
+    xy = np.empty((n, 2))
+    for node, numbers in coords.items():
+        xy[node - 1] = numbers
     return xy
 
 
@@ -314,8 +354,8 @@ def _read_explicit(f: _TSPLIBFile, n: int, fmt: str) -> np.ndarray:
     if section is None:
         raise f.error(f.last_line, "EDGE_WEIGHT_TYPE EXPLICIT needs an EDGE_WEIGHT_SECTION, found none")
     header, rows, last = section
-    rows_of, cols_of = _matrix_cells(_MATRIX_FORMATS[fmt], n)
-    expected = len(rows_of)
+    # Counted, not built: the index arrays are n² long and wait until the weights are all there.
+    expected = _matrix_size(_MATRIX_FORMATS[fmt], n)
     values: list[float] = []
     for line_no, tokens in rows:
         for token in tokens:
@@ -333,8 +373,9 @@ def _read_explicit(f: _TSPLIBFile, n: int, fmt: str) -> np.ndarray:
         raise f.error(
             last,
             f"EDGE_WEIGHT_SECTION ends after {len(values)} of the {expected} weights of a "
-            f"{n}-node {fmt} (DIMENSION {n})",
+            f"{n}-node {fmt} (DIMENSION {n}{_dimension_note(f)})",
         )
+    rows_of, cols_of = _matrix_cells(_MATRIX_FORMATS[fmt], n)
     cost = np.zeros((n, n))
     cost[rows_of, cols_of] = values
     if fmt != "FULL_MATRIX":
@@ -361,10 +402,14 @@ def read_tsptw(path: str | os.PathLike) -> TSPTWProblem:
     n = int(first[0])
     if n < 1:
         raise FormatError(path, first_no, f"the node count must be at least 1, got {n}")
+    if n > MAX_NODES:
+        raise FormatError(path, first_no, _too_many_nodes("the node count", n))
     body = lines[1:]
     end_line = lines[-1][0]
 
-    travel = np.zeros((n, n))
+    # Rows are parsed into lists and stacked at the end, so a wrong node count fails on the
+    # first row or line it does not match, before an n × n array exists.
+    matrix_rows: list[list[float]] = []
     for i in range(n):
         if i >= len(body):
             raise FormatError(
@@ -375,11 +420,14 @@ def read_tsptw(path: str | os.PathLike) -> TSPTWProblem:
             raise FormatError(
                 path, line_no, f"expected {n} travel times in matrix row {i}, got {len(tokens)}"
             )
+        row = []
         for j, token in enumerate(tokens):
             value = _number(path, line_no, token, f"travel time ({i}, {j})")
             if value < 0:
                 raise FormatError(path, line_no, f"travel time ({i}, {j}) = {token} is negative")
-            travel[i, j] = value
+            row.append(value)
+        matrix_rows.append(row)
+    travel = np.array(matrix_rows, dtype=np.float64).reshape(n, n)
 
     ready = np.zeros(n)
     due = np.zeros(n)
