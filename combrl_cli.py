@@ -5,7 +5,6 @@ calls the library function of its use and prints. Every error, from the parser o
 takes one path: ``combrl <command>: error: <what and how to fix it>`` on stderr and exit 2.
 """
 
-
 import collections
 import dataclasses
 import json
@@ -13,7 +12,7 @@ import os
 import re
 import sys
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Protocol, Union
 
 import tyro
 
@@ -24,6 +23,7 @@ DESCRIPTION = (
     "the version; `combrl --tyro-write-completion bash FILE` writes a shell completion script."
 )
 DEFAULT_STORE = "results/best_known.sqlite"
+
 
 class UsageError(ValueError):
     """Bad command-line input: the message says what and how to fix it."""
@@ -50,7 +50,9 @@ def parse_seeds(text: str) -> list[int]:
         seeds.extend(range(lo, hi + 1))
     repeated = sorted(s for s, n in collections.Counter(seeds).items() if n > 1)
     if repeated:
-        raise UsageError(f"seed list {text!r} names {', '.join(map(str, repeated[:5]))} more than once: list each map once")
+        raise UsageError(
+            f"seed list {text!r} names {', '.join(map(str, repeated[:5]))} more than once: list each map once"
+        )
     return seeds
 
 
@@ -91,8 +93,14 @@ class Solve:
     def run(self) -> int:
         from evaluation import best_known, format_summary
 
-        scores = best_known(parse_tasks(self.task), parse_seeds(self.instances), method=self.method,
-                            store=self.store, version=_version(), progress=True)
+        scores = best_known(
+            parse_tasks(self.task),
+            parse_seeds(self.instances),
+            method=self.method,
+            store=self.store,
+            version=_version(),
+            progress=True,
+        )
         for task_scores in scores:
             print("\n" + format_summary(task_scores))
         print(f"\nbest-known scores: {self.store}")
@@ -124,8 +132,10 @@ class Plan:
         if self.json:
             print(json.dumps(out))
         else:
-            print(f"{problem.name or self.file}: cost {plan.cost:g} ({plan.objective}), "
-                  f"{'optimal' if plan.optimal else 'not proven optimal'}, {plan.method}, {plan.runtime_s:.3f} s")
+            print(
+                f"{problem.name or self.file}: cost {plan.cost:g} ({plan.objective}), "
+                f"{'optimal' if plan.optimal else 'not proven optimal'}, {plan.method}, {plan.runtime_s:.3f} s"
+            )
             print("tour:", " ".join(str(i) for i in out["tour"]))
         return 0
 
@@ -159,14 +169,25 @@ class Evaluate:
         tasks, seeds = parse_tasks(self.task), parse_seeds(self.instances)
         with BestKnownStore(self.store) as store:
             for task in tasks:
-                result = evaluate(self.policy, task, seeds=seeds, episodes=self.episodes, seed=self.seed,
-                                  store=store, method=self.method, train_seed=self.train_seed,
-                                  version=_version(), progress=True)
-                print(f"{result.method} on {task}: {result.returns.size} episodes, mean return "
-                      f"{result.returns.mean():.3f} (γ 0.99: {result.returns_099.mean():.3f}), success "
-                      f"{result.success.mean():.2f}, {result.new_best} new best-known scores; "
-                      f"{result.added} episode rows added, {result.replaced} replaced"
-                      + (" (this same evaluation had been recorded before)" if result.replaced else ""))
+                result = evaluate(
+                    self.policy,
+                    task,
+                    seeds=seeds,
+                    episodes=self.episodes,
+                    seed=self.seed,
+                    store=store,
+                    method=self.method,
+                    train_seed=self.train_seed,
+                    version=_version(),
+                    progress=True,
+                )
+                print(
+                    f"{result.method} on {task}: {result.returns.size} episodes, mean return "
+                    f"{result.returns.mean():.3f} (γ 0.99: {result.returns_099.mean():.3f}), success "
+                    f"{result.success.mean():.2f}, {result.new_best} new best-known scores; "
+                    f"{result.added} episode rows added, {result.replaced} replaced"
+                    + (" (this same evaluation had been recorded before)" if result.replaced else "")
+                )
         print(f"episodes recorded in {self.store}")
         return 0
 
@@ -186,10 +207,11 @@ class Report:
         from evaluation import BestKnownStore, write_report
 
         if not Path(self.store).is_file():
-            raise UsageError(f"no store at {self.store}: run 'combrl solve' or 'combrl evaluate' first, or pass --store")
+            raise UsageError(
+                f"no store at {self.store}: run 'combrl solve' or 'combrl evaluate' first, or pass --store"
+            )
         with BestKnownStore(self.store, create=False) as store:
-            index = write_report(store, self.out, runs=self.runs if Path(self.runs).is_dir() else None,
-                                 progress=True)
+            index = write_report(store, self.out, runs=self.runs if Path(self.runs).is_dir() else None, progress=True)
         print(f"report written: {index}")
         return 0
 
@@ -233,8 +255,10 @@ class Render:
 
         task = envs.canonical_task_name(self.task)
         video = record_episode(self.policy, task, self.instance, Path(self.out), size=self.size, seed=self.seed)
-        print(f"{task} map {self.instance}, {self.policy}: return {video.episode_return:.3f} in "
-              f"{video.steps} steps (success {video.success}) -> {video.path} ({video.frames} frames)")
+        print(
+            f"{task} map {self.instance}, {self.policy}: return {video.episode_return:.3f} in "
+            f"{video.steps} steps (success {video.success}) -> {video.path} ({video.frames} frames)"
+        )
         return 0
 
 
@@ -253,8 +277,10 @@ class Demo:
         from evaluation import demo_baseline
 
         for shown in demo_baseline(Path(self.out), size=self.size, progress=True):
-            print(f"{shown.task:<12} map {shown.instance}: return {shown.episode_return:7.3f}  steps "
-                  f"{shown.steps:4d}  success {shown.success}  -> {', '.join(str(p) for p in shown.files)}")
+            print(
+                f"{shown.task:<12} map {shown.instance}: return {shown.episode_return:7.3f}  steps "
+                f"{shown.steps:4d}  success {shown.success}  -> {', '.join(str(p) for p in shown.files)}"
+            )
         return 0
 
 
@@ -263,7 +289,7 @@ class Demo:
 # before tyro parses it, so that `--help` shows the chosen preset's values.
 
 
-def _train_command(default_preset: str, default_task: str):
+def _train_command(default_preset: str, default_task: str) -> type[Any]:
     import rl
 
     @dataclasses.dataclass
@@ -291,22 +317,35 @@ def _train_command(default_preset: str, default_task: str):
         """flat: a policy on the task env (the paper's PPO baselines); plan-following: a
         goal-conditioned low level trained on the shaped reward while the exact planner picks goals."""
         config: tyro.conf.OmitArgPrefixes[rl.PPOConfig] = dataclasses.field(
-            default_factory=lambda: rl.preset(default_preset, default_task))
+            default_factory=lambda: rl.preset(default_preset, default_task)
+        )
 
         def run(self) -> int:
             if self.resume:
                 folder = Path(self.resume)
-                result = rl.resume(folder.parent if folder.name == "checkpoint.pt" else folder,
-                                   frames=self.frames, progress=True)
+                result = rl.resume(
+                    folder.parent if folder.name == "checkpoint.pt" else folder, frames=self.frames, progress=True
+                )
             else:
                 import envs
 
                 canonical = envs.canonical_task_name(self.task)
                 if canonical != default_task:  # the flag named another task than the pre-scan found
-                    raise UsageError(f"--task {self.task!r} could not be read before parsing; write it as --task {self.task}")
-                result = rl.train(canonical, self.config, frames=self.frames, seed=self.seed, out=self.out,
-                                  controller=self.controller, preset_name=self.preset, overwrite=self.overwrite,
-                                  progress=True, announce=print)
+                    raise UsageError(
+                        f"--task {self.task!r} could not be read before parsing; write it as --task {self.task}"
+                    )
+                result = rl.train(
+                    canonical,
+                    self.config,
+                    frames=self.frames,
+                    seed=self.seed,
+                    out=self.out,
+                    controller=self.controller,
+                    preset_name=self.preset,
+                    overwrite=self.overwrite,
+                    progress=True,
+                    announce=print,
+                )
             print(f"{result.frames:,} frames, {result.updates} updates; checkpoint: {result.checkpoint}")
             return 0
 
@@ -320,7 +359,7 @@ def _flag_value(argv: list[str], flag: str) -> str | None:
         if token == flag and i + 1 < len(argv):
             value = argv[i + 1]
         elif token.startswith(flag + "="):
-            value = token[len(flag) + 1:]
+            value = token[len(flag) + 1 :]
     return value
 
 
@@ -337,12 +376,23 @@ def _train_defaults(argv: list[str]) -> tuple[str, str]:
 
 
 COMMANDS = {
-    "solve": Solve, "plan": Plan, "evaluate": Evaluate, "report": Report, "instance": Instance,
-    "render": Render, "demo": Demo,
+    "solve": Solve,
+    "plan": Plan,
+    "evaluate": Evaluate,
+    "report": Report,
+    "instance": Instance,
+    "render": Render,
+    "demo": Demo,
 }
 
 
-def _command_union(argv: list[str]):
+class _Command(Protocol):
+    """What the parsed command line is: one of the command dataclasses above."""
+
+    def run(self) -> int: ...
+
+
+def _command_union(argv: list[str]) -> Any:
     """The tyro type of the whole CLI: one subcommand per use."""
     commands = dict(COMMANDS)
     if argv[:1] == ["train"] or not argv or argv[0].startswith("-"):
@@ -353,17 +403,18 @@ def _command_union(argv: list[str]):
         Annotated[commands[name], tyro.conf.subcommand(name, description=(commands[name].__doc__ or "").split("\n")[0])]
         for name in _command_names()
     )
-    return Union[options]  # type: ignore[valid-type]
+    # A union over a tuple built at run time: PEP 604's `A | B` has no spelling for that.
+    return Union[options]  # noqa: UP007
 
 
 # ------------------------------------------------------------------------------ errors
 
 
-def _parse_error_message(event) -> str:
+def _parse_error_message(event: object) -> str:
     """One line for one of tyro's parse-error events (tyro._errors, pinned tyro version)."""
     from tyro import _errors
 
-    def flag(argument) -> str:
+    def flag(argument: Any) -> str:
         return argument.display_name() if argument is not None else "an argument"
 
     if isinstance(event, _errors.InvalidChoice):
@@ -400,13 +451,13 @@ def _fail(command: str | None, message: str) -> int:
     return 2
 
 
-def _parse(argv: list[str]):
+def _parse(argv: list[str]) -> _Command:
     try:
         from tyro import _errors
     except ImportError:  # another tyro than the pinned one: its own error boxes, still exit 2
         return tyro.cli(_command_union(argv), args=argv, prog=PROG, description=DESCRIPTION)
 
-    def hook(event) -> None:
+    def hook(event: object) -> None:
         raise _ParseError(getattr(event, "prog", PROG), _parse_error_message(event))
 
     with _errors.on_parse_error(hook):

@@ -7,7 +7,9 @@ import itertools
 import json
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +23,7 @@ def write_json(report: dict, out: str | Path) -> Path:
     return out
 
 
-def median_rate(fn, steps_per_call: int, calls: int, repeats: int) -> float:
+def median_rate(fn: Callable[[], object], steps_per_call: int, calls: int, repeats: int) -> float:
     """Steps/s of ``calls`` calls of ``fn`` (each ``steps_per_call`` steps): median of ``repeats``
     timings after one warm-up call."""
     fn()
@@ -34,7 +36,7 @@ def median_rate(fn, steps_per_call: int, calls: int, repeats: int) -> float:
     return statistics.median(rates)
 
 
-def random_stepper(env, num_envs: int):
+def random_stepper(env: Any, num_envs: int) -> Callable[[], object]:
     """A no-argument function stepping the vector ``env`` with the next of 64 fixed uniform random
     action batches (seed 0), so that every benchmark drives its env alike."""
     actions = np.random.default_rng(0).uniform(-1, 1, size=(64, num_envs, 2)).astype(np.float32)

@@ -22,9 +22,9 @@ import time
 import gymnasium
 import mujoco
 import numpy as np
+from _common import median_rate, random_stepper, write_json
 
 import envs
-from _common import median_rate, random_stepper, write_json
 from envs.world import SUBSTEPS
 
 
@@ -44,10 +44,20 @@ def bench_batch(task: str, b: int, calls: int, repeats: int) -> dict:
     models = [world.model] * b
     chunk = max(1, b // (10 * max(1, world.num_threads)))
 
-    def step_raw():
-        pool.rollout(models, datas, state, control, control_spec=mujoco.mjtState.mjSTATE_CTRL.value,
-                     skip_checks=True, nstep=SUBSTEPS, initial_warmstart=None, state=trajectory,
-                     sensordata=sensordata, chunk_size=chunk)
+    def step_raw() -> None:
+        pool.rollout(
+            models,
+            datas,
+            state,
+            control,
+            control_spec=mujoco.mjtState.mjSTATE_CTRL.value,
+            skip_checks=True,
+            nstep=SUBSTEPS,
+            initial_warmstart=None,
+            state=trajectory,
+            sensordata=sensordata,
+            chunk_size=chunk,
+        )
         state[:] = trajectory[:, -1]
 
     # Interleave the two so that machine noise hits both alike.
@@ -104,8 +114,12 @@ def main() -> None:
         "repeats": args.repeats,
         "statistic": "median",
         "sync16_steps_per_s": sync,
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                    "mujoco": mujoco.__version__, "numpy": np.__version__},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "mujoco": mujoco.__version__,
+            "numpy": np.__version__,
+        },
         "date": time.strftime("%Y-%m-%d"),
         "results": rows,
     }

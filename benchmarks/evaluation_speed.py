@@ -13,11 +13,12 @@ import json
 import statistics
 import tempfile
 import time
+from typing import Any
 
 import numpy as np
+from _common import write_json
 
 import envs
-from _common import write_json
 from evaluation.runner import evaluate
 
 
@@ -43,8 +44,13 @@ def main() -> None:
     from rl import Trainer, preset
 
     run = tempfile.mkdtemp()
-    trainer = Trainer(args.task, preset("ppo-0.99", args.task, steps_per_update=256, num_envs=16,
-                                        minibatch_size=64, epochs=1), out=run, preset="ppo-0.99", log=False)
+    trainer = Trainer(
+        args.task,
+        preset("ppo-0.99", args.task, steps_per_update=256, num_envs=16, minibatch_size=64, epochs=1),
+        out=run,
+        preset="ppo-0.99",
+        log=False,
+    )
     trainer.train(256)
     trainer.close()
     for policy in ("scripted", "random", str(trainer.checkpoint_path)):
@@ -55,7 +61,7 @@ def main() -> None:
             times.append(time.perf_counter() - start)
             steps = int(result.lengths.max())  # the batch steps until its longest episode ends
             env_times.append(env_only(args.task, result.lengths.size, steps))
-        row = {
+        row: dict[str, Any] = {
             "policy": policy if not policy.endswith(".pt") else "learned (ppo-0.99 network)",
             "episodes": int(result.lengths.size),
             "env_steps": int(result.lengths.sum()),
@@ -66,8 +72,13 @@ def main() -> None:
         row["ratio_to_env_only"] = row["wall_s_median"] / row["env_only_s_median"]
         rows.append(row)
         print(json.dumps(row), flush=True)
-    report = {"benchmark": "evaluation", "task": args.task, "repeats": args.repeats,
-              "date": time.strftime("%Y-%m-%d"), "results": rows}
+    report = {
+        "benchmark": "evaluation",
+        "task": args.task,
+        "repeats": args.repeats,
+        "date": time.strftime("%Y-%m-%d"),
+        "results": rows,
+    }
     write_json(report, args.out)
 
 

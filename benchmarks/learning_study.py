@@ -18,6 +18,7 @@ import argparse
 import csv
 import time
 from pathlib import Path
+from typing import IO, Any
 
 import matplotlib
 
@@ -29,8 +30,11 @@ from envs.rendering import save_figure
 from evaluation.runner import evaluate
 from rl import Trainer, preset
 
-METHODS = {"ppo-0.99": ("ppo-0.99", "flat"), "ppo-vd-1": ("ppo-vd-1", "flat"),
-           "plan-following": ("ppo-0.99", "plan-following")}
+METHODS = {
+    "ppo-0.99": ("ppo-0.99", "flat"),
+    "ppo-vd-1": ("ppo-vd-1", "flat"),
+    "plan-following": ("ppo-0.99", "plan-following"),
+}
 
 
 def main() -> None:
@@ -46,8 +50,10 @@ def main() -> None:
     rows = []
     if out.with_suffix(".csv").exists():  # a continued study keeps the points it already has
         with open(out.with_suffix(".csv"), newline="") as handle:
-            rows = [{k: (v if k == "method" else int(v) if k == "frames" else float(v)) for k, v in r.items()}
-                    for r in csv.DictReader(handle)]
+            rows = [
+                {k: (v if k == "method" else int(v) if k == "frames" else float(v)) for k, v in r.items()}
+                for r in csv.DictReader(handle)
+            ]
     for method in args.methods:
         preset_name, kind = METHODS[method]
         run = Path(args.runs) / method
@@ -55,23 +61,31 @@ def main() -> None:
             trainer = Trainer.resume(run)
         else:  # a fresh run: points from an earlier run of this method are no longer its points
             rows = [r for r in rows if r["method"] != method]
-            kwargs = {"controller": kind} if kind != "flat" else {}
-            trainer = Trainer("PointTSP", preset(preset_name, "PointTSP"), seed=0, out=run, preset=preset_name, **kwargs)
+            trainer = Trainer(
+                "PointTSP", preset(preset_name, "PointTSP"), seed=0, out=run, preset=preset_name, controller=kind
+            )
         for frames in sorted(args.frames):
             start = time.perf_counter()
             trainer.train(frames)
             policy = str(trainer.checkpoint_path)
             result = evaluate(policy, "PointTSP", episodes=args.episodes, seed=0)
             rows = [r for r in rows if (r["method"], r["frames"]) != (method, trainer.frames)]
-            rows.append({"method": method, "frames": trainer.frames, "eval_return_mean": float(result.returns.mean()),
-                         "eval_success": float(result.success.mean()), "train_s": time.perf_counter() - start})
+            rows.append(
+                {
+                    "method": method,
+                    "frames": trainer.frames,
+                    "eval_return_mean": float(result.returns.mean()),
+                    "eval_success": float(result.success.mean()),
+                    "train_s": time.perf_counter() - start,
+                }
+            )
             print(rows[-1], flush=True)
             _write(rows, out)
         trainer.close()
 
 
-def _write(rows, out: Path) -> None:
-    def write(handle) -> None:
+def _write(rows: list[dict[str, Any]], out: Path) -> None:
+    def write(handle: IO[str]) -> None:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
@@ -80,7 +94,7 @@ def _write(rows, out: Path) -> None:
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
     for method in dict.fromkeys(r["method"] for r in rows):
         pts = sorted((r["frames"], r["eval_return_mean"]) for r in rows if r["method"] == method)
-        ax.plot(*zip(*pts), marker="o", label=method)
+        ax.plot(*zip(*pts, strict=True), marker="o", label=method)
     ax.axhline(25.46, ls="--", color="0.5", label="scripted controller (25.46)")
     ax.set_xlabel("frames")
     ax.set_ylabel("mean return, 100 evaluation maps")

@@ -18,8 +18,9 @@ import statistics
 import tempfile
 import time
 
-import envs
 from _common import median_rate, random_stepper, write_json
+
+import envs
 from rl import Trainer, preset
 
 
@@ -53,8 +54,14 @@ def main() -> None:
             "end_to_end_over_env": frames_per_s / env_rate,
         }
         print(task, json.dumps(results[task]), flush=True)
-    report = {"benchmark": "training", "preset": args.preset, "updates": args.updates,
-              "statistic": "median", "date": time.strftime("%Y-%m-%d"), "results": results}
+    report = {
+        "benchmark": "training",
+        "preset": args.preset,
+        "updates": args.updates,
+        "statistic": "median",
+        "date": time.strftime("%Y-%m-%d"),
+        "results": results,
+    }
     write_json(report, args.out)
 
 

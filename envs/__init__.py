@@ -69,4 +69,3 @@ def _register() -> None:
 
 
 _register()
-

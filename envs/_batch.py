@@ -10,9 +10,10 @@ from __future__ import annotations
 import dataclasses
 import operator
 from collections.abc import Sequence
-from typing import SupportsIndex, cast
+from typing import Any, SupportsIndex, cast
 
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
 
 from . import rules
@@ -89,9 +90,7 @@ def resolve_instance(task: str, choice: Instance | int, n_zones: int | None = No
     if isinstance(choice, (int, np.integer)) and not isinstance(choice, bool):
         return make_instance(task, int(choice), n_zones)
     # A ValueError, like every other bad instance: callers (and the CLI) report those as input errors.
-    raise InstanceError(
-        f"an instance must be an Instance or an integer seed, got {type(choice).__name__} {choice!r}"
-    )
+    raise InstanceError(f"an instance must be an Instance or an integer seed, got {type(choice).__name__} {choice!r}")
 
 
 class TaskBatch:
@@ -106,7 +105,7 @@ class TaskBatch:
         integrator: str = "Euler",
         num_threads: int | None = None,
         time_limit: int = HORIZON,
-    ):
+    ) -> None:
         self.spec = task_spec(task)
         # Every argument is checked before the world is built: both envs and the variants make
         # their batch here, so this is the one place a bad value is caught for all of them.
@@ -139,9 +138,17 @@ class TaskBatch:
     def close(self) -> None:
         self.world.close()
 
+    def _require_state(self, what: str) -> rules.TaskState:
+        """The rules' state, or a ``RuntimeError`` saying ``what`` needs a reset first."""
+        if self.state is None:
+            raise RuntimeError(f"reset the env before {what}")
+        return self.state
+
     def reset_rows(self, rows: np.ndarray, instances: Sequence[Instance]) -> None:
         """Start rows ``rows`` [K] afresh on ``instances`` (K of them)."""
         rows = np.asarray(rows, dtype=np.intp)
+        if len(rows) != len(instances):  # numpy would broadcast one instance over every row
+            raise ValueError(f"reset_rows got {len(rows)} rows but {len(instances)} instances; give one per row")
         fresh = rules.initial_state(list(instances))
         self.physics[rows] = self.world.initial_state(list(instances))
         if self.state is None:
@@ -150,50 +157,48 @@ class TaskBatch:
             self.state = rules.merge_rows(fresh, rows, fresh)
         else:
             self.state = rules.merge_rows(self.state, rows, fresh)
-        for row, inst in zip(rows, instances):
+        for row, inst in zip(rows, instances, strict=True):
             self.instances[row] = inst
             self._instance_seeds[row] = -1 if inst.seed is None else inst.seed
 
-    def check_actions(self, actions: np.ndarray) -> np.ndarray:
+    def check_actions(self, actions: npt.ArrayLike) -> np.ndarray:
         """[B, 2] actions as float64 clipped to [-1, 1]; a wrong shape or a non-finite value raises."""
         try:
-            actions = np.asarray(actions, dtype=np.float64)
+            checked = np.asarray(actions, dtype=np.float64)
         except (TypeError, ValueError) as error:
             raise ValueError(f"actions must be numeric: {error}") from None
-        if actions.shape != (self.batch_size, 2):
+        if checked.shape != (self.batch_size, 2):
             raise ValueError(
-                f"actions have shape {actions.shape}, expected ({self.batch_size}, 2) "
-                "as [thrust, yaw-rate] per env"
+                f"actions have shape {checked.shape}, expected ({self.batch_size}, 2) as [thrust, yaw-rate] per env"
             )
-        finite = np.isfinite(actions).all(axis=1)
+        finite = np.isfinite(checked).all(axis=1)
         if not finite.all():
             bad = int(np.flatnonzero(~finite)[0])
             raise ValueError(
-                f"action for env {bad} is not finite: {actions[bad].tolist()}; "
+                f"action for env {bad} is not finite: {checked[bad].tolist()}; "
                 "actions must be finite numbers (values outside [-1, 1] are clipped)"
             )
-        return np.clip(actions, -1.0, 1.0)
+        return np.clip(checked, -1.0, 1.0)
 
     def step(self, actions: np.ndarray) -> rules.StepOutcome:
         """One env step of every row under already checked [B, 2] actions."""
-        if self.state is None:
-            raise RuntimeError("reset the env before stepping it")
+        state = self._require_state("stepping it")
         self.physics = self.world.step(self.physics, actions)
-        self.state, outcome = rules.step(
-            self.state, self.world.robot_xy(self.physics), time_limit=self.time_limit
-        )
+        self.state, outcome = rules.step(state, self.world.robot_xy(self.physics), time_limit=self.time_limit)
         return outcome
 
     def observation(self) -> dict[str, np.ndarray]:
         """{"agent": [B, 8], "zones": [B, N, d]} float32."""
+        state = self._require_state("observing it")
         return {
-            "agent": self.world.agent_observation(self.physics, self.state.t, HORIZON),
-            "zones": rules.zone_observation(self.state, HORIZON),
+            "agent": self.world.agent_observation(self.physics, state.t, HORIZON),
+            "zones": rules.zone_observation(state, HORIZON),
         }
 
     def info(self, outcome: rules.StepOutcome) -> dict[str, np.ndarray]:
         """[B] arrays for ``info``: the reward's two terms, success, progress, the zone that changed
         state this step (``entered``, -1 if none), t and the instance seed."""
+        state = self._require_state("reading its info")
         progress_key = "hamming" if self.spec.has_colours else "zones_visited"
         return {
             "reward_dense": outcome.reward_dense,
@@ -201,41 +206,57 @@ class TaskBatch:
             "is_success": outcome.is_success,
             progress_key: outcome.progress,
             "entered": outcome.entered,
-            "t": self.state.t.copy(),
+            "t": state.t.copy(),
             "instance_seed": self.instance_seeds(),
         }
 
     def reset_info(self) -> dict[str, np.ndarray]:
+        """[B] arrays for the ``info`` of a reset: t, the instance seed, ``entered`` (-1) and the
+        progress (``hamming`` or ``zones_visited``)."""
+        state = self._require_state("reading its info")
         info = {
-            "t": self.state.t.copy(),
+            "t": state.t.copy(),
             "instance_seed": self.instance_seeds(),
             "entered": np.full(self.batch_size, -1, dtype=np.int64),
         }
         if self.spec.has_colours:
-            info["hamming"] = rules.hamming_distance(self.state.colours)
+            # rules.initial_state gives every state of a task with colours its colours, merge_rows
+            # keeps them, and restore loads them back from the snapshot() that saved them.
+            assert state.colours is not None
+            info["hamming"] = rules.hamming_distance(state.colours)
         else:
-            info["zones_visited"] = self.state.visited.sum(axis=1)
+            info["zones_visited"] = state.visited.sum(axis=1)
         return info
 
-    def snapshot(self) -> dict:
+    def snapshot(self) -> dict[str, Any]:
         """Everything that determines the future of this batch, as plain lists and arrays."""
-        state = {k: (v.copy() if isinstance(v, np.ndarray) else v)
-                 for k, v in dataclasses.asdict(self.state).items()}
+        current = self._require_state("taking a snapshot")
+        state = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in dataclasses.asdict(current).items()}
+        instances: list[dict[str, Any]] = []
+        for inst in self.instances:
+            # Every row has an instance once there is a state: the first reset_rows must start
+            # every row (it refuses fewer), and restore sets every row.
+            assert inst is not None
+            instances.append(inst.to_dict())
         return {
             "physics": self.physics.copy(),
             "state": state,
-            "instances": [inst.to_dict() for inst in self.instances],
+            "instances": instances,
         }
 
-    def restore(self, snapshot: dict) -> None:
+    def restore(self, snapshot: dict[str, Any]) -> None:
         """Undo everything since :meth:`snapshot` (or load one from another process)."""
         instances = [Instance.from_dict(d) for d in snapshot["instances"]]
         if len(instances) != self.batch_size:
             raise ValueError(f"snapshot has {len(instances)} envs, this batch has {self.batch_size}")
         self.physics = np.array(snapshot["physics"], dtype=np.float64).reshape(self.physics.shape)
-        fields = {k: (None if v is None else np.array(v)) for k, v in snapshot["state"].items() if k != "task"}
+        # Field name -> array, or None for the optional fields a task does not use; TaskState's
+        # constructor checks the names (t, zones and visited are never None in a snapshot).
+        fields: dict[str, Any] = {
+            k: (None if v is None else np.array(v)) for k, v in snapshot["state"].items() if k != "task"
+        }
         self.state = rules.TaskState(task=snapshot["state"]["task"], **fields)
-        self.instances = instances
+        self.instances = list(instances)  # as list[Instance | None], the attribute's type
         self._instance_seeds = np.array([-1 if i.seed is None else i.seed for i in instances], dtype=np.int64)
 
     def instance_seeds(self) -> np.ndarray:

@@ -122,8 +122,9 @@ def atomic_write(
     path = Path(path)
     with _replacing(path, "", fsync_by_name=False) as tmp:
         text = not binary
-        with open(tmp, "w" if text else "wb", encoding=encoding if text else None,
-                  newline=newline if text else None) as handle:
+        with open(
+            tmp, "w" if text else "wb", encoding=encoding if text else None, newline=newline if text else None
+        ) as handle:
             if callable(data):
                 data(handle)
             else:

@@ -89,9 +89,7 @@ def _check_seed_pool(instance_seeds: Sequence[int] | None) -> np.ndarray:
         ends = sorted((values[0], values[-1])) if len(values) else [0, 0]
         if ends[0] < 0 or ends[1] > MAX_INSTANCE_SEED:
             bad = ends[0] if ends[0] < 0 else ends[1]
-            raise ValueError(
-                f"every seed in instance_seeds must be an integer in 0 … {MAX_INSTANCE_SEED}, got {bad}"
-            )
+            raise ValueError(f"every seed in instance_seeds must be an integer in 0 … {MAX_INSTANCE_SEED}, got {bad}")
     else:
         # One check per seed (about 0.4 µs each): 100 000 seeds cost 40 ms once, at construction.
         values = [
@@ -202,15 +200,15 @@ class TaskEnv(gymnasium.Env):
         # Gymnasium takes only Python ints (a numpy seed fails with its own non-ValueError error).
         super().reset(seed=None if seed is None else check_integer(seed, "seed", minimum=0))
         chosen = _check_options(
-            options, self.reset_options, type(self).__name__,
+            options,
+            self.reset_options,
+            type(self).__name__,
             "the single env takes options={'instance': an Instance or a seed}",
         )
         if "instance" in chosen:
             inst = resolve_instance(self.spec_task.name, chosen["instance"], self._batch.n_zones)
         else:
-            inst = resolve_instance(
-                self.spec_task.name, int(self.np_random.choice(self._seeds)), self._batch.n_zones
-            )
+            inst = resolve_instance(self.spec_task.name, int(self.np_random.choice(self._seeds)), self._batch.n_zones)
         self._batch.reset_rows(np.array([0]), [inst])
         self._done = False
         obs = {k: v[0] for k, v in self._batch.observation().items()}
@@ -280,9 +278,7 @@ class TaskVectorEnv(VectorEnv):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.autoreset_mode = _check_autoreset_mode(autoreset_mode)
         if max_episode_steps is not None:
-            max_episode_steps = check_integer(
-                max_episode_steps, "max_episode_steps", minimum=1, maximum=HORIZON
-            )
+            max_episode_steps = check_integer(max_episode_steps, "max_episode_steps", minimum=1, maximum=HORIZON)
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         self.spec_task = task_spec(task)
         self.num_envs = num_envs
@@ -339,8 +335,10 @@ class TaskVectorEnv(VectorEnv):
     def restore(self, snapshot: dict) -> None:
         if AutoresetMode(snapshot["autoreset_mode"]) != self.autoreset_mode:
             raise ValueError("the snapshot was taken with another autoreset mode")
+        if len(snapshot["rngs"]) != len(self._rngs):
+            raise ValueError(f"the snapshot holds {len(snapshot['rngs'])} envs, this env {len(self._rngs)}")
         self._batch.restore(snapshot["batch"])
-        for generator, state in zip(self._rngs, snapshot["rngs"]):
+        for generator, state in zip(self._rngs, snapshot["rngs"], strict=True):
             generator.bit_generator.state = state
         self._needs_reset = np.array(snapshot["needs_reset"], dtype=bool)
 
@@ -350,9 +348,7 @@ class TaskVectorEnv(VectorEnv):
 
     def _draw_instances(self, rows: np.ndarray) -> list[Instance]:
         return [
-            resolve_instance(
-                self.spec_task.name, int(self._rngs[r].choice(self._seeds)), self._batch.n_zones
-            )
+            resolve_instance(self.spec_task.name, int(self._rngs[r].choice(self._seeds)), self._batch.n_zones)
             for r in rows
         ]
 
@@ -363,7 +359,9 @@ class TaskVectorEnv(VectorEnv):
             self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
         rows = np.arange(self.num_envs)
         chosen = _check_options(
-            options, self.reset_options, type(self).__name__,
+            options,
+            self.reset_options,
+            type(self).__name__,
             "the vector env takes options={'instances': [one Instance or seed per sub-env]}",
         )
         if "instances" in chosen:

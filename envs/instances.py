@@ -82,19 +82,17 @@ _TASK_ALIASES = {name.lower(): name for name in TASKS}
 _TASK_ALIASES["colormatch"] = "ColourMatch"
 
 
-def canonical_task_name(task: str) -> str:
+def canonical_task_name(task: str | TaskSpec) -> str:
     """``"pointtsp"``, ``"PointTSP"`` -> ``"PointTSP"``; an unknown name raises with the valid ones."""
     if isinstance(task, TaskSpec):
         return task.name
     try:
         return _TASK_ALIASES[str(task).lower()]
     except KeyError:
-        raise InstanceError(
-            f"unknown task {task!r}; choose one of {', '.join(TASKS)}"
-        ) from None
+        raise InstanceError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}") from None
 
 
-def task_spec(task: str) -> TaskSpec:
+def task_spec(task: str | TaskSpec) -> TaskSpec:
     return TASKS[canonical_task_name(task)]
 
 
@@ -103,7 +101,7 @@ def _frozen_array(values: Any, dtype: Any, shape: tuple[int | None, ...], name: 
         array = np.array(values, dtype=dtype)
     except (TypeError, ValueError) as error:
         raise InstanceError(f"{name} must be numeric: {error}") from None
-    if array.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, array.shape)):
+    if array.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, array.shape, strict=True)):
         raise InstanceError(f"{name} has shape {array.shape}, expected {shape}")
     if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
         raise InstanceError(f"{name} contains non-finite values")
@@ -183,10 +181,7 @@ class Instance:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Instance):
             return NotImplemented
-        return all(
-            _field_equal(getattr(self, f.name), getattr(other, f.name))
-            for f in dataclasses.fields(self)
-        )
+        return all(_field_equal(getattr(self, f.name), getattr(other, f.name)) for f in dataclasses.fields(self))
 
     def __hash__(self) -> int:
         return hash((self.task, self.seed, self.zones.tobytes(), self.robot_xy.tobytes()))
@@ -294,32 +289,32 @@ def make_instance(task: str, seed: int, n_zones: int | None = None) -> Instance:
     keepouts = [ROBOT_KEEPOUT] + [ZONE_KEEPOUT] * n
     # The keepout discs are disjoint and lie inside the 6 x 6 arena: more area than that never fits.
     if math.pi * sum(k * k for k in keepouts) > (2 * ARENA_HALF_SIZE) ** 2:
-        raise InstanceError(
-            f"{n} zones with keepout {ZONE_KEEPOUT} cannot fit in the {2 * ARENA_HALF_SIZE:g} m arena"
-        )
+        raise InstanceError(f"{n} zones with keepout {ZONE_KEEPOUT} cannot fit in the {2 * ARENA_HALF_SIZE:g} m arena")
 
     rs = np.random.RandomState(seed + 1)
     positions = _place_layout(rs, keepouts)
     robot_yaw = rs.uniform(0, 2 * np.pi)
     zone_rotations = np.array([rs.uniform(0, 2 * np.pi) for _ in range(n)])
 
-    deadlines = colours = None
+    deadlines: np.ndarray | None = None
+    colours: np.ndarray | None = None
     if spec.has_deadlines:
         rs_task = np.random.RandomState(seed)
-        deadlines = [int(rs_task.beta(3, 1.5) * HORIZON) for _ in range(n)]
+        deadlines = np.array([int(rs_task.beta(3, 1.5) * HORIZON) for _ in range(n)], dtype=np.int64)
     if spec.has_colours:
         rs_task = np.random.RandomState(seed)
-        colours = [int(rs_task.choice(3)) for _ in range(n)]
+        drawn = [int(rs_task.choice(3)) for _ in range(n)]
         # Deviation from the reference (SPEC section 2): a solved start draws again, same stream.
-        while n > 1 and len(set(colours)) == 1:
-            colours = [int(rs_task.choice(3)) for _ in range(n)]
+        while n > 1 and len(set(drawn)) == 1:
+            drawn = [int(rs_task.choice(3)) for _ in range(n)]
+        colours = np.array(drawn, dtype=np.int64)
 
     return Instance(
         task=spec.name,
         seed=seed,
-        robot_xy=positions[0],
+        robot_xy=np.array(positions[0], dtype=np.float64),
         robot_yaw=robot_yaw,
-        zones=positions[1:],
+        zones=np.array(positions[1:], dtype=np.float64),
         zone_rotations=zone_rotations,
         deadlines=deadlines,
         colours=colours,

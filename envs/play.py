@@ -10,9 +10,8 @@ last one ends (its later autoreset episode is ignored), so the batch stays one M
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
-
 import sys
+from collections.abc import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -65,12 +64,15 @@ def play_episodes(
     steps = np.zeros(b, dtype=np.int64)
     success = np.zeros(b, dtype=bool)
     entries: list[list[int]] = [[] for _ in range(b)]
-    seeds = [inst.seed for inst in env.instances]
+    seeds: list[int | None] = []
+    for inst in env.instances:
+        if inst is None:
+            raise RuntimeError("play_episodes needs an env that was just reset: reset it first")
+        seeds.append(inst.seed)
     paths = [[env.world.robot_xy(env.physics_state)[i].copy()] for i in range(b)] if record_trajectories else None
     rewards_seen: list[list[float]] | None = [[] for _ in range(b)] if record_rewards else None
     observe = getattr(policy, "observe", None)
-    bar = tqdm(total=b, desc=progress, unit="episode", leave=False,
-               disable=progress is None or not sys.stderr.isatty())
+    bar = tqdm(total=b, desc=progress, unit="episode", leave=False, disable=progress is None or not sys.stderr.isatty())
     for _ in range(HORIZON):
         actions = np.asarray(policy(obs, env), dtype=np.float64)
         actions = np.where(done[:, None], 0.0, actions)

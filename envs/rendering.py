@@ -7,8 +7,9 @@ Figure 5 (left); the evaluation's figures reuse it.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -17,11 +18,16 @@ from ._io import atomic_path
 from .instances import ARENA_HALF_SIZE, ZONE_RADIUS, Instance
 from .world import load_model_xml
 
+if TYPE_CHECKING:  # matplotlib loads only when something is drawn
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from ._batch import TaskBatch
+    from .rules import TaskState
+
 __all__ = ["COLOUR_RGBA", "MujocoRenderer", "draw_instance", "save_figure", "save_frame"]
 
-COLOUR_RGBA = np.array(
-    [[0.15, 0.35, 0.95, 0.9], [0.15, 0.75, 0.25, 0.9], [0.9, 0.15, 0.15, 0.9]]
-)
+COLOUR_RGBA = np.array([[0.15, 0.35, 0.95, 0.9], [0.15, 0.75, 0.25, 0.9], [0.9, 0.15, 0.15, 0.9]])
 """ColourMatch colours 0 = blue, 1 = green, 2 = red."""
 _UNVISITED_RGBA = np.array([0.95, 0.6, 0.1, 0.9])
 _VISITED_RGBA = np.array([0.55, 0.55, 0.55, 0.35])
@@ -40,7 +46,7 @@ def _render_model_xml(n_zones: int) -> str:
 class MujocoRenderer:
     """Offscreen RGB frames of one row of a :class:`~envs._batch.TaskBatch`, from a top camera."""
 
-    def __init__(self, n_zones: int, width: int = 480, height: int = 480):
+    def __init__(self, n_zones: int, width: int = 480, height: int = 480) -> None:
         self.model = mujoco.MjModel.from_xml_string(_render_model_xml(n_zones))
         self.data = mujoco.MjData(self.model)
         self._zone_mocap = np.array([self.model.body(f"zone{i}").mocapid[0] for i in range(n_zones)])
@@ -49,23 +55,25 @@ class MujocoRenderer:
         self._renderer = mujoco.Renderer(self.model, height=height, width=width)
 
     @staticmethod
-    def zone_colours(state, row: int) -> np.ndarray:
+    def zone_colours(state: TaskState, row: int) -> np.ndarray:
         """[N, 4] RGBA of each zone from row ``row`` of a :class:`~envs.rules.TaskState`."""
         if state.colours is not None:
+            assert state.cooldown is not None  # rules.initial_state gives colours and cooldowns together
             rgba = COLOUR_RGBA[state.colours[row]].copy()
             rgba[state.cooldown[row] > 0, 3] = 0.45  # cooling down: faded
             return rgba
         return np.where(state.visited[row][:, None], _VISITED_RGBA, _UNVISITED_RGBA)
 
-    def render(self, batch, row: int) -> np.ndarray:
+    def render(self, batch: TaskBatch, row: int) -> np.ndarray:
         """[H, W, 3] uint8 frame."""
-        mujoco.mj_setState(
-            self.model, self.data, batch.physics[row], mujoco.mjtState.mjSTATE_FULLPHYSICS
-        )
-        zones = batch.state.zones[row]
+        state = batch.state
+        if state is None:
+            raise RuntimeError("reset the batch before rendering it: it has no state yet")
+        mujoco.mj_setState(self.model, self.data, batch.physics[row], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        zones = state.zones[row]
         self.data.mocap_pos[self._zone_mocap, :2] = zones
         self.data.mocap_pos[self._zone_mocap, 2] = _ZONE_Z
-        self.model.geom_rgba[self._zone_geoms] = self.zone_colours(batch.state, row)
+        self.model.geom_rgba[self._zone_geoms] = self.zone_colours(state, row)
         mujoco.mj_forward(self.model, self.data)
         self._renderer.update_scene(self.data, camera=self._camera)
         return self._renderer.render().copy()
@@ -76,12 +84,12 @@ class MujocoRenderer:
 
 def draw_instance(
     instance: Instance,
-    ax=None,
+    ax: Axes | None = None,
     *,
     trajectories: dict[str, np.ndarray] | Sequence[np.ndarray] | None = None,
     order: Sequence[int] | None = None,
     title: str | None = None,
-):
+) -> Axes:
     """Top-down drawing of an instance: arena, zones (numbered), robot start and heading.
 
     Args:
@@ -106,18 +114,19 @@ def draw_instance(
         ax.text(x, y, label, ha="center", va="center", fontsize=6, zorder=3)
     x0, y0 = instance.robot_xy
     ax.plot([x0], [y0], "k^", ms=7, zorder=4, label="start")
-    ax.arrow(x0, y0, 0.3 * np.cos(instance.robot_yaw), 0.3 * np.sin(instance.robot_yaw),
-             width=0.02, color="k", zorder=4)
+    ax.arrow(
+        x0, y0, 0.3 * np.cos(instance.robot_yaw), 0.3 * np.sin(instance.robot_yaw), width=0.02, color="k", zorder=4
+    )
     if order is not None:
         points = np.vstack([instance.robot_xy, instance.zones[list(order)]])
         ax.plot(points[:, 0], points[:, 1], "--", color="0.4", lw=0.8, zorder=1, label="plan")
     if trajectories is not None:
-        items = trajectories.items() if isinstance(trajectories, dict) else (
-            (None, path) for path in trajectories
+        items: Iterable[tuple[str | None, np.ndarray]] = (
+            trajectories.items() if isinstance(trajectories, dict) else ((None, path) for path in trajectories)
         )
-        for label, path in items:
+        for path_label, path in items:
             path = np.asarray(path)
-            ax.plot(path[:, 0], path[:, 1], lw=1.2, zorder=5, label=label)
+            ax.plot(path[:, 0], path[:, 1], lw=1.2, zorder=5, label=path_label)
     ax.set_xlim(-half - 0.2, half + 0.2)
     ax.set_ylim(-half - 0.2, half + 0.2)
     ax.set_aspect("equal")
@@ -129,7 +138,7 @@ def draw_instance(
     return ax
 
 
-def save_figure(fig, path: str | Path) -> Path:
+def save_figure(fig: Figure, path: str | Path) -> Path:
     """Save a matplotlib figure as PNG atomically (:func:`envs._io.atomic_path`)."""
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png", bbox_inches="tight")

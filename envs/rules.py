@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from typing import Any, overload
 
 import numpy as np
+import numpy.typing as npt
 
 from .instances import HORIZON, TASKS, ZONE_RADIUS, Instance, TaskSpec, task_spec
 
@@ -90,7 +92,11 @@ class StepOutcome:
         return self.reward_dense + self.reward_sparse
 
 
-def next_colour(colour):
+@overload
+def next_colour(colour: int) -> int: ...
+@overload
+def next_colour(colour: np.ndarray) -> np.ndarray: ...
+def next_colour(colour: int | np.ndarray) -> int | np.ndarray:
     """The colour a zone takes when entered: blue -> green -> red -> blue (any shape, int or array)."""
     return (colour + 1) % N_COLOURS
 
@@ -117,7 +123,7 @@ def hamming_distance(colours: np.ndarray) -> np.ndarray:
 # predicate serves both.
 
 
-def deadline_open(deadline, t):
+def deadline_open(deadline: npt.ArrayLike, t: npt.ArrayLike) -> np.ndarray:
     """Whether a zone due at ``deadline`` still lets an entry at time ``t`` count.
 
     True where ``deadline >= t`` or ``t <= 1`` (the entry is on the first step). Broadcasts:
@@ -128,7 +134,7 @@ def deadline_open(deadline, t):
     return (np.asarray(deadline) >= t) | (np.asarray(t) <= 1)
 
 
-def entry_counts(t, own_deadline, earliest_other_deadline):
+def entry_counts(t: npt.ArrayLike, own_deadline: npt.ArrayLike, earliest_other_deadline: npt.ArrayLike) -> np.ndarray:
     """Whether entering a zone at time ``t`` counts (earns its reward) in TimedTSP.
 
     It counts iff the zone's own deadline is >= t and no other zone still unvisited has a deadline
@@ -140,7 +146,9 @@ def entry_counts(t, own_deadline, earliest_other_deadline):
     return deadline_open(own_deadline, t) & deadline_open(earliest_other_deadline, t)
 
 
-def counted_entries(times, deadlines, unlisted_deadline=np.inf) -> np.ndarray:
+def counted_entries(
+    times: npt.ArrayLike, deadlines: npt.ArrayLike, unlisted_deadline: npt.ArrayLike = np.inf
+) -> np.ndarray:
     """How many entries of a visit order count before the deadline rule ends the episode.
 
     Args:
@@ -188,6 +196,12 @@ def nearest_wanted_zone(state: TaskState, robot_xy: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(distance[np.arange(len(nearest)), nearest]), nearest, -1)
 
 
+def _present(per_zone: np.ndarray | None) -> np.ndarray:
+    # Instance.__post_init__ refuses an instance of a task with deadlines (colours) without them.
+    assert per_zone is not None
+    return per_zone
+
+
 def initial_state(instances: Sequence[Instance]) -> TaskState:
     """The state at t = 0 of a batch of instances of one task (all with the same zone count)."""
     if not instances:
@@ -196,9 +210,7 @@ def initial_state(instances: Sequence[Instance]) -> TaskState:
     n = instances[0].n_zones
     for i, inst in enumerate(instances):
         if inst.task != task or inst.n_zones != n:
-            raise ValueError(
-                f"instance {i} is {inst.task} with {inst.n_zones} zones; the batch is {task} with {n}"
-            )
+            raise ValueError(f"instance {i} is {inst.task} with {inst.n_zones} zones; the batch is {task} with {n}")
     spec = task_spec(task)
     b = len(instances)
     return TaskState(
@@ -206,8 +218,8 @@ def initial_state(instances: Sequence[Instance]) -> TaskState:
         t=np.zeros(b, dtype=np.int64),
         zones=np.stack([inst.zones for inst in instances]),
         visited=np.zeros((b, n), dtype=bool),
-        deadlines=np.stack([inst.deadlines for inst in instances]) if spec.has_deadlines else None,
-        colours=np.stack([inst.colours for inst in instances]) if spec.has_colours else None,
+        deadlines=np.stack([_present(inst.deadlines) for inst in instances]) if spec.has_deadlines else None,
+        colours=np.stack([_present(inst.colours) for inst in instances]) if spec.has_colours else None,
         cooldown=np.zeros((b, n), dtype=np.int64) if spec.has_colours else None,
     )
 
@@ -239,6 +251,8 @@ def step(
     visited, colours, cooldown = state.visited, state.colours, state.cooldown
 
     if state.spec.has_colours:
+        # initial_state gives every ColourMatch state its colours and cooldowns.
+        assert colours is not None and cooldown is not None
         cooldown = np.maximum(cooldown - 1, 0)  # at the start of the step
         entered = _first_entered(inside & (cooldown == 0))
         hit = entered >= 0
@@ -261,6 +275,7 @@ def step(
         progress = visited.sum(axis=1)
         terminated = success
         if state.spec.has_deadlines:
+            assert state.deadlines is not None  # initial_state gives every TimedTSP state its deadlines
             # After the step's rewards: the episode ends where a zone still unvisited would no
             # longer let the next step's entry count (its deadline is <= t).
             missed = np.any(~visited & ~deadline_open(state.deadlines, t[:, None] + 1), axis=1)
@@ -282,7 +297,7 @@ def step(
 
 def merge_rows(state: TaskState, rows: np.ndarray, fresh: TaskState) -> TaskState:
     """A state equal to ``state`` except that rows ``rows`` [K] are replaced by ``fresh`` (batch K)."""
-    updates = {}
+    updates: dict[str, Any] = {}  # field name -> merged array, for dataclasses.replace
     for field in ("t", "zones", "visited", "deadlines", "colours", "cooldown"):
         old = getattr(state, field)
         if old is None:
@@ -304,11 +319,14 @@ def zone_observation(state: TaskState, horizon: int = HORIZON) -> np.ndarray:
     out = np.empty((b, n, spec.zone_features), dtype=np.float32)
     out[..., 0:2] = state.zones / 3.0
     if spec.has_colours:
+        # initial_state gives every ColourMatch state its colours and cooldowns.
+        assert state.colours is not None and state.cooldown is not None
         out[..., 2:5] = state.colours[..., None] == np.arange(N_COLOURS)
         out[..., 5] = state.cooldown / COOLDOWN_STEPS
     else:
         out[..., 2] = state.visited
         if spec.has_deadlines:
+            assert state.deadlines is not None  # initial_state gives every TimedTSP state its deadlines
             tau = (state.deadlines - state.t[:, None]) / horizon
             out[..., 3] = np.where(state.visited, 1.0, tau)
     return out

@@ -23,15 +23,17 @@ from __future__ import annotations
 
 import operator
 from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
 from ._batch import TaskBatch
 from .env import TaskEnv, TaskVectorEnv
 from .instances import Instance
-from .rules import nearest_wanted_zone
+from .rules import StepOutcome, TaskState, nearest_wanted_zone
 
 __all__ = [
     "REWARD_MODES",
@@ -71,7 +73,7 @@ class _GuidedBatch(TaskBatch):
     observation adds (:meth:`observation`, :meth:`extend_space`).
     """
 
-    def __init__(self, task: str, batch_size: int, *, planner: Planner | None, use_plans: bool, **kwargs):
+    def __init__(self, task: str, batch_size: int, *, planner: Planner | None, use_plans: bool, **kwargs: Any) -> None:
         if use_plans and planner is None:
             raise ValueError(
                 "this plan-guided env needs a planner: pass planner=… (a callable instance -> zone "
@@ -91,6 +93,13 @@ class _GuidedBatch(TaskBatch):
         self.ended = np.zeros(batch_size, dtype=bool)
         """[B] the row's episode ended on the last step (it is reset before it plays again)."""
         self._distance = np.zeros(batch_size)
+
+    def _current_state(self) -> TaskState:
+        """The rules' state. Every caller runs after the first ``reset_rows``, which sets it (the
+        envs refuse to step, observe or take goals before a reset)."""
+        state = self.state
+        assert state is not None
+        return state
 
     def snapshot(self) -> dict:
         """The base snapshot plus the remaining plans, targets and shaped-reward state."""
@@ -119,16 +128,14 @@ class _GuidedBatch(TaskBatch):
             return list(self._plan_cache[instance])
         planner = self._planner
         assert planner is not None  # checked in __init__ whenever plans are used
-        order = []
+        order: list[int] = []
         for z in planner(instance):
             try:
                 z = operator.index(z)  # integers only: a float index is a planner bug
             except TypeError:
                 raise ValueError(f"the planner returned {z!r}: plans are sequences of zone indices") from None
             if not 0 <= z < instance.n_zones:
-                raise ValueError(
-                    f"the planner returned zone {z}; the instance has zones 0 … {instance.n_zones - 1}"
-                )
+                raise ValueError(f"the planner returned zone {z}; the instance has zones 0 … {instance.n_zones - 1}")
             order.append(z)
         if not self.spec.has_colours and len(set(order)) != len(order):
             raise ValueError(f"the planner repeated a zone in a {self.spec.name} plan: {order}")
@@ -150,7 +157,7 @@ class _GuidedBatch(TaskBatch):
             plan = self.plans[r]
             if not plan:
                 if nearest is None:
-                    nearest = nearest_wanted_zone(self.state, self.world.robot_xy(self.physics))
+                    nearest = nearest_wanted_zone(self._current_state(), self.world.robot_xy(self.physics))
                 if nearest[r] >= 0:
                     plan.append(int(nearest[r]))
             if plan:
@@ -160,7 +167,7 @@ class _GuidedBatch(TaskBatch):
     def _distance_to(self, target: np.ndarray) -> np.ndarray:
         """[B] world-frame distance from each robot to zone ``target`` [B] (0 where target < 0)."""
         rows = np.arange(self.batch_size)
-        centre = self.state.zones[rows, np.maximum(target, 0)]
+        centre = self._current_state().zones[rows, np.maximum(target, 0)]
         distance = np.linalg.norm(centre - self.world.robot_xy(self.physics), axis=1)
         return np.where(target >= 0, distance, 0.0)
 
@@ -168,14 +175,14 @@ class _GuidedBatch(TaskBatch):
     def reset_rows(self, rows: np.ndarray, instances: Sequence[Instance]) -> None:
         super().reset_rows(rows, instances)
         rows = np.asarray(rows, dtype=np.intp)
-        for r, inst in zip(rows, instances):
+        for r, inst in zip(rows, instances, strict=True):
             self.plans[r] = self._plan_for(inst) if self._use_plans else []
         self.ended[rows] = False
         self.shaped[rows] = 0.0
         self._start(rows)
         self._distance[rows] = self._distance_to(self.target)[rows]
 
-    def step(self, actions: np.ndarray):
+    def step(self, actions: np.ndarray) -> StepOutcome:
         outcome = super().step(actions)
         entered, target = outcome.entered, self.target
         reached = (target >= 0) & (entered == target)
@@ -193,7 +200,7 @@ class _GuidedBatch(TaskBatch):
         self._distance = self._distance_to(self.target)
         return outcome
 
-    def info(self, outcome) -> dict[str, np.ndarray]:
+    def info(self, outcome: StepOutcome) -> dict[str, np.ndarray]:
         info = super().info(outcome)
         info["task_reward"] = outcome.reward
         info["shaped_reward"] = self.shaped.copy()
@@ -224,18 +231,18 @@ class _GuidedBatch(TaskBatch):
 class _OrderedBatch(_GuidedBatch):
     """The target is always the head of the remaining plan; the plan is an extra zone feature."""
 
-    def __init__(self, task: str, batch_size: int, *, planner: Planner | None, **kwargs):
+    def __init__(self, task: str, batch_size: int, *, planner: Planner | None, **kwargs: Any) -> None:
         super().__init__(task, batch_size, planner=planner, use_plans=True, **kwargs)
 
-    def _start(self, rows):
+    def _start(self, rows: np.ndarray) -> None:
         self.target[rows] = self._plan_heads(rows)
 
-    def _advance(self, reached):
+    def _advance(self, reached: np.ndarray) -> None:
         # Entries off target only shorten the plan behind its head, so re-reading every head is
         # the same as advancing the rows that reached theirs (and keeps exhausted plans refilled).
         self.target[:] = self._plan_heads(np.arange(self.batch_size))
 
-    def _extra_info(self):
+    def _extra_info(self) -> dict[str, np.ndarray]:
         return {"target": self.target.copy()}
 
     def plan_feature(self) -> np.ndarray:
@@ -247,13 +254,14 @@ class _OrderedBatch(_GuidedBatch):
                 feature[r, plan[k]] = 0.5**k
         return feature
 
-    def observation(self):
+    def observation(self) -> dict[str, np.ndarray]:
         obs = super().observation()
         obs["zones"] = np.concatenate([obs["zones"], self.plan_feature()[..., None]], axis=2)
         return obs
 
-    def extend_space(self, space):
+    def extend_space(self, space: spaces.Dict) -> spaces.Dict:
         zones = space["zones"]
+        assert isinstance(zones, spaces.Box)  # envs._batch.observation_space: zones is a Box
         n = zones.shape[0]
         low = np.concatenate([zones.low, np.zeros((n, 1), dtype=np.float32)], axis=1)
         high = np.concatenate([zones.high, np.ones((n, 1), dtype=np.float32)], axis=1)
@@ -263,7 +271,7 @@ class _OrderedBatch(_GuidedBatch):
 class _GoalBatch(_GuidedBatch):
     """The target is a goal zone set from outside, or (``auto_goals``) the head of the plan."""
 
-    def __init__(self, task: str, batch_size: int, *, planner: Planner | None, auto_goals: bool, **kwargs):
+    def __init__(self, task: str, batch_size: int, *, planner: Planner | None, auto_goals: bool, **kwargs: Any) -> None:
         # Without automatic goals the plan is never read: do not pay for planning.
         super().__init__(task, batch_size, planner=planner, use_plans=auto_goals, **kwargs)
         self.auto_goals = auto_goals
@@ -272,23 +280,23 @@ class _GoalBatch(_GuidedBatch):
         """[B, N] bool: TSP tasks the unvisited zones, ColourMatch every zone."""
         if self.spec.has_colours:
             return np.ones((self.batch_size, self.n_zones), dtype=bool)
-        return ~self.state.visited
+        return ~self._current_state().visited
 
     def needs_goal(self) -> np.ndarray:
         """[B] bool: no goal, and the episode goes on (an ended episode waits for its reset)."""
         return (self.target < 0) & ~self.ended
 
-    def _start(self, rows):
+    def _start(self, rows: np.ndarray) -> None:
         self.target[rows] = self._plan_heads(rows) if self.auto_goals else -1
 
-    def _advance(self, reached):
+    def _advance(self, reached: np.ndarray) -> None:
         rows = np.flatnonzero(reached)
         self.target[rows] = self._plan_heads(rows) if self.auto_goals else -1
 
-    def _extra_info(self):
+    def _extra_info(self) -> dict[str, np.ndarray]:
         return {"goal": self.target.copy(), "needs_goal": self.needs_goal()}
 
-    def set_goals(self, goals, mask=None) -> None:
+    def set_goals(self, goals: npt.ArrayLike, mask: npt.ArrayLike | None = None) -> None:
         if self.state is None:
             raise RuntimeError("reset the env before setting goals")
         b = self.batch_size
@@ -304,9 +312,7 @@ class _GoalBatch(_GuidedBatch):
         for i in rows:
             g = int(goals[i])
             if not 0 <= g < self.n_zones:
-                raise ValueError(
-                    f"goal {g} for env {i} is out of range: the zones are 0 … {self.n_zones - 1}"
-                )
+                raise ValueError(f"goal {g} for env {i} is out of range: the zones are 0 … {self.n_zones - 1}")
             if not valid[i, g]:
                 raise ValueError(f"goal {g} for env {i} is not a valid goal: zone {g} was already visited")
         self.target[rows] = goals[rows]
@@ -324,15 +330,15 @@ class _GoalBatch(_GuidedBatch):
                 "(info['needs_goal'] says which envs need one)"
             )
 
-    def observation(self):
+    def observation(self) -> dict[str, np.ndarray]:
         obs = super().observation()
         rows = np.arange(self.batch_size)
-        centre = self.state.zones[rows, np.maximum(self.target, 0)] / 3.0
+        centre = self._current_state().zones[rows, np.maximum(self.target, 0)] / 3.0
         obs["goal"] = np.where((self.target >= 0)[:, None], centre, 0.0).astype(np.float32)
         obs["goal_mask"] = self.valid_goals().astype(np.int8)
         return obs
 
-    def extend_space(self, space):
+    def extend_space(self, space: spaces.Dict) -> spaces.Dict:
         return spaces.Dict(
             {
                 **space.spaces,
@@ -343,7 +349,10 @@ class _GoalBatch(_GuidedBatch):
         )
 
 
-def _rebuild(batch: TaskBatch, cls: type[_GuidedBatch], **extra) -> _GuidedBatch:
+_Guided = TypeVar("_Guided", bound=_GuidedBatch)
+
+
+def _rebuild(batch: TaskBatch, cls: type[_Guided], **extra: Any) -> _Guided:
     """A guided batch configured like ``batch``, which is closed.
 
     The base envs build a plain ``TaskBatch`` in their constructors; swapping it for the subclass
@@ -374,15 +383,25 @@ def _check_reward_mode(reward: str) -> str:
 class _GuidedEnv(TaskEnv):
     """A :class:`TaskEnv` whose batch of one is a guided batch."""
 
+    _batch: _GuidedBatch
+
     def __init__(
-        self, task: str, *, reward: str, batch_class: type[_GuidedBatch], batch_kwargs: dict, **kwargs
-    ):
+        self,
+        task: str,
+        *,
+        reward: str,
+        batch_class: type[_GuidedBatch],
+        batch_kwargs: dict[str, Any],
+        **kwargs: Any,
+    ) -> None:
         self.reward_mode = _check_reward_mode(reward)
         super().__init__(task, **kwargs)
         self._batch = _rebuild(self._batch, batch_class, **batch_kwargs)
-        self.observation_space = self._batch.extend_space(self.observation_space)
+        base_space = self.observation_space
+        assert isinstance(base_space, spaces.Dict)  # envs._batch.observation_space is a Dict
+        self.observation_space = self._batch.extend_space(base_space)
 
-    def step(self, action):
+    def step(self, action: npt.ArrayLike) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = super().step(action)
         if self.reward_mode == "shaped":
             reward = float(info["shaped_reward"])
@@ -392,6 +411,8 @@ class _GuidedEnv(TaskEnv):
 class _GuidedVectorEnv(TaskVectorEnv):
     """A :class:`TaskVectorEnv` whose batch is a guided batch."""
 
+    _batch: _GuidedBatch
+
     def __init__(
         self,
         task: str,
@@ -399,19 +420,23 @@ class _GuidedVectorEnv(TaskVectorEnv):
         *,
         reward: str,
         batch_class: type[_GuidedBatch],
-        batch_kwargs: dict,
-        **kwargs,
-    ):
+        batch_kwargs: dict[str, Any],
+        **kwargs: Any,
+    ) -> None:
         self.reward_mode = _check_reward_mode(reward)
         super().__init__(task, num_envs, **kwargs)
         self._batch = _rebuild(self._batch, batch_class, **batch_kwargs)
-        self.single_observation_space = self._batch.extend_space(self.single_observation_space)
+        base_space = self.single_observation_space
+        assert isinstance(base_space, spaces.Dict)  # envs._batch.observation_space is a Dict
+        self.single_observation_space = self._batch.extend_space(base_space)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
     def _check_before_step(self, playing: np.ndarray) -> None:
         """Called with the [B] rows whose action will be played, before anything is stepped."""
 
-    def step(self, actions):
+    def step(
+        self, actions: npt.ArrayLike
+    ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         # NEXT_STEP autoreset: these rows start a new episode this step and ignore their action.
         fresh = self._needs_reset.copy()
         if self._batch.state is not None:
@@ -437,9 +462,9 @@ _PLANNER_DOC = """
     ``planner``: a callable ``planner(instance) -> zone indices`` in the order to enter them
     (ColourMatch: a sequence of zone entries, zones may repeat), run at every reset (plans are
     cached per instance). Required wherever plans are used; the registered ids (``import planners``)
-    default to ``planners.zone_order``, the exact solver under the calibrated travel model. Entering any zone removes it (its first occurrence)
-    from the remaining plan. When the plan runs out while the task is unfinished, the nearest
-    zone still worth entering becomes a plan of one."""
+    default to ``planners.zone_order``, the exact solver under the calibrated travel model.
+    Entering any zone removes it (its first occurrence) from the remaining plan. When the plan runs
+    out while the task is unfinished, the nearest zone still worth entering becomes a plan of one."""
 
 _ORDERED_DOC = (
     """
@@ -521,12 +546,12 @@ _GOAL_DOC = (
 class OrderedEnv(_GuidedEnv):
     __doc__ = "One episode of a plan-ordered combrl task (a guided batch of one).\n" + _ORDERED_DOC
 
+    _batch: _OrderedBatch
+
     def __init__(
-        self, task: str = "PointTSP", *, reward: str = "task", planner: Planner | None = None, **kwargs
-    ):
-        super().__init__(
-            task, reward=reward, batch_class=_OrderedBatch, batch_kwargs={"planner": planner}, **kwargs
-        )
+        self, task: str = "PointTSP", *, reward: str = "task", planner: Planner | None = None, **kwargs: Any
+    ) -> None:
+        super().__init__(task, reward=reward, batch_class=_OrderedBatch, batch_kwargs={"planner": planner}, **kwargs)
 
     @property
     def plan(self) -> tuple[int, ...]:
@@ -542,6 +567,8 @@ class OrderedEnv(_GuidedEnv):
 class OrderedVectorEnv(_GuidedVectorEnv):
     __doc__ = "B episodes of a plan-ordered combrl task stepped together.\n" + _ORDERED_DOC
 
+    _batch: _OrderedBatch
+
     def __init__(
         self,
         task: str = "PointTSP",
@@ -549,8 +576,8 @@ class OrderedVectorEnv(_GuidedVectorEnv):
         *,
         reward: str = "task",
         planner: Planner | None = None,
-        **kwargs,
-    ):
+        **kwargs: Any,
+    ) -> None:
         super().__init__(
             task,
             num_envs,
@@ -574,6 +601,8 @@ class OrderedVectorEnv(_GuidedVectorEnv):
 class GoalEnv(_GuidedEnv):
     __doc__ = "One episode of a goal-conditioned combrl task (a guided batch of one).\n" + _GOAL_DOC
 
+    _batch: _GoalBatch
+
     def __init__(
         self,
         task: str = "PointTSP",
@@ -581,8 +610,8 @@ class GoalEnv(_GuidedEnv):
         reward: str = "shaped",
         auto_goals: bool = True,
         planner: Planner | None = None,
-        **kwargs,
-    ):
+        **kwargs: Any,
+    ) -> None:
         super().__init__(
             task,
             reward=reward,
@@ -600,7 +629,7 @@ class GoalEnv(_GuidedEnv):
         """Make zone ``goal`` the goal; returns the observation updated with it."""
         return self.set_goals([goal])
 
-    def set_goals(self, goals) -> dict[str, np.ndarray]:
+    def set_goals(self, goals: npt.ArrayLike) -> dict[str, np.ndarray]:
         """``set_goal`` with a batch of one, for code written against the vector env."""
         goals = np.asarray(goals)
         if goals.ndim == 0:
@@ -608,7 +637,7 @@ class GoalEnv(_GuidedEnv):
         self._batch.set_goals(goals)
         return {k: v[0] for k, v in self._batch.observation().items()}
 
-    def step(self, action):
+    def step(self, action: npt.ArrayLike) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         if not self._done:
             self._batch.require_goals(np.ones(1, dtype=bool))
         return super().step(action)
@@ -616,6 +645,8 @@ class GoalEnv(_GuidedEnv):
 
 class GoalVectorEnv(_GuidedVectorEnv):
     __doc__ = "B episodes of a goal-conditioned combrl task stepped together.\n" + _GOAL_DOC
+
+    _batch: _GoalBatch
 
     def __init__(
         self,
@@ -625,8 +656,8 @@ class GoalVectorEnv(_GuidedVectorEnv):
         reward: str = "shaped",
         auto_goals: bool = True,
         planner: Planner | None = None,
-        **kwargs,
-    ):
+        **kwargs: Any,
+    ) -> None:
         super().__init__(
             task,
             num_envs,
@@ -641,7 +672,7 @@ class GoalVectorEnv(_GuidedVectorEnv):
         """[B] current goal zones (-1: none)."""
         return self._batch.target.copy()
 
-    def set_goals(self, goals, mask=None) -> dict[str, np.ndarray]:
+    def set_goals(self, goals: npt.ArrayLike, mask: npt.ArrayLike | None = None) -> dict[str, np.ndarray]:
         """Set the goal zone of every env (``mask`` [B] bool: only where True).
 
         An out-of-range goal or a masked-out one (a visited TSP zone) raises ``ValueError`` naming
@@ -650,5 +681,5 @@ class GoalVectorEnv(_GuidedVectorEnv):
         self._batch.set_goals(goals, mask)
         return self._batch.observation()
 
-    def _check_before_step(self, playing):
+    def _check_before_step(self, playing: np.ndarray) -> None:
         self._batch.require_goals(playing)

@@ -109,7 +109,7 @@ class PointWorld:
     def initial_state(self, instances: list[Instance]) -> np.ndarray:
         """[K, nstate] robots at rest at each instance's start pose."""
         state = np.zeros((len(instances), self.nstate))
-        for row, inst in zip(state, instances):
+        for row, inst in zip(state, instances, strict=True):
             row[self._qpos_xy] = inst.robot_xy
             row[self._qpos_yaw] = inst.robot_yaw
         return state

@@ -14,7 +14,9 @@ import dataclasses
 import sys
 import time
 from collections.abc import Iterable, Sequence
+from contextlib import AbstractContextManager
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from tqdm import tqdm
@@ -65,7 +67,7 @@ class TaskScores:
         return self.returns / self.bounds
 
 
-def _open_store(store: BestKnownStore | str | Path | None):
+def _open_store(store: BestKnownStore | str | Path | None) -> AbstractContextManager[BestKnownStore | None]:
     """A context giving an open store: one passed in stays open; a path is opened and closed."""
     if store is None or isinstance(store, BestKnownStore):
         return contextlib.nullcontext(store)
@@ -76,7 +78,7 @@ def best_known(
     tasks: str | Iterable[str] = tuple(envs.TASKS),
     seeds: Sequence[int] = envs.EVALUATION_SEEDS,
     *,
-    method: str = "exact",
+    method: Literal["exact", "ortools"] = "exact",
     store: BestKnownStore | str | Path | None = DEFAULT_STORE_PATH,
     version: str = "unknown",
     progress: bool = False,
@@ -106,8 +108,13 @@ def best_known(
             colour = task == "ColourMatch"
             instances = [envs.make_instance(task, s) for s in seeds]
             plans, bounds = [], []
-            for inst in tqdm(instances, desc=f"{task}: planning", unit="map", leave=False,
-                             disable=not (progress and sys.stderr.isatty())):
+            for inst in tqdm(
+                instances,
+                desc=f"{task}: planning",
+                unit="map",
+                leave=False,
+                disable=not (progress and sys.stderr.isatty()),
+            ):
                 plans.append(plan_instance(inst, options=None if colour else options))
                 bounds.append(upper_bound(inst)[0])
             results = run_plans(instances, plans)
@@ -122,28 +129,39 @@ def best_known(
                 )
             new_best = 0
             if db is not None:
-                for inst, plan, result, bound in zip(instances, plans, results, bound_array):
-                    db.set_upper_bound(task, inst.seed, float(bound))
-                    new_best += db.offer(task, inst.seed, result.episode_return, method=BASELINE_METHOD,
-                                         version=version, plan=plan.to_dict())
-            summaries.append(TaskScores(
-                task=task, planner="exact" if colour else method, seeds=seeds, returns=returns,
-                bounds=bound_array, success=np.array([r.success for r in results]),
-                solver_s=np.array([p.runtime_s for p in plans]), new_best=int(new_best),
-                seconds=time.perf_counter() - began,
-            ))
+                # The instances were made from these seeds, in this order.
+                for seed, plan, result, bound in zip(seeds, plans, results, bound_array, strict=True):
+                    db.set_upper_bound(task, seed, float(bound))
+                    new_best += db.offer(
+                        task, seed, result.episode_return, method=BASELINE_METHOD, version=version, plan=plan.to_dict()
+                    )
+            summaries.append(
+                TaskScores(
+                    task=task,
+                    planner="exact" if colour else method,
+                    seeds=seeds,
+                    returns=returns,
+                    bounds=bound_array,
+                    success=np.array([r.success for r in results]),
+                    solver_s=np.array([p.runtime_s for p in plans]),
+                    new_best=int(new_best),
+                    seconds=time.perf_counter() - began,
+                )
+            )
     return summaries
 
 
 def format_summary(scores: TaskScores) -> str:
     """A Markdown table of one task's :class:`TaskScores` (what ``combrl solve`` prints)."""
     ms = 1e3 * scores.solver_s
-    return "\n".join([
-        f"{scores.task} ({len(scores.seeds)} maps, planner {scores.planner})",
-        "| mean return | mean upper bound | mean return / bound | success | solver ms (median, max) "
-        "| new best | total s |",
-        "|---|---|---|---|---|---|---|",
-        f"| {scores.returns.mean():.3f} | {scores.bounds.mean():.3f} | "
-        f"{scores.fraction_of_bound.mean():.3f} | {scores.success.mean():.2f} | "
-        f"{np.median(ms):.1f}, {ms.max():.1f} | {scores.new_best} | {scores.seconds:.1f} |",
-    ])
+    return "\n".join(
+        [
+            f"{scores.task} ({len(scores.seeds)} maps, planner {scores.planner})",
+            "| mean return | mean upper bound | mean return / bound | success | solver ms (median, max) "
+            "| new best | total s |",
+            "|---|---|---|---|---|---|---|",
+            f"| {scores.returns.mean():.3f} | {scores.bounds.mean():.3f} | "
+            f"{scores.fraction_of_bound.mean():.3f} | {scores.success.mean():.2f} | "
+            f"{np.median(ms):.1f}, {ms.max():.1f} | {scores.new_best} | {scores.seconds:.1f} |",
+        ]
+    )

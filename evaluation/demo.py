@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 import envs
@@ -35,13 +37,16 @@ class DemoEpisode:
     """The MP4 video, its last frame (PNG) and the trajectory drawing (PNG)."""
 
 
-def _last_frame(video: Path):
+def _last_frame(video: Path) -> np.ndarray:
     import imageio.v2 as imageio
 
-    with imageio.get_reader(video, format="FFMPEG") as reader:
-        frame = None
-        for frame in reader:
-            pass
+    reader = imageio.get_reader(video, format="FFMPEG")
+    frame: np.ndarray | None = None
+    with reader:
+        for current in reader.iter_data():  # every frame in turn: the last one is wanted
+            frame = current
+    if frame is None:
+        raise RuntimeError(f"{video}: the video has no frames")
     return frame
 
 
@@ -49,7 +54,7 @@ def demo_baseline(
     out: str | Path,
     *,
     instance: int = envs.EVALUATION_SEEDS[0],
-    tasks=tuple(envs.TASKS),
+    tasks: Iterable[str] = tuple(envs.TASKS),
     size: int = 480,
     progress: bool = False,
 ) -> list[DemoEpisode]:
@@ -65,9 +70,10 @@ def demo_baseline(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    shown = []
-    for task in tqdm(list(tasks), desc="demo", unit="task", leave=False,
-                     disable=not (progress and sys.stderr.isatty())):
+    shown: list[DemoEpisode] = []
+    for task in tqdm(
+        list(tasks), desc="demo", unit="task", leave=False, disable=not (progress and sys.stderr.isatty())
+    ):
         task = envs.canonical_task_name(task)
         stem = task.lower()
         video = record_episode(BASELINE_METHOD, task, instance, out / f"{stem}.mp4", size=size)
@@ -79,10 +85,19 @@ def demo_baseline(
                 f"{task}: the filmed episode returned {video.episode_return} but the driven plan "
                 f"{driven.episode_return}; the scripted baseline is not deterministic here"
             )
+        assert driven.trajectory is not None  # run_plans(record_trajectories=True) records it
         fig, ax = plt.subplots(figsize=(5, 5), dpi=100)
         draw_instance(inst, ax, trajectories={BASELINE_METHOD: driven.trajectory})
         drawing = save_figure(fig, out / f"{stem}_trajectory.png")
         plt.close(fig)
-        shown.append(DemoEpisode(task=task, instance=int(instance), episode_return=video.episode_return,
-                                 steps=video.steps, success=video.success, files=(video.path, frame, drawing)))
+        shown.append(
+            DemoEpisode(
+                task=task,
+                instance=int(instance),
+                episode_return=video.episode_return,
+                steps=video.steps,
+                success=video.success,
+                files=(video.path, frame, drawing),
+            )
+        )
     return shown

@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -31,7 +32,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import numpy.typing as npt  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
+from envs import Instance  # noqa: E402
 from envs.rendering import draw_instance, save_figure  # noqa: E402
 
 from .statistics import Interval  # noqa: E402
@@ -60,25 +65,25 @@ CURVE_FIGSIZE = (6.0, 4.0)
 TRAJECTORY_FIGSIZE = (5.0, 5.0)
 """Inches, for the top-down trajectory drawing (square: the arena is square)."""
 
-_CAPTION_STYLE = {"fontsize": 8, "color": "0.35"}
+_CAPTION_STYLE: dict[str, Any] = {"fontsize": 8, "color": "0.35"}
 
 
 # ------------------------------------------------------------------------ helpers
 
 
-def _titled(fig, ax, title: str, caption: str) -> None:
+def _titled(fig: Figure, ax: Axes, title: str, caption: str) -> None:
     """A bold figure title with a small grey caption line under it (as the axes title)."""
     fig.suptitle(title, fontsize=11, fontweight="bold")
     ax.set_title(caption, **_CAPTION_STYLE)
 
 
-def _legend_outside(ax) -> None:
+def _legend_outside(ax: Axes) -> None:
     """Legend to the right of the axes, so it never hides data; the tight bbox keeps it."""
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
 
 
 @contextmanager
-def _figure(figsize: tuple[float, float]):
+def _figure(figsize: tuple[float, float]) -> Iterator[tuple[Figure, Axes]]:
     """A new (figure, axes) pair, closed on exit whether drawing and saving succeed or not.
 
     Closing matters: pyplot keeps every open figure alive, and a long evaluation run draws
@@ -141,8 +146,16 @@ def plot_normalised_returns(
                 heights.append(iv.point)
                 err_lo.append(max(iv.point - iv.low, 0.0))
                 err_hi.append(max(iv.high - iv.point, 0.0))
-            ax.bar(xs, heights, width=width * 0.95, label=method, color=f"C{m % 10}",
-                   yerr=[err_lo, err_hi], capsize=3, error_kw={"lw": 1, "ecolor": "0.15"})
+            ax.bar(
+                xs,
+                heights,
+                width=width * 0.95,
+                label=method,
+                color=f"C{m % 10}",
+                yerr=[err_lo, err_hi],
+                capsize=3,
+                error_kw={"lw": 1, "ecolor": "0.15"},
+            )
         ax.axhline(1.0, ls="--", lw=1, color="0.3", label="best-known (1.0)")
         ax.set_xticks(centres, tasks)
         ax.set_xlabel("task")
@@ -150,8 +163,12 @@ def plot_normalised_returns(
         ax.grid(axis="y", alpha=0.3)
         ax.set_axisbelow(True)
         level_text = ", ".join(f"{lv:.0%}" for lv in sorted(levels))
-        _titled(fig, ax, f"{statistic} normalised return per task",
-                f"bars: {statistic}; whiskers: {level_text} bootstrap CI")
+        _titled(
+            fig,
+            ax,
+            f"{statistic} normalised return per task",
+            f"bars: {statistic}; whiskers: {level_text} bootstrap CI",
+        )
         _legend_outside(ax)
         return save_figure(fig, path)
 
@@ -237,9 +254,7 @@ def mean_band(
     start = max(f[0] for f, _ in checked)
     stop = min(f[-1] for f, _ in checked)
     if start > stop:
-        raise ValueError(
-            f"the seeds' frame ranges do not overlap (latest start {start:g} > earliest end {stop:g})"
-        )
+        raise ValueError(f"the seeds' frame ranges do not overlap (latest start {start:g} > earliest end {stop:g})")
     union = np.unique(np.concatenate([f for f, _ in checked]))
     grid = union[(union >= start) & (union <= stop)]
     stacked = np.stack([np.interp(grid, f, v) for f, v in checked])  # [S, G]
@@ -274,16 +289,18 @@ def plot_learning_curves(
     with _figure(CURVE_FIGSIZE) as (fig, ax):
         for m, (method, (n, (grid, mean, low, high))) in enumerate(bands.items()):
             colour = f"C{m % 10}"
-            ax.plot(grid, mean, color=colour, lw=1.5,
-                    label=f"{method} (mean of {n} seed{'s' if n != 1 else ''})")
+            ax.plot(grid, mean, color=colour, lw=1.5, label=f"{method} (mean of {n} seed{'s' if n != 1 else ''})")
             # The band is unlabelled: the caption says what it is, once for all methods.
             ax.fill_between(grid, low, high, color=colour, alpha=0.2, lw=0)
         ax.set_xlabel("frames")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-        _titled(fig, ax, f"Learning curves: {ylabel}",
-                "line: mean over training seeds; shaded: min-max over seeds "
-                "(where every seed has data)")
+        _titled(
+            fig,
+            ax,
+            f"Learning curves: {ylabel}",
+            "line: mean over training seeds; shaded: min-max over seeds (where every seed has data)",
+        )
         _legend_outside(ax)
         return save_figure(fig, path)
 
@@ -334,8 +351,12 @@ def plot_return_variance(variances: Mapping[float, np.ndarray], path: str | Path
         ax.set_xlabel("horizon (env steps)")
         ax.set_ylabel("variance of truncated return (reward²)")
         ax.grid(alpha=0.3, which="both")
-        _titled(fig, ax, "Variance of the discounted return vs horizon",
-                f"sample variance over rollouts of the return truncated at h steps ({scale_note})")
+        _titled(
+            fig,
+            ax,
+            "Variance of the discounted return vs horizon",
+            f"sample variance over rollouts of the return truncated at h steps ({scale_note})",
+        )
         _legend_outside(ax)
         return save_figure(fig, path)
 
@@ -343,7 +364,7 @@ def plot_return_variance(variances: Mapping[float, np.ndarray], path: str | Path
 # ------------------------------------------------------------------- visit times
 
 
-def mean_visit_times(times, n_zones: int) -> tuple[np.ndarray, np.ndarray]:
+def mean_visit_times(times: npt.ArrayLike, n_zones: int) -> tuple[np.ndarray, np.ndarray]:
     """Mean step at which the i-th zone was entered, over the episodes that got there.
 
     Args:
@@ -365,9 +386,7 @@ def mean_visit_times(times, n_zones: int) -> tuple[np.ndarray, np.ndarray]:
     return mean, reached
 
 
-def plot_cumulative_visit_times(
-    times: Mapping[str, np.ndarray], path: str | Path, *, n_zones: int
-) -> Path:
+def plot_cumulative_visit_times(times: Mapping[str, np.ndarray], path: str | Path, *, n_zones: int) -> Path:
     """Mean env step at which the i-th zone is entered, for i = 1..n_zones, per method.
 
     Args:
@@ -391,14 +410,25 @@ def plot_cumulative_visit_times(
     zones = np.arange(1, n_zones + 1)
     with _figure(CURVE_FIGSIZE) as (fig, ax):
         for m, (method, (episodes, mean, reached)) in enumerate(stats.items()):
-            ax.plot(zones, mean, marker="o", ms=4, lw=1.5, color=f"C{m % 10}",
-                    label=f"{method} ({reached[-1]}/{episodes} episodes visit all)")
+            ax.plot(
+                zones,
+                mean,
+                marker="o",
+                ms=4,
+                lw=1.5,
+                color=f"C{m % 10}",
+                label=f"{method} ({reached[-1]}/{episodes} episodes visit all)",
+            )
         ax.set_xticks(zones)
         ax.set_xlabel("zones visited")
         ax.set_ylabel("env steps")
         ax.grid(alpha=0.3)
-        _titled(fig, ax, "When the i-th zone is reached",
-                "mean env step of the i-th zone entry, over episodes that reached i zones")
+        _titled(
+            fig,
+            ax,
+            "When the i-th zone is reached",
+            "mean env step of the i-th zone entry, over episodes that reached i zones",
+        )
         _legend_outside(ax)
         return save_figure(fig, path)
 
@@ -407,7 +437,7 @@ def plot_cumulative_visit_times(
 
 
 def plot_trajectories(
-    instance,
+    instance: Instance,
     trajectories: Mapping[str, np.ndarray],
     path: str | Path,
     *,

@@ -12,7 +12,9 @@ import dataclasses
 import io
 import json
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -20,7 +22,7 @@ import envs
 from envs._io import atomic_write
 
 from . import statistics as stats
-from .store import BestKnownStore
+from .store import BestKnownStore, EpisodeRow
 
 __all__ = ["ReportError", "ScoreTable", "collect_scores", "summarise", "write_report"]
 
@@ -57,13 +59,11 @@ def collect_scores(store: BestKnownStore) -> list[ScoreTable]:
     """
     rows = store.episodes()
     if not rows:
-        raise ReportError(
-            f"the store {store.path} has no evaluation episodes: run 'combrl evaluate' first"
-        )
-    groups = defaultdict(list)
+        raise ReportError(f"the store {store.path} has no evaluation episodes: run 'combrl evaluate' first")
+    groups: defaultdict[tuple[str, str], list[EpisodeRow]] = defaultdict(list)
     for row in rows:
         groups[(row.method, row.task)].append(row)
-    tables = []
+    tables: list[ScoreTable] = []
     for (method, task), group in sorted(groups.items()):
         # The episode axis runs over every evaluation (its seed) and episode index within it.
         by_key = {(r.train_seed, r.instance_seed, (r.eval_seed, r.episode)): r for r in group}
@@ -75,27 +75,44 @@ def collect_scores(store: BestKnownStore) -> list[ScoreTable]:
             {e for (s2, i2, e) in by_key if s2 == s and i2 == i} for s in train_seeds for i in instance_seeds
         ]
         episodes = sorted(set.intersection(*episode_sets))
-        shape = (len(train_seeds), len(instance_seeds), len(episodes))
-        pick = lambda field: np.array(  # noqa: E731
-            [[[getattr(by_key[(s, i, e)], field) for e in episodes] for i in instance_seeds] for s in train_seeds],
-            dtype=np.float64,
-        ).reshape(shape)
-        tables.append(ScoreTable(
-            method=method, task=task, train_seeds=tuple(train_seeds), instance_seeds=tuple(instance_seeds),
-            returns=pick("episode_return"), returns_099=pick("return_099"), success=pick("success").astype(bool),
-            entries=[[[by_key[(s, i, e)].entries for e in episodes] for i in instance_seeds] for s in train_seeds],
-            new_best=sum(r.set_best for r in group), incomplete_instances=incomplete,
-        ))
+        axes = (train_seeds, instance_seeds, episodes)
+        tables.append(
+            ScoreTable(
+                method=method,
+                task=task,
+                train_seeds=tuple(train_seeds),
+                instance_seeds=tuple(instance_seeds),
+                returns=_score_array(by_key, axes, "episode_return"),
+                returns_099=_score_array(by_key, axes, "return_099"),
+                success=_score_array(by_key, axes, "success").astype(bool),
+                entries=[[[by_key[(s, i, e)].entries for e in episodes] for i in instance_seeds] for s in train_seeds],
+                new_best=sum(r.set_best for r in group),
+                incomplete_instances=incomplete,
+            )
+        )
     return tables
+
+
+def _score_array(
+    by_key: dict[tuple[int, int, tuple[int, int]], EpisodeRow],
+    axes: tuple[list[int], list[int], list[tuple[int, int]]],
+    field: str,
+) -> np.ndarray:
+    """[S, I, E] float64 values of one EpisodeRow ``field`` over the (training seed, map, episode
+    key) ``axes`` of one group of :func:`collect_scores`."""
+    train_seeds, instance_seeds, episodes = axes
+    shape = (len(train_seeds), len(instance_seeds), len(episodes))
+    return np.array(
+        [[[getattr(by_key[(s, i, e)], field) for e in episodes] for i in instance_seeds] for s in train_seeds],
+        dtype=np.float64,
+    ).reshape(shape)
 
 
 def summarise(table: ScoreTable, store: BestKnownStore, *, n_boot: int = 2000, seed: int = 0) -> dict:
     """One row of the results table: normalised mean and IQM with 90 % CIs, raw returns, etc."""
     best = store.best_returns(table.task, table.instance_seeds)
     records = [store.get(table.task, s) for s in table.instance_seeds]
-    bounds = np.array(
-        [r.upper_bound if r is not None and r.upper_bound is not None else np.nan for r in records]
-    )
+    bounds = np.array([r.upper_bound if r is not None and r.upper_bound is not None else np.nan for r in records])
     usable = np.isfinite(best) & (best > 0)
     row = {
         "method": table.method,
@@ -137,11 +154,18 @@ def _fmt(row: dict, key: str) -> str:
 
 
 _COLUMNS = [
-    ("method", "method"), ("task", "task"), ("normalised_iqm", "normalised IQM [90 % CI]"),
-    ("normalised_mean", "normalised mean [90 % CI]"), ("return_mean", "return (γ = 1)"),
-    ("return_099_mean", "return (γ = 0.99)"), ("success_rate", "success"),
-    ("fraction_of_bound", "return / upper bound"), ("new_best", "episodes that set a new best"),
-    ("seeds", "seeds"), ("instances", "maps"), ("episodes", "episodes per map"),
+    ("method", "method"),
+    ("task", "task"),
+    ("normalised_iqm", "normalised IQM [90 % CI]"),
+    ("normalised_mean", "normalised mean [90 % CI]"),
+    ("return_mean", "return (γ = 1)"),
+    ("return_099_mean", "return (γ = 0.99)"),
+    ("success_rate", "success"),
+    ("fraction_of_bound", "return / upper bound"),
+    ("new_best", "episodes that set a new best"),
+    ("seeds", "seeds"),
+    ("instances", "maps"),
+    ("episodes", "episodes per map"),
 ]
 
 
@@ -167,15 +191,19 @@ def pivot_tables(rows: list[dict]) -> str:
     methods = sorted({r["method"] for r in rows})
     cell = {(r["method"], r["task"]): r for r in rows}
 
-    def table(title: str, render) -> list[str]:
+    def table(title: str, render: Callable[[dict[str, Any]], str]) -> list[str]:
         lines = [f"**{title}**", "", "| method | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
         for m in methods:
-            lines.append(f"| {m} | " + " | ".join(render(cell[(m, t)]) if (m, t) in cell else "—" for t in tasks) + " |")
+            lines.append(
+                f"| {m} | " + " | ".join(render(cell[(m, t)]) if (m, t) in cell else "—" for t in tasks) + " |"
+            )
         return lines + [""]
 
     out = table("Normalised return, IQM [90 % CI]", lambda r: _fmt(r, "normalised_iqm"))
-    out += table("Raw return, γ_eval = 1 / γ_eval = 0.99 (the paper's Table 1)",
-                 lambda r: f"{r['return_mean']:.2f} / {r['return_099_mean']:.3f}")
+    out += table(
+        "Raw return, γ_eval = 1 / γ_eval = 0.99 (the paper's Table 1)",
+        lambda r: f"{r['return_mean']:.2f} / {r['return_099_mean']:.3f}",
+    )
     out += table("Success rate", lambda r: f"{r['success_rate']:.2f}")
     return "\n".join(out)
 
@@ -186,12 +214,15 @@ def coverage_notes(rows: list[dict]) -> list[str]:
     for r in rows:
         parts = [f"{r['seeds']} training seed(s) × {r['instances']} maps × {r['episodes']} episodes"]
         if r["normalised_instances"] != r["instances"]:
-            parts.append(f"normalised scores on {r['normalised_instances']} of the {r['instances']} maps: "
-                         f"{r['instances_without_positive_best']} have no positive best-known score "
-                         "(a return cannot be divided by it)")
+            parts.append(
+                f"normalised scores on {r['normalised_instances']} of the {r['instances']} maps: "
+                f"{r['instances_without_positive_best']} have no positive best-known score "
+                "(a return cannot be divided by it)"
+            )
         if r["instances_incomplete"]:
-            parts.append(f"{r['instances_incomplete']} more maps left out because not every training seed "
-                         "was evaluated on them")
+            parts.append(
+                f"{r['instances_incomplete']} more maps left out because not every training seed was evaluated on them"
+            )
         lines.append(f"- {r['method']} on {r['task']}: " + "; ".join(parts))
     return lines
 
@@ -231,14 +262,14 @@ def _visit_times(table: ScoreTable, n_zones: int) -> np.ndarray:
     return out
 
 
-def _example_trajectories(task: str, methods: list[str]) -> tuple[envs.Instance, dict]:
+def _example_trajectories(task: str, methods: list[str]) -> tuple[envs.Instance, dict[str, np.ndarray]]:
     """Re-drive the first evaluation map with each built-in method, recording the paths."""
     from envs.play import play_episodes
 
     from .runner import policy_factory
 
     inst = envs.make_instance(task, envs.EVALUATION_SEEDS[0])
-    paths = {}
+    paths: dict[str, np.ndarray] = {}
     for method in methods:
         if method not in ("scripted", "random"):
             continue
@@ -247,11 +278,12 @@ def _example_trajectories(task: str, methods: list[str]) -> tuple[envs.Instance,
         obs, _ = env.reset(seed=0, options={"instances": [inst]})
         record = play_episodes(env, factory(env, 0), obs, record_trajectories=True)[0]
         env.close()
+        assert record.trajectory is not None  # play_episodes(record_trajectories=True) records it
         paths[method] = record.trajectory
     return inst, paths
 
 
-def _return_variance(task: str, rollouts: int = 20) -> dict:
+def _return_variance(task: str, rollouts: int = 20) -> dict[float, np.ndarray]:
     """Variance of the truncated return over ``rollouts`` random-policy rollouts from one start."""
     from envs.play import play_episodes
 
@@ -262,10 +294,12 @@ def _return_variance(task: str, rollouts: int = 20) -> dict:
     obs, _ = env.reset(seed=0, options={"instances": [inst] * rollouts})
     records = play_episodes(env, RandomPolicy(0), obs, record_rewards=True)
     env.close()
-    horizon = max(len(r.rewards) for r in records)
+    recorded = [r.rewards for r in records if r.rewards is not None]
+    assert len(recorded) == len(records)  # play_episodes(record_rewards=True) records them all
+    horizon = max(len(r) for r in recorded)
     rewards = np.zeros((rollouts, horizon))
-    for k, r in enumerate(records):
-        rewards[k, : len(r.rewards)] = r.rewards
+    for k, r in enumerate(recorded):
+        rewards[k, : len(r)] = r
     return stats.return_variance_vs_horizon(rewards, VARIANCE_GAMMAS)
 
 
@@ -290,32 +324,57 @@ def write_report(
     atomic_write(out / "results.json", json.dumps(rows, indent=1))
 
     fig_dir = out / "figures"
-    made = []
-    intervals = defaultdict(dict)
+    made: list[tuple[str, Path]] = []  # (caption, figure file)
+    intervals: defaultdict[str, dict[str, stats.Interval]] = defaultdict(dict)
     for row in rows:
         if "normalised_iqm" in row:
             lo, hi = row["normalised_iqm_ci"]
             intervals[row["method"]][row["task"]] = stats.Interval(row["normalised_iqm"], lo, hi, 0.90)
     if intervals:
-        made.append(("Normalised return (IQM, 90 % CI) per method and task",
-                     figures.plot_normalised_returns(dict(intervals), fig_dir / "normalised_returns.png")))
-    for task in tqdm(sorted({t.task for t in tables}), desc="report: figures", unit="task", leave=False,
-                     disable=not (progress and sys.stderr.isatty())):
+        made.append(
+            (
+                "Normalised return (IQM, 90 % CI) per method and task",
+                figures.plot_normalised_returns(dict(intervals), fig_dir / "normalised_returns.png"),
+            )
+        )
+    for task in tqdm(
+        sorted({t.task for t in tables}),
+        desc="report: figures",
+        unit="task",
+        leave=False,
+        disable=not (progress and sys.stderr.isatty()),
+    ):
         task_tables = [t for t in tables if t.task == task]
         n = envs.task_spec(task).n_zones
         times = {t.method: _visit_times(t, n) for t in task_tables}
-        made.append((f"{task}: cumulative time to visit i zones",
-                     figures.plot_cumulative_visit_times(times, fig_dir / f"{task.lower()}_visit_times.png", n_zones=n)))
+        made.append(
+            (
+                f"{task}: cumulative time to visit i zones",
+                figures.plot_cumulative_visit_times(times, fig_dir / f"{task.lower()}_visit_times.png", n_zones=n),
+            )
+        )
         inst, paths = _example_trajectories(task, [t.method for t in task_tables])
         if paths:
-            made.append((f"{task}: trajectories on map {inst.seed}",
-                         figures.plot_trajectories(inst, paths, fig_dir / f"{task.lower()}_trajectories.png")))
-        made.append((f"{task}: variance of the return vs horizon (20 random-policy rollouts, one start)",
-                     figures.plot_return_variance(_return_variance(task), fig_dir / f"{task.lower()}_return_variance.png")))
+            made.append(
+                (
+                    f"{task}: trajectories on map {inst.seed}",
+                    figures.plot_trajectories(inst, paths, fig_dir / f"{task.lower()}_trajectories.png"),
+                )
+            )
+        made.append(
+            (
+                f"{task}: variance of the return vs horizon (20 random-policy rollouts, one start)",
+                figures.plot_return_variance(_return_variance(task), fig_dir / f"{task.lower()}_return_variance.png"),
+            )
+        )
     curves, skipped_runs = _learning_curves(Path(runs)) if runs is not None else ({}, [])
     if curves:
-        made.append(("Learning curves (mean and band over seeds)",
-                     figures.plot_learning_curves(curves, fig_dir / "learning_curves.png")))
+        made.append(
+            (
+                "Learning curves (mean and band over seeds)",
+                figures.plot_learning_curves(curves, fig_dir / "learning_curves.png"),
+            )
+        )
 
     total_new = sum(t.new_best for t in tables)
     total_eps = sum(t.returns.size for t in tables)
@@ -342,13 +401,21 @@ def write_report(
     ]
     improvements = improvement_table(tables, store)
     if improvements:
-        lines += ["**Probability of improvement** (per map, over seeds and episodes; rliable's definition)",
-                  "", improvements, ""]
+        lines += [
+            "**Probability of improvement** (per map, over seeds and episodes; rliable's definition)",
+            "",
+            improvements,
+            "",
+        ]
     if not curves:
         lines += ["No training runs were found, so there are no learning curves yet.", ""]
     if skipped_runs:
-        lines += [f"**Warning: {len(skipped_runs)} training run folder(s) skipped** (their learning "
-                  "curves are missing):", "", *[f"- {reason}" for reason in skipped_runs], ""]
+        lines += [
+            f"**Warning: {len(skipped_runs)} training run folder(s) skipped** (their learning curves are missing):",
+            "",
+            *[f"- {reason}" for reason in skipped_runs],
+            "",
+        ]
     for caption, path in made:
         rel = path.relative_to(out)
         lines += [f"## {caption}", "", f"![{caption}]({rel.as_posix()})", ""]
@@ -357,15 +424,15 @@ def write_report(
     return atomic_write(out / "index.md", "\n".join(lines))
 
 
-def _learning_curves(runs: Path) -> tuple[dict, list[str]]:
+def _learning_curves(runs: Path) -> tuple[dict[str, list[tuple[np.ndarray, np.ndarray]]], list[str]]:
     """({method: [(frames, returns) per seed]}, skipped) from ``runs/<method>/<seed>/progress.csv``
     (several seeds) or ``runs/<method>/progress.csv`` (one). A run folder whose log cannot be
     read, or whose frames do not increase (a run logged twice), is skipped, with the reason in
     ``skipped``: one bad folder must not cost the report."""
     from .figures import read_training_csv
 
-    curves = defaultdict(list)
-    skipped = []
+    curves: defaultdict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
+    skipped: list[str] = []
     found = [(p, p.parent.parent.name) for p in sorted(runs.glob("*/*/progress.csv"))]
     found += [(p, p.parent.name) for p in sorted(runs.glob("*/progress.csv"))]
     for csv_path, method in found:
@@ -376,8 +443,10 @@ def _learning_curves(runs: Path) -> tuple[dict, list[str]]:
             continue
         if frames.size > 1 and not np.all(np.diff(frames) > 0):
             at = int(np.flatnonzero(np.diff(frames) <= 0)[0]) + 1
-            skipped.append(f"{csv_path.parent}: its frames do not increase (point {at}: {frames[at]:.0f} after "
-                           f"{frames[at - 1]:.0f}); two runs logged into one folder?")
+            skipped.append(
+                f"{csv_path.parent}: its frames do not increase (point {at}: {frames[at]:.0f} after "
+                f"{frames[at - 1]:.0f}); two runs logged into one folder?"
+            )
             continue
         curves[method].append((frames, returns))
     return dict(curves), skipped

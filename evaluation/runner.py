@@ -21,20 +21,28 @@ import dataclasses
 import importlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 import envs
-from envs import TaskVectorEnv
-from envs.play import play_episodes
+from envs import Instance, TaskVectorEnv
+from envs.play import Policy, play_episodes
 
 from .store import BestKnownStore, EpisodeRow
+
+if TYPE_CHECKING:  # planners and rl load only for the policies that need them
+    from planners import Plan, PlanFollower
+    from rl import ActorCritic
+    from rl.policy import CheckpointPolicy
 
 __all__ = ["EvaluationResult", "PolicyError", "RandomPolicy", "evaluate", "policy_env", "policy_factory"]
 
 EVAL_GAMMA = 0.99
 """γ_eval of the discounted return recorded beside the undiscounted one (the paper's Table 1)."""
+
+PolicyFactory = Callable[[TaskVectorEnv, int], Policy]
+"""``factory(env, seed) -> policy`` for :func:`envs.play.play_episodes` (see :func:`policy_factory`)."""
 
 
 class PolicyError(ValueError):
@@ -44,39 +52,55 @@ class PolicyError(ValueError):
 class RandomPolicy:
     """Uniform random actions in [-1, 1]², from its own generator."""
 
-    def __init__(self, seed: int = 0):
+    def __init__(self, seed: int = 0) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def __call__(self, obs, env: TaskVectorEnv) -> np.ndarray:
+    def __call__(self, obs: dict[str, np.ndarray], env: TaskVectorEnv) -> np.ndarray:
         return self.rng.uniform(-1.0, 1.0, size=(env.num_envs, 2))
 
 
-def _scripted_factory(env: TaskVectorEnv, seed: int):
+def _scripted_factory(env: TaskVectorEnv, seed: int) -> PlanFollower:
     from planners import PlanFollower, plan_instance
 
-    plans: dict[int | None, object] = {}
-    for inst in env.instances:  # plan each distinct instance once, reuse it for every episode
-        key = inst.seed if inst.seed is not None else id(inst)
-        if key not in plans:
-            plans[key] = plan_instance(inst)
-    return PlanFollower(env, [plans[i.seed if i.seed is not None else id(i)] for i in env.instances])
+    instances = [inst for inst in env.instances if inst is not None]
+    if len(instances) != env.num_envs:
+        raise RuntimeError("the scripted policy plans the instances of the env: reset it first")
+    # Plan each distinct instance once and reuse it for every episode. Keyed on the Instance
+    # itself (hashable, compared field by field), not its seed: an edited map keeps its seed.
+    plans: dict[Instance, Plan] = {}
+    for inst in instances:
+        if inst not in plans:
+            plans[inst] = plan_instance(inst)
+    return PlanFollower(env, [plans[inst] for inst in instances])
 
 
-def _checkpoint_factory(path: Path, task: str) -> tuple[Callable, str]:
+class _CheckpointFactory:
+    """``factory(env, seed)`` of a checkpoint's policy; ``controller`` says which env it drives."""
+
+    def __init__(self, model: ActorCritic, controller: str) -> None:
+        self.model = model
+        self.controller = controller  # a plan-following policy drives in the goal env (policy_env)
+
+    def __call__(self, env: TaskVectorEnv, seed: int) -> CheckpointPolicy:
+        from rl.policy import CheckpointPolicy
+
+        return CheckpointPolicy(self.model, seed)
+
+
+def _checkpoint_factory(path: Path, task: str) -> tuple[PolicyFactory, str]:
     from rl.checkpoint import CheckpointError
-    from rl.policy import CheckpointPolicy, load_policy
+    from rl.policy import load_policy
 
     try:
         model, meta = load_policy(path, task)
     except CheckpointError as error:
         raise PolicyError(str(error)) from None
-    factory = lambda env, seed: CheckpointPolicy(model, seed)  # noqa: E731
-    factory.controller = meta["controller"]  # a plan-following policy drives in the goal env
+    factory = _CheckpointFactory(model, meta["controller"])
     name = "plan-following" if meta["controller"] == "plan-following" else meta["preset"]
     return factory, f"{name}@{meta['frames']}"
 
 
-def policy_factory(spec: str, task: str) -> tuple[Callable, str]:
+def policy_factory(spec: str, task: str) -> tuple[PolicyFactory, str]:
     """(factory(env, seed) -> policy, method name) for a policy spec (see the module doc)."""
     if spec == "scripted":
         return _scripted_factory, "scripted"
@@ -86,7 +110,9 @@ def policy_factory(spec: str, task: str) -> tuple[Callable, str]:
     if path.is_dir() and (path / "checkpoint.pt").is_file():  # a run folder, as train --resume takes
         return _checkpoint_factory(path / "checkpoint.pt", task)
     if path.is_dir():
-        raise PolicyError(f"{spec} is a folder without a checkpoint.pt: pass a training run folder or its checkpoint file")
+        raise PolicyError(
+            f"{spec} is a folder without a checkpoint.pt: pass a training run folder or its checkpoint file"
+        )
     if path.exists():
         return _checkpoint_factory(path, task)
     if ":" in spec:
@@ -110,37 +136,42 @@ class _UserPolicy:
     exception, a wrong shape) becomes a PolicyError naming the spec, not a traceback from the
     middle of the evaluation."""
 
-    def __init__(self, spec: str, factory: Callable, env: TaskVectorEnv):
+    def __init__(self, spec: str, factory: Callable[[TaskVectorEnv], Any], env: TaskVectorEnv) -> None:
         self.spec = spec
         try:
             self.policy = factory(env)
         except Exception as error:
             raise PolicyError(f"policy {spec!r}: factory(env) failed: {type(error).__name__}: {error}") from error
         if not callable(self.policy):
-            raise PolicyError(f"policy {spec!r}: factory(env) must return a callable policy(obs, env), "
-                              f"got {type(self.policy).__name__}")
+            raise PolicyError(
+                f"policy {spec!r}: factory(env) must return a callable policy(obs, env), "
+                f"got {type(self.policy).__name__}"
+            )
         if hasattr(self.policy, "observe"):
             self.observe = self._observe
 
-    def __call__(self, obs, env):
+    def __call__(self, obs: dict[str, np.ndarray], env: TaskVectorEnv) -> np.ndarray:
         try:
             actions = np.asarray(self.policy(obs, env), dtype=np.float64)
         except Exception as error:
             raise PolicyError(f"policy {self.spec!r} raised {type(error).__name__}: {error}") from error
         if actions.shape != (env.num_envs, 2):
-            raise PolicyError(f"policy {self.spec!r} returned actions of shape {actions.shape}; "
-                              f"expected ({env.num_envs}, 2), one [thrust, turn] row per env")
+            raise PolicyError(
+                f"policy {self.spec!r} returned actions of shape {actions.shape}; "
+                f"expected ({env.num_envs}, 2), one [thrust, turn] row per env"
+            )
         return actions
 
-    def _observe(self, info, env, live):
+    def _observe(self, info: dict[str, Any], env: TaskVectorEnv, live: np.ndarray) -> None:
         try:
             self.policy.observe(info, env, live)
         except Exception as error:
-            raise PolicyError(f"policy {self.spec!r}: observe(info, env, live) raised "
-                              f"{type(error).__name__}: {error}") from error
+            raise PolicyError(
+                f"policy {self.spec!r}: observe(info, env, live) raised {type(error).__name__}: {error}"
+            ) from error
 
 
-def policy_env(factory: Callable, task: str, num_envs: int, **env_kwargs: Any) -> TaskVectorEnv:
+def policy_env(factory: PolicyFactory, task: str, num_envs: int, **env_kwargs: Any) -> TaskVectorEnv:
     """The batched env that a factory of :func:`policy_factory` drives, ``num_envs`` wide
     (``env_kwargs``, e.g. ``render_mode``, go to the env): the goal env for a plan-following
     checkpoint, the task env for every other policy. The evaluation and the videos both use it."""
@@ -199,33 +230,56 @@ def evaluate(
         raise ValueError("no instances to evaluate on")
     repeated = sorted(s for s, n in collections.Counter(seeds).items() if n > 1)
     if repeated:  # the episodes of a repeated map would share keys in the store
-        raise ValueError(f"maps {repeated[:5]} are listed more than once: list each map once, "
-                         "and ask for more episodes per map instead")
+        raise ValueError(
+            f"maps {repeated[:5]} are listed more than once: list each map once, "
+            "and ask for more episodes per map instead"
+        )
     factory, default_method = policy_factory(policy, task)
     method = method or default_method
     instances = [envs.make_instance(task, s) for s in seeds]
     batch = [inst for inst in instances for _ in range(episodes)]  # [I * E], instance-major
     env = policy_env(factory, task, len(batch))
     obs, _ = env.reset(seed=seed, options={"instances": batch})
-    records = play_episodes(env, factory(env, seed), obs, gamma=EVAL_GAMMA,
-                            progress=f"{method} on {task}" if progress else None)
+    records = play_episodes(
+        env, factory(env, seed), obs, gamma=EVAL_GAMMA, progress=f"{method} on {task}" if progress else None
+    )
     env.close()
 
     shape = (len(instances), episodes)
     returns = np.array([r.episode_return for r in records]).reshape(shape)
-    result_rows, new_best = [], 0
+    result_rows: list[EpisodeRow] = []
+    new_best = 0
     for k, rec in enumerate(records):
+        instance_seed = rec.instance_seed
+        assert instance_seed is not None  # every map here is envs.make_instance(task, seed)
         improved = False
         if store is not None:
-            improved = store.offer(task, rec.instance_seed, rec.episode_return, method=method,
-                                   version=version, plan={"policy": policy, "episode": k % episodes})
+            improved = store.offer(
+                task,
+                instance_seed,
+                rec.episode_return,
+                method=method,
+                version=version,
+                plan={"policy": policy, "episode": k % episodes},
+            )
             new_best += improved
-        result_rows.append(EpisodeRow(
-            method=method, train_seed=train_seed, task=task, instance_seed=rec.instance_seed,
-            episode=k % episodes, eval_seed=seed, policy_id=policy, episode_return=rec.episode_return,
-            return_099=rec.discounted_return, length=rec.steps, success=rec.success,
-            entries=rec.entries, set_best=improved,
-        ))
+        result_rows.append(
+            EpisodeRow(
+                method=method,
+                train_seed=train_seed,
+                task=task,
+                instance_seed=instance_seed,
+                episode=k % episodes,
+                eval_seed=seed,
+                policy_id=policy,
+                episode_return=rec.episode_return,
+                return_099=rec.discounted_return,
+                length=rec.steps,
+                success=rec.success,
+                entries=rec.entries,
+                set_best=improved,
+            )
+        )
     recorded = store.record_episodes(result_rows) if store is not None else None
     return EvaluationResult(
         method=method,

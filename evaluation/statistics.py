@@ -29,8 +29,10 @@ from __future__ import annotations
 import numbers
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 import scipy.stats
 
 __all__ = [
@@ -54,11 +56,14 @@ RESAMPLING_LEVELS = ("seeds_and_instances", "seeds", "episodes")
 # memory stays bounded (~32 MiB of float64) whatever n_boot and the data size are.
 _CHUNK_ENTRIES = 1 << 22
 
+_Rng: TypeAlias = np.random.Generator | int | np.integer
+"""A numpy Generator (used as is, so it advances) or a non-negative integer seed."""
+
 
 # --------------------------------------------------------------------- validation
 
 
-def _finite_array(x, name: str, *, ndim: int | None = None) -> np.ndarray:
+def _finite_array(x: npt.ArrayLike, name: str, *, ndim: int | None = None) -> np.ndarray:
     """``x`` as a float64 array, checked to be non-empty, finite and of ``ndim`` dims."""
     arr = np.asarray(x, dtype=np.float64)
     if ndim is not None and arr.ndim != ndim:
@@ -72,18 +77,16 @@ def _finite_array(x, name: str, *, ndim: int | None = None) -> np.ndarray:
     return arr
 
 
-def _scores(x, name: str = "scores") -> np.ndarray:
+def _scores(x: npt.ArrayLike, name: str = "scores") -> np.ndarray:
     """A ``[S, I, E]`` score array, validated."""
     return _finite_array(x, name, ndim=3)
 
 
-def _positive_per_instance(bound, n_instances: int, name: str) -> np.ndarray:
+def _positive_per_instance(bound: npt.ArrayLike, n_instances: int, name: str) -> np.ndarray:
     """A ``[I]`` array of finite, strictly positive per-instance references."""
     arr = _finite_array(bound, name, ndim=1)
     if arr.shape[0] != n_instances:
-        raise ValueError(
-            f"{name} has {arr.shape[0]} entries but the scores have {n_instances} instances"
-        )
+        raise ValueError(f"{name} has {arr.shape[0]} entries but the scores have {n_instances} instances")
     bad = np.flatnonzero(arr <= 0)
     if bad.size:
         raise ValueError(
@@ -93,7 +96,7 @@ def _positive_per_instance(bound, n_instances: int, name: str) -> np.ndarray:
     return arr
 
 
-def _generator(rng) -> np.random.Generator:
+def _generator(rng: _Rng) -> np.random.Generator:
     """A numpy Generator from a Generator (used as is, so it advances) or an int seed."""
     if isinstance(rng, np.random.Generator):
         return rng
@@ -115,7 +118,7 @@ def _check_bootstrap_args(level: float, n_boot: int) -> None:
 # ------------------------------------------------------------ normalised scores
 
 
-def normalise(returns, best_known) -> np.ndarray:
+def normalise(returns: npt.ArrayLike, best_known: npt.ArrayLike) -> np.ndarray:
     """Divide every return by the best-known return of its instance.
 
     Args:
@@ -131,7 +134,7 @@ def normalise(returns, best_known) -> np.ndarray:
     return r / b[None, :, None]
 
 
-def fraction_of_bound(returns, upper_bound) -> float:
+def fraction_of_bound(returns: npt.ArrayLike, upper_bound: npt.ArrayLike) -> float:
     """Mean over all ``[S, I, E]`` entries of ``return / upper_bound`` of the instance.
 
     Args:
@@ -150,12 +153,12 @@ def fraction_of_bound(returns, upper_bound) -> float:
 # ---------------------------------------------------------- aggregate statistics
 
 
-def mean(x) -> float:
+def mean(x: npt.ArrayLike) -> float:
     """Mean over all entries of ``x`` (any shape, typically ``[S, I, E]``)."""
     return float(np.mean(_finite_array(x, "x")))
 
 
-def iqm(x) -> float:
+def iqm(x: npt.ArrayLike) -> float:
     """Interquartile mean over all entries of ``x`` (any shape, typically ``[S, I, E]``).
 
     The mean of the middle 50 % of the flattened scores, as rliable defines it:
@@ -170,7 +173,7 @@ def iqm(x) -> float:
 
 # Batched forms of the built-in statistics, one value per leading row of a
 # [n, S, I, E] stack of bootstrap samples; a user callable is applied row by row.
-_BATCHED: dict[Callable, Callable[[np.ndarray], np.ndarray]] = {
+_BATCHED: dict[Callable[..., float], Callable[[np.ndarray], np.ndarray]] = {
     mean: lambda batch: batch.reshape(batch.shape[0], -1).mean(axis=1),
     iqm: lambda batch: scipy.stats.trim_mean(batch.reshape(batch.shape[0], -1), 0.25, axis=1),
 }
@@ -293,12 +296,12 @@ def _single_level_interval(
 
 
 def bootstrap_ci(
-    x,
-    statistic: Callable = mean,
+    x: npt.ArrayLike,
+    statistic: Callable[[np.ndarray], float] = mean,
     *,
     level: float = 0.90,
     n_boot: int = 2000,
-    rng,
+    rng: _Rng,
     level_of_resampling: str = "seeds_and_instances",
 ) -> Interval:
     """Percentile bootstrap confidence interval of ``statistic`` over ``[S, I, E]`` scores.
@@ -331,19 +334,17 @@ def bootstrap_ci(
     data = _scores(x, "x")
     _check_bootstrap_args(level, n_boot)
     if level_of_resampling not in RESAMPLING_LEVELS:
-        raise ValueError(
-            f"level_of_resampling must be one of {RESAMPLING_LEVELS}, got {level_of_resampling!r}"
-        )
+        raise ValueError(f"level_of_resampling must be one of {RESAMPLING_LEVELS}, got {level_of_resampling!r}")
     if not callable(statistic):
         raise TypeError(f"statistic must be callable, got {type(statistic).__name__}")
     gen = _generator(rng)
     level = float(level)
 
-    batched = _BATCHED.get(statistic)
-    if batched is None:
+    def one_sample_at_a_time(batch: np.ndarray) -> np.ndarray:
         # A user statistic sees one [S, I, E] sample at a time.
-        def batched(batch):
-            return np.array([float(statistic(sample)) for sample in batch])
+        return np.array([float(statistic(sample)) for sample in batch])
+
+    batched = _BATCHED.get(statistic, one_sample_at_a_time)
 
     # The indices are drawn chunk by chunk in a fixed order, and the chunk size depends
     # only on the data shape, so the replicates do not depend on which statistic is used.
@@ -351,22 +352,18 @@ def bootstrap_ci(
     if level_of_resampling == "seeds_and_instances":
         replicates = _hierarchical_replicates(data, batched, n_boot, gen, chunk)
         return _percentile_interval(float(statistic(data)), replicates, level)
-    low, high = _single_level_interval(
-        data, batched, level, n_boot, gen, chunk, level_of_resampling
-    )
+    low, high = _single_level_interval(data, batched, level, n_boot, gen, chunk, level_of_resampling)
     return Interval(point=float(statistic(data)), low=low, high=high, level=level)
 
 
 # ---------------------------------------------------- probability of improvement
 
 
-def _matched_pair(x, y) -> tuple[np.ndarray, np.ndarray]:
+def _matched_pair(x: npt.ArrayLike, y: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     a = _scores(x, "x")
     b = _scores(y, "y")
     if a.shape[1] != b.shape[1]:
-        raise ValueError(
-            f"x and y must be scored on the same instances: x has {a.shape[1]}, y has {b.shape[1]}"
-        )
+        raise ValueError(f"x and y must be scored on the same instances: x has {a.shape[1]}, y has {b.shape[1]}")
     return a, b
 
 
@@ -403,7 +400,7 @@ def _pairwise_wins(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return wins
 
 
-def probability_of_improvement(x, y) -> float:
+def probability_of_improvement(x: npt.ArrayLike, y: npt.ArrayLike) -> float:
     """P(X > Y) of method X over method Y, averaged over instances (rliable's definition).
 
     For each instance i, every score of X on i (all seeds and episodes, ``n_x = S*E``
@@ -463,12 +460,12 @@ def _poi_replicates(
 
 
 def probability_of_improvement_ci(
-    x,
-    y,
+    x: npt.ArrayLike,
+    y: npt.ArrayLike,
     *,
     level: float = 0.90,
     n_boot: int = 2000,
-    rng,
+    rng: _Rng,
 ) -> Interval:
     """Bootstrap confidence interval of ``probability_of_improvement(x, y)``.
 
@@ -507,7 +504,7 @@ def probability_of_improvement_ci(
 # ------------------------------------------------------------- episode quantities
 
 
-def success_rate(success) -> float:
+def success_rate(success: npt.ArrayLike) -> float:
     """Fraction of successful episodes over all ``[S, I, E]`` entries.
 
     Args:
@@ -525,13 +522,13 @@ def success_rate(success) -> float:
     return float(np.mean(arr.astype(bool)))
 
 
-def _check_gamma(gamma) -> float:
+def _check_gamma(gamma: object) -> float:
     if not isinstance(gamma, numbers.Real) or not (0.0 <= float(gamma) <= 1.0):
         raise ValueError(f"gamma must be a real number in [0, 1], got {gamma!r}")
     return float(gamma)
 
 
-def discounted_return(rewards, gamma: float):
+def discounted_return(rewards: npt.ArrayLike, gamma: float) -> float | np.ndarray:
     """Discounted return ``sum_t gamma**t * r_t`` along the last (time) axis.
 
     Args:
@@ -550,7 +547,7 @@ def discounted_return(rewards, gamma: float):
     return float(out) if r.ndim == 1 else out
 
 
-def return_variance_vs_horizon(rewards, gammas) -> dict[float, np.ndarray]:
+def return_variance_vs_horizon(rewards: npt.ArrayLike, gammas: float | Iterable[float]) -> dict[float, np.ndarray]:
     """Variance across rollouts of the truncated discounted return, per horizon.
 
     For each gamma and each horizon h = 1..T, the sample variance (``ddof=1``) over
@@ -567,16 +564,19 @@ def return_variance_vs_horizon(rewards, gammas) -> dict[float, np.ndarray]:
     r = _finite_array(rewards, "rewards", ndim=2)
     if r.shape[0] < 2:
         raise ValueError(f"need at least 2 rollouts for a sample variance, got {r.shape[0]}")
+    given: Iterable[object]
     if isinstance(gammas, numbers.Real):
-        gammas = [gammas]
+        given = [gammas]
     elif not isinstance(gammas, Iterable):
         raise ValueError(f"gammas must be a number or an iterable of numbers, got {gammas!r}")
-    gammas = [_check_gamma(g) for g in gammas]
-    if not gammas:
+    else:
+        given = gammas
+    checked = [_check_gamma(g) for g in given]
+    if not checked:
         raise ValueError("gammas is empty")
     steps = np.arange(r.shape[1])
-    out = {}
-    for g in gammas:
+    out: dict[float, np.ndarray] = {}
+    for g in checked:
         partial = np.cumsum(r * g**steps, axis=1)  # [R, T]: return truncated at h = t + 1
         out[g] = np.var(partial, axis=0, ddof=1)
     return out

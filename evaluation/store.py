@@ -28,9 +28,10 @@ import sqlite3
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from types import TracebackType
+from typing import IO, Any, Literal
 
 import numpy as np
 
@@ -126,12 +127,10 @@ CREATE TABLE episodes (
 )
 """
 _EPISODE_KEY = ("method", "train_seed", "task", "instance_seed", "eval_seed", "episode")
-_EPISODE_EXISTS_SQL = (
-    "SELECT 1 FROM episodes WHERE " + " AND ".join(f"{c} = ?" for c in _EPISODE_KEY)
-)
+_EPISODE_EXISTS_SQL = "SELECT 1 FROM episodes WHERE " + " AND ".join(f"{c} = ?" for c in _EPISODE_KEY)
 _RECORD_EPISODE_SQL = f"""
-INSERT OR REPLACE INTO episodes ({', '.join(_EPISODE_COLUMNS)})
-VALUES ({', '.join('?' * len(_EPISODE_COLUMNS))})
+INSERT OR REPLACE INTO episodes ({", ".join(_EPISODE_COLUMNS)})
+VALUES ({", ".join("?" * len(_EPISODE_COLUMNS))})
 """
 
 # One statement, so the compare and the write cannot be split by another writer.
@@ -362,8 +361,7 @@ class BestKnownStore:
         with _translate_errors(self.path):
             known = dict(
                 self._conn.execute(
-                    "SELECT instance_seed, best_return FROM best_known "
-                    "WHERE task = ? AND best_return IS NOT NULL",
+                    "SELECT instance_seed, best_return FROM best_known WHERE task = ? AND best_return IS NOT NULL",
                     (_check_task(task),),
                 ).fetchall()
             )
@@ -392,12 +390,24 @@ class BestKnownStore:
         for ep in episodes:
             if not (math.isfinite(ep.episode_return) and math.isfinite(ep.return_099)):
                 raise ValueError(f"episode return must be finite, got {ep.episode_return}")
-            rows.append((
-                ep.method, int(ep.train_seed), _check_task(ep.task), int(ep.instance_seed),
-                int(ep.eval_seed), int(ep.episode), ep.policy_id, float(ep.episode_return),
-                float(ep.return_099), int(ep.length), int(bool(ep.success)),
-                json.dumps([int(e) for e in ep.entries]), int(bool(ep.set_best)), _utc_iso(ep.date),
-            ))
+            rows.append(
+                (
+                    ep.method,
+                    int(ep.train_seed),
+                    _check_task(ep.task),
+                    int(ep.instance_seed),
+                    int(ep.eval_seed),
+                    int(ep.episode),
+                    ep.policy_id,
+                    float(ep.episode_return),
+                    float(ep.return_099),
+                    int(ep.length),
+                    int(bool(ep.success)),
+                    json.dumps([int(e) for e in ep.entries]),
+                    int(bool(ep.set_best)),
+                    _utc_iso(ep.date),
+                )
+            )
         keys = [row[:6] for row in rows]
         if len(set(keys)) != len(keys):
             raise ValueError(
@@ -433,9 +443,12 @@ class BestKnownStore:
             rows = self._conn.execute(query, params).fetchall()
         out = []
         for row in rows:
-            value = dict(zip(_EPISODE_COLUMNS, row))
-            value.update(success=bool(value["success"]), entries=tuple(json.loads(value["entries"])),
-                         set_best=bool(value["set_best"]))
+            value = dict(zip(_EPISODE_COLUMNS, row, strict=True))
+            value.update(
+                success=bool(value["success"]),
+                entries=tuple(json.loads(value["entries"])),
+                set_best=bool(value["set_best"]),
+            )
             out.append(EpisodeRow(**value))
         return out
 
@@ -453,7 +466,7 @@ class BestKnownStore:
 
         records = self.all()
 
-        def write(handle):
+        def write(handle: IO[str]) -> None:
             writer = csv.writer(handle)
             writer.writerow(_COLUMNS)
             for rec in records:
@@ -476,7 +489,7 @@ class BestKnownStore:
             "records": [rec.to_dict() for rec in self.all()],
         }
 
-        def write(handle):
+        def write(handle: IO[str]) -> None:
             json.dump(document, handle, indent=2, allow_nan=False)
             handle.write("\n")
 
@@ -668,7 +681,10 @@ class _translate_errors:
     def __enter__(self) -> None:
         return None
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> Literal[False]:
+        # Never True: errors are translated (raised anew) or passed on, never swallowed.
         if exc_type is None or not issubclass(exc_type, sqlite3.Error):
             return False
         code = (getattr(exc, "sqlite_errorcode", 0) or 0) & 0xFF
@@ -744,7 +760,7 @@ def _encode_plan(plan: Any) -> str | None:
 
 def _utc_iso(date: datetime | str | None) -> str:
     if date is None:
-        return datetime.now(timezone.utc).replace(microsecond=0).isoformat()
+        return datetime.now(UTC).replace(microsecond=0).isoformat()
     if isinstance(date, str):
         try:
             date = datetime.fromisoformat(date)
@@ -755,10 +771,12 @@ def _utc_iso(date: datetime | str | None) -> str:
     # A naive time could be any zone; guessing would make the stored dates disagree.
     if date.tzinfo is None or date.utcoffset() is None:
         raise ValueError(f"date {date.isoformat()} has no time zone; give it one, e.g. UTC")
-    return date.astimezone(timezone.utc).isoformat()
+    return date.astimezone(UTC).isoformat()
 
 
-def _offer_row(task, instance_seed, value, method, version, plan, date) -> tuple[Any, ...]:
+def _offer_row(
+    task: Any, instance_seed: Any, value: Any, method: Any, version: Any, plan: Any, date: datetime | str | None
+) -> tuple[Any, ...]:
     """Validate the arguments of one offer and return them in _OFFER_SQL's order."""
     return (
         _check_task(task),
@@ -772,7 +790,7 @@ def _offer_row(task, instance_seed, value, method, version, plan, date) -> tuple
 
 
 def _to_record(row: Sequence[Any]) -> BestKnown:
-    values = dict(zip(_COLUMNS, row))
+    values = dict(zip(_COLUMNS, row, strict=True))
     if values["plan"] is not None:
         values["plan"] = json.loads(values["plan"])
     return BestKnown(**values)

@@ -119,15 +119,21 @@ def record_episode(
     if not fps > 0:
         raise ValueError(f"fps must be > 0, got {fps}")
     factory, _ = policy_factory(policy, task)
-    env = policy_env(factory, task, 1, render_mode="rgb_array", render_size=size,
-                     max_episode_steps=max_steps)
+    env = policy_env(factory, task, 1, render_mode="rgb_array", render_size=size, max_episode_steps=max_steps)
     try:
         obs, _ = env.reset(seed=seed, options={"instances": [int(instance)]})
         with atomic_path(out, suffix=".mp4") as tmp:
             # macro_block_size=2: sizes need only be even, not padded up to multiples of 16.
-            writer = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                        pixelformat="yuv420p", macro_block_size=2,
-                                        ffmpeg_log_level="error")
+            writer = imageio.get_writer(
+                tmp,
+                format="FFMPEG",
+                mode="I",
+                fps=fps,
+                codec="libx264",
+                pixelformat="yuv420p",
+                macro_block_size=2,
+                ffmpeg_log_level="error",
+            )
             try:
                 camera = _Camera(factory(env, seed), env, writer.append_data, frame_every)
                 camera.film()  # the start
@@ -137,6 +143,11 @@ def record_episode(
                 writer.close()  # also on errors: ffmpeg must exit before the temp file goes
     finally:
         env.close()
-    return VideoResult(path=Path(out), frames=camera.frames, fps=fps,
-                       episode_return=record.episode_return, steps=record.steps,
-                       success=record.success)
+    return VideoResult(
+        path=Path(out),
+        frames=camera.frames,
+        fps=fps,
+        episode_return=record.episode_return,
+        steps=record.steps,
+        success=record.success,
+    )

@@ -12,6 +12,7 @@ package is imported.
 
 from .controller import ControllerParams, PlanFollower, run_plans, steer
 from .files import FormatError, read_problem, read_tsplib, read_tsptw
+from .guided import register_guided_envs, zone_order
 from .problems import (
     ColourProblem,
     DeadlineTSPProblem,
@@ -21,7 +22,6 @@ from .problems import (
     TSPProblem,
     TSPTWProblem,
 )
-from .guided import register_guided_envs, zone_order
 from .solve import solve
 from .tasks import plan_instance, problem_for, upper_bound
 from .travel import CalibratedModel, LowerBoundModel

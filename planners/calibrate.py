@@ -20,7 +20,7 @@ from envs import ZONE_RADIUS, Instance
 
 from .controller import ControllerParams, run_plans
 from .tasks import plan_instance
-from .travel import CalibratedModel, node_positions
+from .travel import CalibratedModel, TravelModel, node_positions
 
 __all__ = ["HUBER_SCALE_STEPS", "fit_calibrated_model", "fit_leg_table", "leg_table"]
 
@@ -33,17 +33,19 @@ plain s.d. to 4.6); Huber's usual tuning of 1.345 s.d. (95 % of least squares' e
 Gaussian residuals) gives 5 steps."""
 
 
-def leg_table(instances: list[Instance], params: ControllerParams | None = None, model=None) -> np.ndarray:
+def leg_table(
+    instances: list[Instance], params: ControllerParams | None = None, model: TravelModel | None = None
+) -> np.ndarray:
     """[L, 4] rows (is_first_leg, metres beyond the rims, radians turned, steps) of driven legs."""
     plans = [plan_instance(inst, model) for inst in instances]
-    rows = []
-    for inst, plan, result in zip(instances, plans, run_plans(instances, plans, params)):
+    rows: list[tuple[bool, float, float, int]] = []
+    for inst, plan, result in zip(instances, plans, run_plans(instances, plans, params), strict=True):
         if not result.success:
             continue
         xy = node_positions(inst)
         heading = np.array([np.cos(inst.robot_yaw), np.sin(inst.robot_yaw)])
         nodes, previous = [0, *plan.order], 0
-        for k, (a, b) in enumerate(zip(nodes[:-1], nodes[1:])):
+        for k, (a, b) in enumerate(zip(nodes[:-1], nodes[1:], strict=True)):
             leg = xy[b] - xy[a]
             length = float(np.linalg.norm(leg))
             direction = leg / max(length, 1e-12)
@@ -74,9 +76,7 @@ def _huber_fit(design: np.ndarray, target: np.ndarray, f_scale: float) -> np.nda
     return result.x
 
 
-def fit_leg_table(
-    table: np.ndarray, f_scale: float = HUBER_SCALE_STEPS
-) -> tuple[CalibratedModel, dict]:
+def fit_leg_table(table: np.ndarray, f_scale: float = HUBER_SCALE_STEPS) -> tuple[CalibratedModel, dict]:
     """The robust model of a :func:`leg_table` and fit statistics.
 
     ``offset``, ``per_metre`` and ``per_radian`` come from the legs after the first; then
@@ -87,17 +87,13 @@ def fit_leg_table(
     """
     table = np.asarray(table, dtype=np.float64)
     if table.ndim != 2 or table.shape[1] != 4:
-        raise ValueError(
-            f"a leg table has rows (is_first, gap, turn, steps), got shape {table.shape}"
-        )
+        raise ValueError(f"a leg table has rows (is_first, gap, turn, steps), got shape {table.shape}")
     if not (np.isfinite(f_scale) and f_scale > 0):
         raise ValueError(f"f_scale must be finite and > 0, got {f_scale}")
     first_mask = table[:, 0] == 1
     legs, first = table[~first_mask], table[first_mask]
     if len(legs) < 3 or len(first) < 1:
-        raise ValueError(
-            f"need at least 3 later legs and 1 first leg to fit, got {len(legs)} and {len(first)}"
-        )
+        raise ValueError(f"need at least 3 later legs and 1 first leg to fit, got {len(legs)} and {len(first)}")
     design = np.column_stack([np.ones(len(legs)), legs[:, 1], legs[:, 2]])
     coef = _huber_fit(design, legs[:, 3], f_scale)
     predicted_first = coef[0] + coef[1] * first[:, 1] + coef[2] * first[:, 2]
@@ -114,7 +110,7 @@ def fit_leg_table(
 def fit_calibrated_model(
     instances: list[Instance],
     params: ControllerParams | None = None,
-    model=None,
+    model: TravelModel | None = None,
     f_scale: float = HUBER_SCALE_STEPS,
 ) -> tuple[CalibratedModel, dict]:
     """Drive ``instances`` and fit the robust model to their legs (see :func:`fit_leg_table`)."""

@@ -13,15 +13,22 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from envs import MAX_SPEED, ZONE_RADIUS, Instance, TaskVectorEnv
 from envs.play import EpisodeRecord, play_episodes
-from envs.rules import COOLDOWN_STEPS, nearest_wanted_zone
+from envs.rules import COOLDOWN_STEPS, TaskState, nearest_wanted_zone
 from envs.world import MAX_YAW_RATE
 
 from .problems import ColourProblem, Plan, SolverOptions
+
+if TYPE_CHECKING:  # for annotations: at run time .travel is imported where a colour model is first needed
+    from .travel import TravelModel
+
+Replanner = Callable[[ColourProblem], Plan]
+"""ColourMatch: ``replan(problem) -> plan`` for the rest of an episode whose colours went off plan."""
 
 __all__ = ["ControllerParams", "PlanFollower", "run_plans", "steer"]
 
@@ -54,11 +61,10 @@ class ControllerParams:
     practice: the bound assumes the worst turn, and the robot re-aims at the zone if it drifts
     (tuned on training maps 1-40: -0.06 gave 25.66 against 25.33 at 0)."""
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not 0 <= self.lookahead < ZONE_RADIUS:
             raise ValueError(f"lookahead must be in [0, {ZONE_RADIUS}) m, got {self.lookahead}")
-        for name in ("turn_gain", "thrust_power", "hold_gain", "hold_damping", "corner_speed",
-                     "braking", "speed_gain"):
+        for name in ("turn_gain", "thrust_power", "hold_gain", "hold_damping", "corner_speed", "braking", "speed_gain"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
@@ -102,6 +108,14 @@ def steer(
     return np.stack([np.where(hold, held, thrust), turn], axis=1)
 
 
+def _task_state(env: TaskVectorEnv) -> TaskState:
+    """The env's rules' state; an env that was never reset has none to follow a plan in."""
+    state = env.task_state
+    if state is None:
+        raise RuntimeError("reset the env before following plans in it")
+    return state
+
+
 class PlanFollower:
     """A policy for ``envs.play_episodes``: drives row i of a batched env along ``plans[i]``.
 
@@ -115,13 +129,13 @@ class PlanFollower:
         plans: Sequence[Plan],
         params: ControllerParams | None = None,
         *,
-        replan: Callable[[ColourProblem], Plan] | None = None,
-        colour_model=None,
-    ):
+        replan: Replanner | None = None,
+        colour_model: TravelModel | None = None,
+    ) -> None:
         if len(plans) != env.num_envs:
             raise ValueError(f"got {len(plans)} plans for {env.num_envs} envs: one plan per env")
         self.params = params or ControllerParams()
-        self.colours = env.task_state.colours is not None
+        self.colours = _task_state(env).colours is not None
         self.queues = [list(p.zone_order) for p in plans]
         self.last_entered = np.full(env.num_envs, -1)
         self.rows = np.arange(env.num_envs)
@@ -129,10 +143,10 @@ class PlanFollower:
             from .exact import solve_colour
             from .travel import CalibratedModel
 
-            self.replan = replan or (lambda problem: solve_colour(problem, SolverOptions()))
-            self.colour_model = colour_model or CalibratedModel()
+            self.replan: Replanner = replan or (lambda problem: solve_colour(problem, SolverOptions()))
+            self.colour_model: TravelModel = colour_model or CalibratedModel()
 
-    def _targets(self, state, xy) -> tuple[np.ndarray, np.ndarray]:
+    def _targets(self, state: TaskState, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """[B] current target zone (-1: none) and the zone after it (-1: none)."""
         b = len(self.queues)
         target, follow = np.full(b, -1), np.full(b, -1)
@@ -152,9 +166,9 @@ class PlanFollower:
                     follow[i] = queue[1]
         return target, follow
 
-    def __call__(self, obs, env: TaskVectorEnv) -> np.ndarray:
+    def __call__(self, obs: dict[str, np.ndarray], env: TaskVectorEnv) -> np.ndarray:
         params, rows = self.params, self.rows
-        state, physics, world = env.task_state, env.physics_state, env.world
+        state, physics, world = _task_state(env), env.physics_state, env.world
         xy, yaw, velocity = world.robot_xy(physics), world.robot_yaw(physics), world.robot_velocity(physics)
         target, follow = self._targets(state, xy)
         active = target >= 0
@@ -187,7 +201,7 @@ class PlanFollower:
         actions[~active] = 0.0
         return actions
 
-    def observe(self, info, env: TaskVectorEnv, live: np.ndarray) -> None:
+    def observe(self, info: dict[str, Any], env: TaskVectorEnv, live: np.ndarray) -> None:
         """After a step: ColourMatch plans advance on the planned change, or are made anew."""
         if not self.colours:
             return  # TSP plans advance by the visited mask alone
@@ -207,8 +221,8 @@ def run_plans(
     plans: Sequence[Plan],
     params: ControllerParams | None = None,
     *,
-    replan: Callable[[ColourProblem], Plan] | None = None,
-    colour_model=None,
+    replan: Replanner | None = None,
+    colour_model: TravelModel | None = None,
     record_trajectories: bool = False,
     integrator: str = "Euler",
 ) -> list[EpisodeRecord]:
@@ -223,11 +237,13 @@ def run_plans(
     return records
 
 
-def _replan_colours(env, row, model, replan) -> list[int]:
+def _replan_colours(env: TaskVectorEnv, row: int | np.integer, model: TravelModel, replan: Replanner) -> list[int]:
     """Plan the rest of a ColourMatch episode from the robot's position and today's colours."""
-    state = env.task_state
+    state = _task_state(env)
+    assert state.colours is not None  # only ColourMatch episodes are replanned
     xy = env.world.robot_xy(env.physics_state)[row]
     inst = env.instances[row]
+    assert inst is not None  # a reset env has an instance in every row
     here = dataclasses.replace(inst, robot_xy=np.clip(xy, -3.0, 3.0), colours=state.colours[row])
     problem = ColourProblem(model.matrix(here), state.colours[row], cooldown=COOLDOWN_STEPS)
     return list(replan(problem).zone_order)

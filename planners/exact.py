@@ -19,14 +19,15 @@ import functools
 import heapq
 import time
 from collections import deque
+from collections.abc import Callable, Iterable, Sequence
 from itertools import count
+from typing import TypeAlias
 
 import numpy as np
 
 from envs.rules import entry_counts, next_colour
 
 from .problems import (
-    path_cost,
     ColourProblem,
     DeadlineTSPProblem,
     Plan,
@@ -34,6 +35,7 @@ from .problems import (
     SolverOptions,
     TSPProblem,
     TSPTWProblem,
+    path_cost,
 )
 
 __all__ = [
@@ -46,13 +48,18 @@ __all__ = [
 ]
 
 
+_Transform: TypeAlias = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+"""``f(values [k_i, K, k_j], masks [K], nodes [K, k_j]) -> values`` of :func:`_layered_dp`."""
+_Block: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""One block of a layer of :func:`_subset_plan`: (masks, nodes, gather, arcs, target)."""
+
 _BLOCK_ENTRIES = 1 << 14
 """Candidate labels computed per block of one layer: 128 KiB of float64, which stays in cache
 (measured on 16 nodes: 18 ms at 2^14 against 26 ms at 2^18)."""
 
 
 @functools.lru_cache(maxsize=4)
-def _subset_plan(m: int):
+def _subset_plan(m: int) -> tuple[list[_Block], np.ndarray, list[np.ndarray]]:
     """Index arrays of the recurrence over m nodes; they depend on m only, so they are cached.
 
     Per block of a layer k (sets of size k): ``masks`` [K], ``nodes`` [K, k] members of each set,
@@ -65,7 +72,7 @@ def _subset_plan(m: int):
     members = ((masks[:, None] >> np.arange(m)) & 1).astype(bool)
     popcount = members.sum(axis=1)
     singles = 1 << np.arange(m)
-    layers = []
+    layers: list[_Block] = []
     for k in range(2, m + 1):
         layer = masks[popcount == k]
         nodes = np.nonzero(members[layer])[1].reshape(len(layer), k)
@@ -77,15 +84,24 @@ def _subset_plan(m: int):
         block = max(1, _BLOCK_ENTRIES // (k * k))
         for lo in range(0, len(layer), block):
             hi = lo + block
-            layers.append((layer[lo:hi], nodes[lo:hi], np.ascontiguousarray(gather[:, lo:hi]),
-                           np.ascontiguousarray(arcs[:, lo:hi]), target[lo:hi]))
+            layers.append(
+                (
+                    layer[lo:hi],
+                    nodes[lo:hi],
+                    np.ascontiguousarray(gather[:, lo:hi]),
+                    np.ascontiguousarray(arcs[:, lo:hi]),
+                    target[lo:hi],
+                )
+            )
     return layers, members, [masks[popcount == k] for k in range(m + 1)]
 
 
 class _Labels:
     """Labels of the subset recurrence, and the means to walk an optimal order back from them."""
 
-    def __init__(self, label, weight, transform, members):
+    def __init__(
+        self, label: np.ndarray, weight: np.ndarray, transform: _Transform | None, members: np.ndarray
+    ) -> None:
         self.label, self.weight = label, weight
         self.transform, self.members = transform, members
 
@@ -108,7 +124,7 @@ class _Labels:
         return order[::-1]
 
 
-def _layered_dp(first: np.ndarray, weight: np.ndarray, transform=None) -> _Labels:
+def _layered_dp(first: np.ndarray, weight: np.ndarray, transform: _Transform | None = None) -> _Labels:
     """Run the subset recurrence over m nodes (the start is implicit).
 
     Args:
@@ -183,10 +199,10 @@ def solve_tsp(problem: TSPProblem, options: SolverOptions | None = None) -> Plan
     )
 
 
-
-def arrival_times(travel: np.ndarray, ready: np.ndarray, start: int, order) -> list[float]:
+def arrival_times(travel: np.ndarray, ready: np.ndarray, start: int, order: Iterable[int]) -> list[float]:
     """Service start at each node of ``order`` leaving ``start`` at its ready time, with waiting."""
-    t, here, out = float(ready[start]), start, []
+    t, here = float(ready[start]), start
+    out: list[float] = []
     for node in order:
         t = max(float(ready[node]), t + float(travel[here, node]))
         out.append(t)
@@ -208,7 +224,7 @@ def solve_tsptw(problem: TSPTWProblem, options: SolverOptions | None = None) -> 
     if len(others) == 0:
         return Plan((), t0, "makespan", True, "exact", time.perf_counter() - began, start, problem.closed, ())
 
-    def windows(values, masks, nodes):
+    def windows(values: np.ndarray, masks: np.ndarray, nodes: np.ndarray) -> np.ndarray:
         values = np.maximum(values, ready[nodes][None])
         return np.where(values <= due[nodes][None], values, np.inf)
 
@@ -236,6 +252,13 @@ def solve_tsptw(problem: TSPTWProblem, options: SolverOptions | None = None) -> 
     )
 
 
+_Key: TypeAlias = tuple[int, int]
+"""A label's place in :func:`solve_tsptw_labels`: (visited set as a bit mask, last node)."""
+_Label: TypeAlias = tuple[float, float, _Key | None, int]
+"""(objective so far, service start time, parent key, index of the parent label there)."""
+_Layer: TypeAlias = dict[_Key, list[_Label]]
+
+
 def solve_tsptw_labels(problem: TSPTWProblem, options: SolverOptions | None = None) -> Plan:
     """Exact TSPTW by label setting with (cost, time) Pareto dominance, any objective.
 
@@ -250,11 +273,11 @@ def solve_tsptw_labels(problem: TSPTWProblem, options: SolverOptions | None = No
     by_travel = problem.objective == "travel"
     # labels[(mask, j)] = list of (cost, time, parent key, parent index)
     root = (0, start)
-    layer = {root: [(0.0, float(ready[start]), None, -1)]}
-    history: list[dict] = []  # every finished layer, for the walk back
+    layer: _Layer = {root: [(0.0, float(ready[start]), None, -1)]}
+    history: list[_Layer] = []  # every finished layer, for the walk back
     everyone = sum(1 << i for i in range(n) if i != start)
     for _ in range(n - 1):
-        nxt: dict[tuple[int, int], list] = {}
+        nxt: _Layer = {}
         for key, labels in layer.items():
             mask, j = key
             for index, (c, t, _, _) in enumerate(labels):
@@ -270,7 +293,7 @@ def solve_tsptw_labels(problem: TSPTWProblem, options: SolverOptions | None = No
         layer = nxt
         if not layer:
             break
-    best = None
+    best: tuple[float, _Key, int] | None = None  # (objective, key, index) of the best full label
     for (mask, j), labels in layer.items():
         if mask != everyone:
             continue
@@ -299,9 +322,9 @@ def solve_tsptw_labels(problem: TSPTWProblem, options: SolverOptions | None = No
     )
 
 
-def _unwind(layers: list[dict], key, index) -> list[int]:
+def _unwind(layers: list[_Layer], key: _Key | None, index: int) -> list[int]:
     """Follow parent pointers from label ``index`` at ``key`` in the last layer back to the root."""
-    order = []
+    order: list[int] = []
     depth = len(layers) - 1
     while key is not None and depth >= 0:
         c, t, parent_key, parent_index = layers[depth][key][index]
@@ -313,7 +336,7 @@ def _unwind(layers: list[dict], key, index) -> list[int]:
     return order[::-1]
 
 
-def _insert_pareto(labels: list, new: tuple) -> None:
+def _insert_pareto(labels: list[_Label], new: _Label) -> None:
     """Add ``new`` = (cost, time, ...) unless dominated; drop the labels it dominates."""
     c, t = new[0], new[1]
     for old in labels:
@@ -345,7 +368,7 @@ def solve_deadline(problem: DeadlineTSPProblem, options: SolverOptions | None = 
     # Earliest deadline among the nodes outside each set: none may have passed before the entry.
     outside = np.where(members, np.inf, due[None]).min(axis=1)  # [2^m]
 
-    def deadline_rule(values, masks, nodes):
+    def deadline_rule(values: np.ndarray, masks: np.ndarray, nodes: np.ndarray) -> np.ndarray:
         counts = entry_counts(values, due[nodes][None], outside[masks][None, :, None])
         return np.where(counts, values, np.inf)
 
@@ -358,7 +381,7 @@ def solve_deadline(problem: DeadlineTSPProblem, options: SolverOptions | None = 
             flat = int(values.argmin())
             mask, last = int(masks[flat // m]), flat % m
             order = others[labels.order(mask, last)].tolist()
-            arrivals = np.cumsum([travel[a, b] for a, b in zip([0, *order[:-1]], order)]).tolist()
+            arrivals = np.cumsum([travel[a, b] for a, b in zip([0, *order[:-1]], order, strict=True)]).tolist()
             return Plan(
                 order=tuple(order),
                 cost=float(values.min()),
@@ -377,13 +400,14 @@ def solve_deadline(problem: DeadlineTSPProblem, options: SolverOptions | None = 
 # --- ColourMatch -----------------------------------------------------------------------------
 
 
-def fewest_colour_changes(colours) -> tuple[int, tuple[int, ...]]:
+def fewest_colour_changes(colours: Iterable[int]) -> tuple[int, tuple[int, ...]]:
     """BFS over the 3^N colour states: (fewest changes to one colour, the zones changed in order)."""
-    colours = tuple(int(c) for c in colours)
-    if len(set(colours)) <= 1:
+    start = tuple(int(c) for c in colours)
+    if len(set(start)) <= 1:
         return 0, ()
-    seen = {colours: None}
-    queue = deque([colours])
+    # Each state reached -> (the state it was reached from, the zone changed), None at the start.
+    seen: dict[tuple[int, ...], tuple[tuple[int, ...], int] | None] = {start: None}
+    queue = deque([start])
     while queue:
         state = queue.popleft()
         for z in range(len(state)):
@@ -393,12 +417,16 @@ def fewest_colour_changes(colours) -> tuple[int, tuple[int, ...]]:
             seen[nxt] = (state, z)
             if len(set(nxt)) == 1:
                 path = []
-                while seen[nxt] is not None:
-                    nxt, zone = seen[nxt]
+                while (link := seen[nxt]) is not None:
+                    nxt, zone = link
                     path.append(zone)
                 return len(path), tuple(path[::-1])
             queue.append(nxt)
     raise AssertionError("unreachable: every colour state can reach a single colour")
+
+
+_ColourKey: TypeAlias = tuple[tuple[int, ...], int]
+"""A state of :func:`solve_colour`: (the zones' colours, the zone last entered or -1)."""
 
 
 def solve_colour(problem: ColourProblem, options: SolverOptions | None = None) -> Plan:
@@ -413,9 +441,9 @@ def solve_colour(problem: ColourProblem, options: SolverOptions | None = None) -
     n = len(colours)
     travel, cooldown = problem.travel, float(problem.cooldown)
     tie = count()
-    start = (colours, -1)
+    start: _ColourKey = (colours, -1)
     best = {start: 0.0}
-    parent: dict = {start: None}
+    parent: dict[_ColourKey, _ColourKey | None] = {start: None}
     heap = [(0.0, next(tie), start)]
     while heap:
         t, _, key = heapq.heappop(heap)
@@ -423,10 +451,10 @@ def solve_colour(problem: ColourProblem, options: SolverOptions | None = None) -
             continue
         state, here = key
         if len(set(state)) == 1:
-            order = []
-            while parent[key] is not None:
+            order: list[int] = []
+            while (previous := parent[key]) is not None:
                 order.append(key[1])
-                key = parent[key]
+                key = previous
             order = order[::-1]
             times = _colour_times(travel, cooldown, order)
             return Plan(
@@ -451,8 +479,9 @@ def solve_colour(problem: ColourProblem, options: SolverOptions | None = None) -
     raise AssertionError("unreachable")
 
 
-def _colour_times(travel, cooldown, order) -> list[float]:
-    t, here, out = 0.0, -1, []
+def _colour_times(travel: np.ndarray, cooldown: float, order: Sequence[int]) -> list[float]:
+    t, here = 0.0, -1
+    out: list[float] = []
     for z in order:
         t += cooldown if z == here else float(travel[here + 1, z + 1])
         out.append(t)

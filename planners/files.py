@@ -46,19 +46,19 @@ would end in a MemoryError or the OOM killer."""
 class FormatError(PlanError):
     """An instance file is malformed or uses a feature the readers do not support."""
 
-    def __init__(self, path: str | os.PathLike, line: int, message: str):
+    def __init__(self, path: str | os.PathLike[str], line: int, message: str) -> None:
         self.path = Path(path)
         self.line = int(line)
         self.reason = message
         super().__init__(f"{self.path.name}, line {self.line}: {message}")
 
 
-def _read_lines(path: str | os.PathLike) -> list[str]:
+def _read_lines(path: str | os.PathLike[str]) -> list[str]:
     with open(path, encoding="utf-8", errors="replace") as f:
         return f.read().splitlines()
 
 
-def _number(path, line_no: int, token: str, what: str) -> float:
+def _number(path: str | os.PathLike[str], line_no: int, token: str, what: str) -> float:
     try:
         value = float(token)
     except ValueError:
@@ -125,8 +125,8 @@ def _matrix_size(fmt: str, n: int) -> int:
 
 def _matrix_cells(fmt: str, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Row and column indices of the entries of an EDGE_WEIGHT_SECTION, in file order."""
-    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    i, j = i.ravel(), j.ravel()
+    grid_i, grid_j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    i, j = grid_i.ravel(), grid_j.ravel()
     keep = {
         "FULL_MATRIX": np.ones_like(i, dtype=bool),
         "UPPER_ROW": j > i,
@@ -178,7 +178,7 @@ def _coord_distances(kind: str, xy: np.ndarray) -> np.ndarray:
 class _TSPLIBFile:
     """The keywords and raw sections of a TSPLIB file, with the lines they came from."""
 
-    def __init__(self, path):
+    def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = path
         self.lines = _read_lines(path)
         self.last_line = max(1, len(self.lines))
@@ -190,7 +190,7 @@ class _TSPLIBFile:
     def error(self, line: int, message: str) -> FormatError:
         return FormatError(self.path, line, message)
 
-    def _parse(self):
+    def _parse(self) -> None:
         current: str | None = None
         saw_anything = False
         for line_no, raw in enumerate(self.lines, start=1):
@@ -239,14 +239,16 @@ class _TSPLIBFile:
         return self.spec.get(keyword)
 
 
-def read_tsplib(path: str | os.PathLike) -> TSPProblem:
+def read_tsplib(path: str | os.PathLike[str]) -> TSPProblem:
     """Read a TSPLIB ``.tsp`` (or ``.atsp``) file as a closed tour from TSPLIB node 1 (node 0)."""
     f = _TSPLIBFile(path)
 
     type_entry = f.value("TYPE")
-    problem_type = type_entry[0].split()[0].upper() if type_entry and type_entry[0] else "TSP"
-    if problem_type not in ("TSP", "ATSP"):
-        raise f.error(type_entry[1], f"TYPE {type_entry[0]!r} is not supported (only TSP and ATSP)")
+    problem_type = "TSP"  # without a TYPE, or with an empty one
+    if type_entry is not None and type_entry[0]:
+        problem_type = type_entry[0].split()[0].upper()
+        if problem_type not in ("TSP", "ATSP"):
+            raise f.error(type_entry[1], f"TYPE {type_entry[0]!r} is not supported (only TSP and ATSP)")
 
     dim_entry = f.value("DIMENSION")
     if dim_entry is None:
@@ -267,31 +269,30 @@ def read_tsplib(path: str | os.PathLike) -> TSPProblem:
     if kind not in _EDGE_WEIGHT_TYPES:
         raise f.error(
             ewt_entry[1],
-            f"EDGE_WEIGHT_TYPE {ewt_entry[0]!r} is not supported "
-            f"(supported: {', '.join(_EDGE_WEIGHT_TYPES)})",
+            f"EDGE_WEIGHT_TYPE {ewt_entry[0]!r} is not supported (supported: {', '.join(_EDGE_WEIGHT_TYPES)})",
         )
 
     fmt_entry = f.value("EDGE_WEIGHT_FORMAT")
-    fmt = fmt_entry[0].upper() if fmt_entry else None
 
     if kind == "EXPLICIT":
-        if fmt is None:
+        if fmt_entry is None:
             raise f.error(ewt_entry[1], "EDGE_WEIGHT_TYPE EXPLICIT needs an EDGE_WEIGHT_FORMAT")
+        fmt_value, fmt_line = fmt_entry
+        fmt = fmt_value.upper()
         if fmt not in _MATRIX_FORMATS:
             raise f.error(
-                fmt_entry[1],
-                f"EDGE_WEIGHT_FORMAT {fmt_entry[0]!r} is not supported "
-                f"(supported: {', '.join(_MATRIX_FORMATS)})",
+                fmt_line,
+                f"EDGE_WEIGHT_FORMAT {fmt_value!r} is not supported (supported: {', '.join(_MATRIX_FORMATS)})",
             )
         if problem_type == "ATSP" and fmt != "FULL_MATRIX":
-            raise f.error(fmt_entry[1], f"an ATSP needs EDGE_WEIGHT_FORMAT FULL_MATRIX, got {fmt}")
+            raise f.error(fmt_line, f"an ATSP needs EDGE_WEIGHT_FORMAT FULL_MATRIX, got {fmt}")
         cost = _read_explicit(f, n, fmt)
     else:
         if problem_type == "ATSP":
             raise f.error(ewt_entry[1], f"an ATSP needs EDGE_WEIGHT_TYPE EXPLICIT, got {kind}")
-        if fmt is not None and fmt != "FUNCTION":
+        if fmt_entry is not None and fmt_entry[0].upper() != "FUNCTION":
             raise f.error(
-                fmt_entry[1], f"EDGE_WEIGHT_TYPE {kind} needs EDGE_WEIGHT_FORMAT FUNCTION, got {fmt}"
+                fmt_entry[1], f"EDGE_WEIGHT_TYPE {kind} needs EDGE_WEIGHT_FORMAT FUNCTION, got {fmt_entry[0].upper()}"
             )
         cost = _coord_distances(kind, _read_coords(f, n, kind))
 
@@ -322,9 +323,7 @@ def _read_coords(f: _TSPLIBFile, n: int, kind: str) -> np.ndarray:
     seen: dict[int, int] = {}
     for line_no, tokens in rows:
         if len(tokens) != 3:
-            raise f.error(
-                line_no, f"expected 3 numbers in NODE_COORD_SECTION, got {len(tokens)}"
-            )
+            raise f.error(line_no, f"expected 3 numbers in NODE_COORD_SECTION, got {len(tokens)}")
         node = _number(f.path, line_no, tokens[0], "node id")
         numbers = [_number(f.path, line_no, t, "coordinate") for t in tokens[1:]]
         if node != int(node) or not 1 <= node <= n:
@@ -362,8 +361,7 @@ def _read_explicit(f: _TSPLIBFile, n: int, fmt: str) -> np.ndarray:
             if len(values) == expected:
                 raise f.error(
                     line_no,
-                    f"EDGE_WEIGHT_SECTION has more than the {expected} weights of a "
-                    f"{n}-node {fmt} (DIMENSION {n})",
+                    f"EDGE_WEIGHT_SECTION has more than the {expected} weights of a {n}-node {fmt} (DIMENSION {n})",
                 )
             value = _number(f.path, line_no, token, "edge weight")
             if value < 0:
@@ -389,16 +387,14 @@ def _read_explicit(f: _TSPLIBFile, n: int, fmt: str) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-def read_tsptw(path: str | os.PathLike) -> TSPTWProblem:
+def read_tsptw(path: str | os.PathLike[str]) -> TSPTWProblem:
     """Read a López-Ibáñez–Blum TSPTW file: a closed tour from depot 0, objective ``"travel"``."""
     lines = [(no, raw.split()) for no, raw in enumerate(_read_lines(path), start=1) if raw.strip()]
     if not lines:
         raise FormatError(path, 1, "the file is empty")
     first_no, first = lines[0]
     if len(first) != 1 or not re.fullmatch(r"\+?\d+", first[0]):
-        raise FormatError(
-            path, first_no, f"expected the node count (a single integer), got {' '.join(first)!r}"
-        )
+        raise FormatError(path, first_no, f"expected the node count (a single integer), got {' '.join(first)!r}")
     n = int(first[0])
     if n < 1:
         raise FormatError(path, first_no, f"the node count must be at least 1, got {n}")
@@ -412,14 +408,10 @@ def read_tsptw(path: str | os.PathLike) -> TSPTWProblem:
     matrix_rows: list[list[float]] = []
     for i in range(n):
         if i >= len(body):
-            raise FormatError(
-                path, end_line, f"the file ends after {i} of the {n} rows of the travel-time matrix"
-            )
+            raise FormatError(path, end_line, f"the file ends after {i} of the {n} rows of the travel-time matrix")
         line_no, tokens = body[i]
         if len(tokens) != n:
-            raise FormatError(
-                path, line_no, f"expected {n} travel times in matrix row {i}, got {len(tokens)}"
-            )
+            raise FormatError(path, line_no, f"expected {n} travel times in matrix row {i}, got {len(tokens)}")
         row = []
         for j, token in enumerate(tokens):
             value = _number(path, line_no, token, f"travel time ({i}, {j})")
@@ -433,9 +425,7 @@ def read_tsptw(path: str | os.PathLike) -> TSPTWProblem:
     due = np.zeros(n)
     for k in range(n):
         if n + k >= len(body):
-            raise FormatError(
-                path, end_line, f"the file ends after {k} of the {n} time windows ('ready due' lines)"
-            )
+            raise FormatError(path, end_line, f"the file ends after {k} of the {n} time windows ('ready due' lines)")
         line_no, tokens = body[n + k]
         if len(tokens) != 2:
             raise FormatError(
@@ -444,16 +434,17 @@ def read_tsptw(path: str | os.PathLike) -> TSPTWProblem:
         ready[k] = _number(path, line_no, tokens[0], f"ready time of node {k}")
         due[k] = _number(path, line_no, tokens[1], f"due time of node {k}")
         if due[k] < ready[k]:
-            raise FormatError(
-                path, line_no, f"node {k}'s due time {tokens[1]} is before its ready time {tokens[0]}"
-            )
+            raise FormatError(path, line_no, f"node {k}'s due time {tokens[1]} is before its ready time {tokens[0]}")
     if len(body) > 2 * n:
         line_no, tokens = body[2 * n]
-        raise FormatError(
-            path, line_no, f"unexpected data after the {n} time windows: {' '.join(tokens)!r}"
-        )
+        raise FormatError(path, line_no, f"unexpected data after the {n} time windows: {' '.join(tokens)!r}")
     return TSPTWProblem(
-        travel=travel, ready=ready, due=due, start=0, closed=True, objective="travel",
+        travel=travel,
+        ready=ready,
+        due=due,
+        start=0,
+        closed=True,
+        objective="travel",
         name=Path(path).stem,
     )
 
@@ -463,7 +454,7 @@ def read_tsptw(path: str | os.PathLike) -> TSPTWProblem:
 # ---------------------------------------------------------------------------------------------
 
 
-def read_problem(path: str | os.PathLike) -> TSPProblem | TSPTWProblem:
+def read_problem(path: str | os.PathLike[str]) -> TSPProblem | TSPTWProblem:
     """Read an instance file, by extension (``.tsp``, ``.atsp``: TSPLIB) or else by content (a
     first line holding one integer: López-Ibáñez–Blum TSPTW; a keyword line: TSPLIB)."""
     if Path(path).suffix.lower() in (".tsp", ".atsp"):
@@ -477,7 +468,5 @@ def read_problem(path: str | os.PathLike) -> TSPProblem | TSPTWProblem:
         match = _KEYWORD_LINE.match(raw.strip())
         if match and (match.group(1).upper() in _SPEC_KEYWORDS | _SECTIONS):
             return read_tsplib(path)
-        raise FormatError(
-            path, line_no, f"cannot tell the file's format from its first line {raw.strip()!r}"
-        )
+        raise FormatError(path, line_no, f"cannot tell the file's format from its first line {raw.strip()!r}")
     raise FormatError(path, 1, "the file is empty")

@@ -9,14 +9,17 @@ every single-zone move, all evaluated at once with numpy, and takes the best unt
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from envs import Instance
 from envs.rules import counted_entries
 
+from .travel import TurnAwareModel
+
 __all__ = ["refine_order", "score_orders"]
 
 
-def score_orders(instance: Instance, orders: np.ndarray, model) -> np.ndarray:
+def score_orders(instance: Instance, orders: np.ndarray, model: TurnAwareModel) -> np.ndarray:
     """[K] score of each full order [K, N] (lower is better).
 
     PointTSP: predicted step of the last entry. TimedTSP: orders are played until a deadline ends
@@ -33,7 +36,7 @@ def score_orders(instance: Instance, orders: np.ndarray, model) -> np.ndarray:
 def _neighbours(order: np.ndarray) -> np.ndarray:
     """[K, N] every 2-opt reversal and every move of one zone to another position."""
     n = len(order)
-    out = []
+    out: list[np.ndarray] = []
     for i in range(n - 1):
         for j in range(i + 1, n):
             cand = order.copy()
@@ -47,15 +50,17 @@ def _neighbours(order: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def refine_order(instance: Instance, order, model, max_rounds: int = 100) -> tuple[np.ndarray, float]:
+def refine_order(
+    instance: Instance, order: npt.ArrayLike, model: TurnAwareModel, max_rounds: int = 100
+) -> tuple[np.ndarray, float]:
     """(better order, its score): best-improvement local search from ``order`` (all N zones)."""
-    order = np.asarray(order, dtype=np.int64)
-    best = float(score_orders(instance, order[None], model)[0])
+    current = np.asarray(order, dtype=np.int64)
+    best = float(score_orders(instance, current[None], model)[0])
     for _ in range(max_rounds):
-        candidates = _neighbours(order)
+        candidates = _neighbours(current)
         scores = score_orders(instance, candidates, model)
         k = int(scores.argmin())
         if scores[k] >= best - 1e-9:
             break
-        order, best = candidates[k], float(scores[k])
-    return order, best
+        current, best = candidates[k], float(scores[k])
+    return current, best

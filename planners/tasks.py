@@ -14,12 +14,14 @@ from envs.rules import COOLDOWN_STEPS, TIME_BONUS, counted_entries, hamming_dist
 from .problems import ColourProblem, DeadlineTSPProblem, Plan, SolverOptions, TSPProblem
 from .refine import refine_order
 from .solve import solve
-from .travel import CalibratedModel, LowerBoundModel
+from .travel import CalibratedModel, LowerBoundModel, TravelModel, TurnAwareModel
 
 __all__ = ["plan_instance", "problem_for", "upper_bound"]
 
 
-def problem_for(instance: Instance, model=None):
+def problem_for(
+    instance: Instance, model: TravelModel | None = None
+) -> TSPProblem | DeadlineTSPProblem | ColourProblem:
     """The instance's problem with travel times from ``model`` (default: calibrated).
 
     Node 0 is the robot's start and node i + 1 zone i.
@@ -30,13 +32,18 @@ def problem_for(instance: Instance, model=None):
     if instance.task == "PointTSP":
         return TSPProblem(travel, start=0, closed=False, name=name)
     if instance.task == "TimedTSP":
+        assert instance.deadlines is not None  # Instance requires them of a TimedTSP instance
         deadlines = np.concatenate([[HORIZON], instance.deadlines])
         return DeadlineTSPProblem(travel, deadlines, name=name)
+    assert instance.colours is not None  # Instance requires them of a ColourMatch instance
     return ColourProblem(travel, instance.colours, cooldown=COOLDOWN_STEPS, name=name)
 
 
 def plan_instance(
-    instance: Instance, model=None, options: SolverOptions | None = None, refine: bool = True
+    instance: Instance,
+    model: TravelModel | None = None,
+    options: SolverOptions | None = None,
+    refine: bool = True,
 ) -> Plan:
     """A plan for ``instance``: its ``zone_order`` is the zones to enter, in order.
 
@@ -49,7 +56,7 @@ def plan_instance(
     if isinstance(problem, ColourProblem):
         return solve(problem, SolverOptions(method="exact") if options is None else options)
     plan = solve(problem, options)
-    if not refine or not hasattr(model, "arrival_times"):
+    if not refine or not isinstance(model, TurnAwareModel):
         return plan
     began = time.perf_counter()
     first = list(plan.zone_order)
@@ -90,5 +97,7 @@ def upper_bound(instance: Instance) -> tuple[float, Plan]:
     if instance.task == "PointTSP":
         return n + _bonus(plan.cost), plan
     if instance.task == "TimedTSP":
+        assert plan.visits is not None  # solve_deadline always counts the zones its plan enters
         return (n + _bonus(plan.cost) if plan.visits == n else float(plan.visits)), plan
+    assert instance.colours is not None  # Instance requires them of a ColourMatch instance
     return float(hamming_distance(instance.colours)) + _bonus(plan.cost), plan

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Protocol, runtime_checkable
 
 import numpy as np
+import numpy.typing as npt
 from scipy.special import lambertw
 
 from envs import ZONE_RADIUS, Instance
@@ -22,6 +24,8 @@ from envs.world import MAX_SPEED
 __all__ = [
     "CalibratedModel",
     "LowerBoundModel",
+    "TravelModel",
+    "TurnAwareModel",
     "max_distance_from_rest",
     "node_positions",
     "steps_from_rest",
@@ -37,6 +41,21 @@ SPEED_MARGIN = 1.01
 off-centre arrow couples yaw into translation); the bound uses 1 % to stay sound."""
 
 
+class TravelModel(Protocol):
+    """What the planners ask of a travel model: the [N + 1, N + 1] steps between the nodes of an
+    instance (both models below)."""
+
+    def matrix(self, instance: Instance) -> np.ndarray: ...
+
+
+@runtime_checkable
+class TurnAwareModel(Protocol):
+    """A model that predicts the entry times of whole zone orders, turns included (what the local
+    search of ``planners.refine`` ranks orders by; :class:`CalibratedModel`)."""
+
+    def arrival_times(self, instance: Instance, orders: np.ndarray) -> np.ndarray: ...
+
+
 def node_positions(instance: Instance) -> np.ndarray:
     """[N + 1, 2]: the robot start, then the zone centres."""
     return np.vstack([instance.robot_xy, instance.zones])
@@ -48,7 +67,7 @@ def _envelope_constants() -> tuple[float, float, float]:
     return TERMINAL_SPEED * SPEED_MARGIN, a, a / (1.0 - a)
 
 
-def max_distance_from_rest(steps: np.ndarray) -> np.ndarray:
+def max_distance_from_rest(steps: npt.ArrayLike) -> np.ndarray:
     """Metres the robot can cover at most in ``steps`` env steps from rest.
 
     MuJoCo's Euler integrator updates the velocity first, so after k substeps of 2 ms the speed is
@@ -61,7 +80,7 @@ def max_distance_from_rest(steps: np.ndarray) -> np.ndarray:
     return SUBSTEP_DT * v * (k - a * (1.0 - a**k) / (1.0 - a))
 
 
-def steps_from_rest(distance: np.ndarray) -> np.ndarray:
+def steps_from_rest(distance: npt.ArrayLike) -> np.ndarray:
     """The inverse of :func:`max_distance_from_rest` (real-valued steps), in closed form.
 
     With D = distance / (dt·V) and L = -ln a > 0, the forward map is k - b(1 - e^(-Lk)) = D. Put
@@ -121,7 +140,7 @@ class CalibratedModel:
     per_radian: float = 13.5
     start_offset: float = 7.2
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("offset", "per_metre", "per_radian", "start_offset"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):

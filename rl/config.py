@@ -8,7 +8,7 @@ flag's help.
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from typing import Any, Literal
 
 __all__ = ["PRESETS", "ConfigError", "PPOConfig", "preset"]
 
@@ -58,7 +58,7 @@ class PPOConfig:
     time_limit: int = 2000
     """Episodes truncate after this many steps (rewards and observations keep H = 2000)."""
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not 0 < self.gamma <= 1:
             raise ConfigError(f"gamma must be in (0, 1], got {self.gamma}")
         if not 0 <= self.gae_lambda <= 1:
@@ -100,7 +100,7 @@ PRESETS: dict[str, PPOConfig] = {
 """The paper's flat baselines (Table 2)."""
 
 
-def preset(name: str, task: str | None = None, **overrides) -> PPOConfig:
+def preset(name: str, task: str | None = None, **overrides: Any) -> PPOConfig:
     """A named preset, with the paper's task alterations: ColourMatch doubles the steps per
     update to 128 000; PPO-VD γ 1 on PointTSP uses 6 epochs."""
     if name not in PRESETS:

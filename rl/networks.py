@@ -21,7 +21,7 @@ class OrderInvariantEncoder(nn.Module):
     The mean over zones makes the output invariant to the order of the zone rows.
     """
 
-    def __init__(self, agent_dim: int, zone_dim: int, hidden: int):
+    def __init__(self, agent_dim: int, zone_dim: int, hidden: int) -> None:
         super().__init__()
         # f's first layer on concat(x, z_i) is W_x x + W_z z_i + b: the agent's half is computed
         # once per observation instead of once per zone, and no [B, N, 8 + d] copy is made.
@@ -41,17 +41,27 @@ class OrderInvariantEncoder(nn.Module):
 class ActorCritic(nn.Module):
     """Gaussian actor (state-independent log std) and critic on one shared encoder."""
 
-    def __init__(self, agent_dim: int, zone_dim: int, action_dim: int = 2, hidden: int = 64,
-                 value_distribution: bool = False, init_log_std: float = -0.5):
+    def __init__(
+        self,
+        agent_dim: int,
+        zone_dim: int,
+        action_dim: int = 2,
+        hidden: int = 64,
+        value_distribution: bool = False,
+        init_log_std: float = -0.5,
+    ) -> None:
         super().__init__()
         self.encoder = OrderInvariantEncoder(agent_dim, zone_dim, hidden)
         self.actor = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, action_dim))
         self.value_distribution = value_distribution
-        self.critic = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(),
-                                    nn.Linear(hidden, 2 if value_distribution else 1))
+        self.critic = nn.Sequential(
+            nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 2 if value_distribution else 1)
+        )
         self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
 
-    def forward(self, agent, zones):
+    def forward(
+        self, agent: torch.Tensor, zones: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """-> (action mean [B, A], value mean [B], value std [B] or None)."""
         h = self.encoder(agent, zones)
         critic = self.critic(h)

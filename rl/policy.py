@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from .checkpoint import load_checkpoint
 from .networks import ActorCritic
+
+if TYPE_CHECKING:
+    from envs import TaskVectorEnv
 
 __all__ = ["CheckpointPolicy", "load_policy"]
 
@@ -17,11 +21,11 @@ class CheckpointPolicy:
     """Samples the Gaussian policy (the paper evaluates stochastic episodes) from its own seeded
     generator, or takes its mean with ``deterministic``."""
 
-    def __init__(self, model: ActorCritic, seed: int = 0, deterministic: bool = False):
+    def __init__(self, model: ActorCritic, seed: int = 0, deterministic: bool = False) -> None:
         self.model, self.deterministic = model.eval(), deterministic
         self.generator = torch.Generator().manual_seed(int(seed))
 
-    def __call__(self, obs, env) -> np.ndarray:
+    def __call__(self, obs: dict[str, np.ndarray], env: TaskVectorEnv) -> np.ndarray:
         from .training import obs_tensors
 
         with torch.inference_mode():

@@ -36,7 +36,9 @@ def gae(
     return advantages, advantages + values
 
 
-def policy_loss(new_logp, old_logp, advantages, clip_epsilon: float):
+def policy_loss(
+    new_logp: torch.Tensor, old_logp: torch.Tensor, advantages: torch.Tensor, clip_epsilon: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """PPO's clipped surrogate (to minimise) and the fraction of samples clipped."""
     ratio = (new_logp - old_logp).exp()
     unclipped = ratio * advantages

@@ -15,7 +15,9 @@ import math
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -30,12 +32,26 @@ from .config import ConfigError, PPOConfig, preset
 from .networks import ActorCritic
 from .ppo import gae, gaussian_nll, policy_loss
 
+if TYPE_CHECKING:  # tensorboard loads slowly: imported when a run first logs
+    from torch.utils.tensorboard import SummaryWriter
+
 __all__ = ["CONTROLLERS", "RunFolderError", "TrainResult", "Trainer", "resume", "train"]
 
 SCALARS = [
-    "frames", "update", "episode_return_mean", "success_rate", "episodes", "policy_loss",
-    "value_loss", "entropy", "approx_kl", "clip_fraction", "value_std_mean", "frames_per_s",
-    "collect_s", "update_s",
+    "frames",
+    "update",
+    "episode_return_mean",
+    "success_rate",
+    "episodes",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clip_fraction",
+    "value_std_mean",
+    "frames_per_s",
+    "collect_s",
+    "update_s",
 ]
 
 
@@ -59,7 +75,7 @@ def controller_of(data: dict) -> str:
     return "plan-following" if data.get("env_kind") == "goal" else "flat"
 
 
-def make_env(task: str, num_envs: int, controller: str, **kwargs):
+def make_env(task: str, num_envs: int, controller: str, **kwargs: Any) -> envs.TaskVectorEnv:
     """The batched env a policy of ``controller`` acts in."""
     if controller == "flat":
         return envs.TaskVectorEnv(task, num_envs, **kwargs)
@@ -71,7 +87,7 @@ def make_env(task: str, num_envs: int, controller: str, **kwargs):
     raise ConfigError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLERS)}")
 
 
-def obs_tensors(obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
+def obs_tensors(obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
     """The network's inputs: agent features (with the goal's x/3, y/3 appended when there is one)
     [B, 8 or 10] and zone rows [B, N, d]."""
     agent = obs["agent"]
@@ -86,22 +102,36 @@ _obs_tensors = obs_tensors
 class Trainer:
     """One training run of one preset on one task, in ``out``."""
 
-    def __init__(self, task: str, config: PPOConfig, *, seed: int = 0, out: str | Path = "runs/run",
-                 preset: str = "custom", log: bool = True, controller: str = "flat"):
+    def __init__(
+        self,
+        task: str,
+        config: PPOConfig,
+        *,
+        seed: int = 0,
+        out: str | Path = "runs/run",
+        preset: str = "custom",
+        log: bool = True,
+        controller: str = "flat",
+    ) -> None:
         self.task = envs.canonical_task_name(task)
         self.config, self.seed, self.preset, self.controller = config, int(seed), preset, controller
         self.out = Path(out)
         torch.set_num_threads(config.threads)
         torch.manual_seed(self.seed)
         self.generator = torch.Generator().manual_seed(self.seed)
-        self.env = make_env(self.task, config.num_envs, controller, autoreset_mode=AutoresetMode.SAME_STEP,
-                            integrator=config.integrator, max_episode_steps=config.time_limit)
+        self.env = make_env(
+            self.task,
+            config.num_envs,
+            controller,
+            autoreset_mode=AutoresetMode.SAME_STEP,
+            integrator=config.integrator,
+            max_episode_steps=config.time_limit,
+        )
         self.obs, _ = self.env.reset(seed=self.seed)
         spec = envs.task_spec(self.task)
         agent_dim = obs_tensors(self.obs)[0].shape[1]
-        zone_dim = self.env.single_observation_space["zones"].shape[1]
-        self.model = ActorCritic(agent_dim, zone_dim, 2, config.hidden, config.value_distribution,
-                                 config.init_log_std)
+        zone_dim = int(self.obs["zones"].shape[-1])  # d of the [B, N, d] zone rows
+        self.model = ActorCritic(agent_dim, zone_dim, 2, config.hidden, config.value_distribution, config.init_log_std)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate, eps=1e-5)
         self.frames = 0
         self.updates = 0
@@ -109,20 +139,26 @@ class Trainer:
         t, b, n, d = config.rollout_length, config.num_envs, spec.n_zones, zone_dim
         # Rollout storage, allocated once.
         self.buf = {
-            "agent": torch.zeros(t, b, agent_dim), "zones": torch.zeros(t, b, n, d),
-            "actions": torch.zeros(t, b, 2), "logp": torch.zeros(t, b), "values": torch.zeros(t, b),
-            "rewards": torch.zeros(t, b), "next_values": torch.zeros(t, b),
-            "terminated": torch.zeros(t, b, dtype=torch.bool), "truncated": torch.zeros(t, b, dtype=torch.bool),
+            "agent": torch.zeros(t, b, agent_dim),
+            "zones": torch.zeros(t, b, n, d),
+            "actions": torch.zeros(t, b, 2),
+            "logp": torch.zeros(t, b),
+            "values": torch.zeros(t, b),
+            "rewards": torch.zeros(t, b),
+            "next_values": torch.zeros(t, b),
+            "terminated": torch.zeros(t, b, dtype=torch.bool),
+            "truncated": torch.zeros(t, b, dtype=torch.bool),
         }
         self.log = log
-        self._writer = None
+        self._writer: SummaryWriter | None = None
         self._start_frames = 0
 
     # ---------------------------------------------------------------- collection
     def collect(self) -> dict:
         """Fill the rollout storage with ``steps_per_update`` env steps."""
         cfg, buf, model = self.config, self.buf, self.model
-        finished_returns, finished_success = [], []
+        finished_returns: list[float] = []
+        finished_success: list[bool] = []
         with torch.inference_mode():
             agent, zones = _obs_tensors(self.obs)
             for t in range(cfg.rollout_length):
@@ -161,17 +197,24 @@ class Trainer:
     # -------------------------------------------------------------------- update
     def update(self) -> dict:
         cfg, buf, model = self.config, self.buf, self.model
-        advantages, returns = gae(buf["rewards"], buf["values"], buf["next_values"],
-                                  buf["terminated"], buf["truncated"], cfg.gamma, cfg.gae_lambda)
+        advantages, returns = gae(
+            buf["rewards"],
+            buf["values"],
+            buf["next_values"],
+            buf["terminated"],
+            buf["truncated"],
+            cfg.gamma,
+            cfg.gae_lambda,
+        )
         n = cfg.steps_per_update
         flat = {k: buf[k].reshape(n, *buf[k].shape[2:]) for k in ("agent", "zones", "actions", "logp")}
         advantages, returns = advantages.reshape(n), returns.reshape(n)
         keys = ["policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"]
-        stats = {k: [] for k in keys + (["value_std_mean"] if cfg.value_distribution else [])}
+        stats: dict[str, list[float]] = {k: [] for k in keys + (["value_std_mean"] if cfg.value_distribution else [])}
         for _ in range(cfg.epochs):
             order = torch.randperm(n, generator=self.generator)
             for lo in range(0, n - cfg.minibatch_size + 1, cfg.minibatch_size):
-                idx = order[lo: lo + cfg.minibatch_size]
+                idx = order[lo : lo + cfg.minibatch_size]
                 mean, value, value_std = model(flat["agent"][idx], flat["zones"][idx])
                 dist = model.distribution(mean)
                 new_logp = dist.log_prob(flat["actions"][idx]).sum(-1)
@@ -207,10 +250,14 @@ class Trainer:
     def resolved_config(self) -> dict:
         """Everything that defines the run, as written to ``config.json`` and TensorBoard."""
         return {
-            "task": self.task, "preset": self.preset, "seed": self.seed, "controller": self.controller,
+            "task": self.task,
+            "preset": self.preset,
+            "seed": self.seed,
+            "controller": self.controller,
             "config": dataclasses.asdict(self.config),
             "network": {"hidden": self.config.hidden, "parameters": self.parameter_count},
-            "combrl_version": _version(), "torch_version": torch.__version__,
+            "combrl_version": _version(),
+            "torch_version": torch.__version__,
         }
 
     def train(self, frames: int, *, checkpoint_every: int = 1, progress: bool = False) -> list[dict]:
@@ -220,8 +267,14 @@ class Trainer:
         if frames < 1:
             raise ConfigError(f"frames must be >= 1, got {frames}")
         rows = []
-        bar = tqdm(total=frames, initial=self.frames, unit="frame", unit_scale=True, desc=self.task,
-                   disable=not (progress and sys.stderr.isatty()))
+        bar = tqdm(
+            total=frames,
+            initial=self.frames,
+            unit="frame",
+            unit_scale=True,
+            desc=self.task,
+            disable=not (progress and sys.stderr.isatty()),
+        )
         with bar:
             while self.frames < frames:
                 start = time.perf_counter()
@@ -229,9 +282,13 @@ class Trainer:
                 collected = time.perf_counter()
                 row.update(self.update())
                 done = time.perf_counter()
-                row.update(frames=self.frames, update=self.updates, collect_s=collected - start,
-                           update_s=done - collected,
-                           frames_per_s=self.config.steps_per_update / (done - start))
+                row.update(
+                    frames=self.frames,
+                    update=self.updates,
+                    collect_s=collected - start,
+                    update_s=done - collected,
+                    frames_per_s=self.config.steps_per_update / (done - start),
+                )
                 rows.append(row)
                 if self.log:
                     self._log(row)
@@ -249,8 +306,7 @@ class Trainer:
             return
         with open(path, newline="") as handle:
             rows = list(csv.DictReader(handle))
-        kept = [r for r in rows if _int_or_none(r.get("frames")) is not None
-                and _int_or_none(r["frames"]) <= self.frames]
+        kept = [r for r in rows if (frames := _int_or_none(r.get("frames"))) is not None and frames <= self.frames]
         if len(kept) == len(rows):
             return
         text = io.StringIO(newline="")
@@ -268,13 +324,13 @@ class Trainer:
             if new:
                 writer.writeheader()
             writer.writerow({k: row.get(k, "") for k in SCALARS})
-        writer = self._tensorboard()
+        board = self._tensorboard()
         for key in SCALARS:
             if key != "frames" and isinstance(row.get(key), (int, float)) and math.isfinite(row[key]):
-                writer.add_scalar(key, row[key], self.frames)
-        writer.flush()
+                board.add_scalar(key, row[key], self.frames)
+        board.flush()
 
-    def _tensorboard(self):
+    def _tensorboard(self) -> SummaryWriter:
         if self._writer is None:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -295,15 +351,27 @@ class Trainer:
         return self.out / "checkpoint.pt"
 
     def save(self) -> Path:
-        return save_checkpoint(self.checkpoint_path, {
-            "task": self.task, "preset": self.preset, "seed": self.seed, "controller": self.controller,
-            "agent_dim": self.model.encoder.f_agent.in_features,
-            "zone_dim": self.model.encoder.f_zone.in_features,
-            "config": dataclasses.asdict(self.config), "frames": self.frames, "updates": self.updates,
-            "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
-            "generator": self.generator.get_state(), "torch_rng": torch.get_rng_state(),
-            "env": self.env.snapshot(), "obs": self.obs, "episode_return": self.episode_return,
-        })
+        return save_checkpoint(
+            self.checkpoint_path,
+            {
+                "task": self.task,
+                "preset": self.preset,
+                "seed": self.seed,
+                "controller": self.controller,
+                "agent_dim": self.model.encoder.f_agent.in_features,
+                "zone_dim": self.model.encoder.f_zone.in_features,
+                "config": dataclasses.asdict(self.config),
+                "frames": self.frames,
+                "updates": self.updates,
+                "model": self.model.state_dict(),
+                "optimizer": self.optimizer.state_dict(),
+                "generator": self.generator.get_state(),
+                "torch_rng": torch.get_rng_state(),
+                "env": self.env.snapshot(),
+                "obs": self.obs,
+                "episode_return": self.episode_return,
+            },
+        )
 
     @classmethod
     def resume(cls, out: str | Path, *, log: bool = True) -> Trainer:
@@ -313,8 +381,15 @@ class Trainer:
             config = PPOConfig(**data["config"])
         except (TypeError, ValueError) as error:
             raise CheckpointError(f"{out}: the checkpoint's configuration is invalid: {error}") from None
-        trainer = cls(data["task"], config, seed=data["seed"], out=out, preset=data["preset"], log=log,
-                      controller=controller_of(data))
+        trainer = cls(
+            data["task"],
+            config,
+            seed=data["seed"],
+            out=out,
+            preset=data["preset"],
+            log=log,
+            controller=controller_of(data),
+        )
         trainer.model.load_state_dict(data["model"])
         trainer.optimizer.load_state_dict(data["optimizer"])
         trainer.generator.set_state(data["generator"])
@@ -334,7 +409,9 @@ class Trainer:
             self._writer.close()
 
 
-def _int_or_none(text) -> int | None:
+def _int_or_none(text: str | None) -> int | None:
+    if text is None:
+        return None
     try:
         return int(text)
     except (TypeError, ValueError):
@@ -390,7 +467,7 @@ def train(
     preset_name: str | None = None,
     overwrite: bool = False,
     progress: bool = False,
-    announce=None,
+    announce: Callable[[str], object] | None = None,
 ) -> TrainResult:
     """Train a fresh run of ``config`` (a :class:`PPOConfig` or a preset name) on ``task`` for
     ``frames`` env steps into the folder ``out``, which must not hold a run unless ``overwrite``.
@@ -415,8 +492,10 @@ def train(
         atomic_write(out / "config.json", json.dumps(resolved, indent=1) + "\n")
         trainer.write_config_text(resolved)
         if announce is not None:
-            announce(f"{task}, {trainer.preset}, {controller}: network width {config.hidden}, "
-                     f"{trainer.parameter_count:,} parameters; run folder {out}")
+            announce(
+                f"{task}, {trainer.preset}, {controller}: network width {config.hidden}, "
+                f"{trainer.parameter_count:,} parameters; run folder {out}"
+            )
         trainer.train(frames, progress=progress)
         return _result(trainer)
     finally:
@@ -440,5 +519,11 @@ def _result(trainer: Trainer) -> TrainResult:
         with open(path, newline="") as handle:
             rows = list(csv.DictReader(handle))
         last = rows[-1] if rows else {}
-    return TrainResult(out=trainer.out, checkpoint=trainer.checkpoint_path, frames=trainer.frames,
-                       updates=trainer.updates, parameters=trainer.parameter_count, last=last)
+    return TrainResult(
+        out=trainer.out,
+        checkpoint=trainer.checkpoint_path,
+        frames=trainer.frames,
+        updates=trainer.updates,
+        parameters=trainer.parameter_count,
+        last=last,
+    )

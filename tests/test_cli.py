@@ -22,16 +22,18 @@ def test_plan_prints_known_optima_as_json(capsys):
 
 
 def test_plan_with_ortools_is_never_better_than_the_optimum(capsys):
-    assert combrl_cli.main(["plan", str(DATA / "burma14.tsp"), "--method", "ortools",
-                            "--time-limit", "1", "--json"]) == 0
+    assert (
+        combrl_cli.main(["plan", str(DATA / "burma14.tsp"), "--method", "ortools", "--time-limit", "1", "--json"]) == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert out["cost"] >= 3323 and out["method"] == "ortools"
 
 
 def test_plan_reports_malformed_files_with_the_line(tmp_path, capsys):
     bad = tmp_path / "bad.tsp"
-    bad.write_text("NAME : bad\nTYPE : TSP\nDIMENSION : 3\nEDGE_WEIGHT_TYPE : EUC_2D\n"
-                   "NODE_COORD_SECTION\n1 0 0\n2 3\n3 0 4\nEOF\n")
+    bad.write_text(
+        "NAME : bad\nTYPE : TSP\nDIMENSION : 3\nEDGE_WEIGHT_TYPE : EUC_2D\nNODE_COORD_SECTION\n1 0 0\n2 3\n3 0 4\nEOF\n"
+    )
     assert combrl_cli.main(["plan", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "line 7" in err and "bad.tsp" in err
@@ -133,8 +135,22 @@ def test_bad_input_is_one_line_naming_the_fix_and_exit_2(argv, command, expected
 def test_a_non_sqlite_store_and_a_foreign_checkpoint_are_refused(not_sqlite, foreign_checkpoint, capsys):
     for argv, command in [
         (["report", "--store", str(not_sqlite)], "report"),
-        (["evaluate", "--policy", "random", "--task", "pointtsp", "--instances", "1", "--episodes", "1",
-          "--store", str(not_sqlite)], "evaluate"),
+        (
+            [
+                "evaluate",
+                "--policy",
+                "random",
+                "--task",
+                "pointtsp",
+                "--instances",
+                "1",
+                "--episodes",
+                "1",
+                "--store",
+                str(not_sqlite),
+            ],
+            "evaluate",
+        ),
         (["solve", "--task", "colourmatch", "--instances", "1", "--store", str(not_sqlite)], "solve"),
         (["evaluate", "--policy", str(foreign_checkpoint), "--task", "pointtsp", "--instances", "1"], "evaluate"),
         (["train", "--resume", str(foreign_checkpoint)], "train"),
@@ -181,9 +197,29 @@ def test_train_help_shows_the_chosen_presets_values(capsys):
 
 def test_train_one_update_with_two_overridden_fields_records_them(tmp_path, capsys):
     out = tmp_path / "run"
-    argv = ["train", "--preset", "ppo-1", "--task", "pointtsp", "--frames", "256", "--num-envs", "4",
-            "--steps-per-update", "256", "--minibatch-size", "128", "--epochs", "1",
-            "--entropy-coef", "0.01", "--hidden", "16", "--out", str(out)]
+    argv = [
+        "train",
+        "--preset",
+        "ppo-1",
+        "--task",
+        "pointtsp",
+        "--frames",
+        "256",
+        "--num-envs",
+        "4",
+        "--steps-per-update",
+        "256",
+        "--minibatch-size",
+        "128",
+        "--epochs",
+        "1",
+        "--entropy-coef",
+        "0.01",
+        "--hidden",
+        "16",
+        "--out",
+        str(out),
+    ]
     assert combrl_cli.main(argv) == 0
     assert "parameters" in capsys.readouterr().out
     config = json.loads((out / "config.json").read_text())

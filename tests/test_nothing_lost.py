@@ -101,9 +101,24 @@ def test_case3_a_repeated_map_is_refused_up_front(tmp_path, capsys):
         with pytest.raises(ValueError, match="more than once"):
             evaluate("random", "PointTSP", seeds=[1_000_000, 1_000_000, 1_000_001], episodes=2, store=store)
         assert store.episodes() == []
-    assert combrl_cli.main(["evaluate", "--policy", "random", "--task", "pointtsp",
-                            "--instances", "1000000,1000000,1000001", "--episodes", "2",
-                            "--store", str(tmp_path / "s.sqlite")]) == 2
+    assert (
+        combrl_cli.main(
+            [
+                "evaluate",
+                "--policy",
+                "random",
+                "--task",
+                "pointtsp",
+                "--instances",
+                "1000000,1000000,1000001",
+                "--episodes",
+                "2",
+                "--store",
+                str(tmp_path / "s.sqlite"),
+            ]
+        )
+        == 2
+    )
     assert "more than once" in capsys.readouterr().err
 
 
@@ -135,7 +150,7 @@ def test_case6_maps_without_a_best_known_score_are_counted_in_index_md(tmp_path)
     used = 10 - zero
     assert zero > 0, "the test needs maps where a random policy scores 0"
     assert f"normalised scores on {used} of the 10 maps: {zero} have no positive best-known score" in index
-    section = index[index.index("## Normalised return"):]
+    section = index[index.index("## Normalised return") :]
     assert "Computed on:" in section and f"{zero} have no positive best-known score" in section
 
 
@@ -168,17 +183,36 @@ def wrong_shape(env):
     return lambda obs, env: np.zeros(3)
 
 
-@pytest.mark.parametrize("name, message", [
-    ("wrong_signature", "factory\\(env\\) failed: TypeError"),
-    ("raises", "raised KeyError"),
-    ("wrong_shape", "returned actions of shape \\(3,\\)"),
-])
+@pytest.mark.parametrize(
+    "name, message",
+    [
+        ("wrong_signature", "factory\\(env\\) failed: TypeError"),
+        ("raises", "raised KeyError"),
+        ("wrong_shape", "returned actions of shape \\(3,\\)"),
+    ],
+)
 def test_case8_a_broken_module_policy_is_a_clear_error(name, message, tmp_path, capsys):
     spec = f"tests.test_nothing_lost:{name}"
     with pytest.raises(PolicyError, match=message):
         evaluate(spec, "PointTSP", seeds=MAPS[:1], episodes=1)
-    assert combrl_cli.main(["evaluate", "--policy", spec, "--task", "pointtsp", "--instances", "1000000",
-                            "--episodes", "1", "--store", str(tmp_path / "s.sqlite")]) == 2
+    assert (
+        combrl_cli.main(
+            [
+                "evaluate",
+                "--policy",
+                spec,
+                "--task",
+                "pointtsp",
+                "--instances",
+                "1000000",
+                "--episodes",
+                "1",
+                "--store",
+                str(tmp_path / "s.sqlite"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
 

@@ -84,7 +84,7 @@ def test_point_tsp_scripted_success_returns_15_plus_bonus_through_the_physics():
     t = infos[-1]["t"]
     assert terminated and infos[-1]["is_success"] and infos[-1]["zones_visited"] == 15
     assert sum(rewards) == pytest.approx(15 + 0.01 * (2000 - t), abs=1e-9)
-    for reward, info in zip(rewards, infos):
+    for reward, info in zip(rewards, infos, strict=True):
         assert reward == info["reward_dense"] + info["reward_sparse"]
 
 
@@ -102,7 +102,9 @@ def test_observation_layout():
     obs, _ = env.reset(options={"instance": inst})
     agent = obs["agent"]
     assert agent.dtype == np.float32 and agent.shape == (8,)
-    np.testing.assert_allclose(agent[:5], [1.0, *(inst.robot_xy / 3), np.cos(inst.robot_yaw), np.sin(inst.robot_yaw)], rtol=1e-6)
+    np.testing.assert_allclose(
+        agent[:5], [1.0, *(inst.robot_xy / 3), np.cos(inst.robot_yaw), np.sin(inst.robot_yaw)], rtol=1e-6
+    )
     np.testing.assert_allclose(obs["zones"][:, :2], inst.zones / 3, rtol=1e-6)
     np.testing.assert_allclose(obs["zones"][:, 3], inst.deadlines / 2000, rtol=1e-6)
     for _ in range(60):

@@ -103,8 +103,7 @@ def test_concurrent_threads_never_produce_a_mixed_file(tmp_path):
         try:
             for _ in range(rounds):
                 # Several handle writes per file: a shared temporary name would interleave them.
-                atomic_write(target, lambda h: [h.write(_contents(k)[i::4]) for i in range(4)],
-                             binary=True)
+                atomic_write(target, lambda h: [h.write(_contents(k)[i::4]) for i in range(4)], binary=True)
         except BaseException as error:  # noqa: BLE001 - reported by the main thread
             errors.append(error)
 
@@ -141,8 +140,7 @@ def test_concurrent_processes_never_produce_a_mixed_file(tmp_path):
             atomic_write(target, chr(65 + k) * (1 << 20))
     """)
     root = Path(__file__).resolve().parents[2]
-    procs = [subprocess.Popen([sys.executable, "-c", script, str(k), str(target)], cwd=root)
-             for k in range(3)]
+    procs = [subprocess.Popen([sys.executable, "-c", script, str(k), str(target)], cwd=root) for k in range(3)]
     while any(p.poll() is None for p in procs):
         try:
             text = target.read_text()

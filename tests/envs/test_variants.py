@@ -11,10 +11,9 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 import envs
-import planners  # registers the plan-guided ids, with the exact planner as their default
 from envs import TaskVectorEnv, make_instance
 from envs.variants import GoalEnv, GoalVectorEnv, OrderedEnv, OrderedVectorEnv, variant_id
-from planners import steer, zone_order
+from planners import steer, zone_order  # importing planners registers the plan-guided ids
 
 VARIANT_IDS = [variant_id(task, variant) for task in envs.TASKS for variant in ("Ordered", "Goal")]
 
@@ -198,7 +197,9 @@ def test_task_reward_equals_the_base_envs_reward_through_autoresets(variant, tas
             np.testing.assert_array_equal(obs[key][..., : base_obs[key].shape[-1]], base_obs[key])
         physics = guided.physics_state
         aim = guided.task_state.zones[rows, np.maximum(variant_targets(guided), 0)]
-        actions = steer(guided.world.robot_xy(physics), guided.world.robot_yaw(physics), guided.world.robot_velocity(physics), aim)
+        actions = steer(
+            guided.world.robot_xy(physics), guided.world.robot_yaw(physics), guided.world.robot_velocity(physics), aim
+        )
         base_obs, base_reward, base_term, base_trunc, base_info = base.step(actions)
         obs, reward, term, trunc, info = guided.step(actions)
         np.testing.assert_array_equal(info["task_reward"], base_reward)
@@ -229,7 +230,9 @@ def test_goal_observation_and_mask_follow_the_episode():
         np.testing.assert_allclose(obs["goal"], state.zones[rows, env.goals] / 3, rtol=1e-6)
         physics = env.physics_state
         aim = state.zones[rows, env.goals]
-        obs, _, _, _, info = env.step(steer(env.world.robot_xy(physics), env.world.robot_yaw(physics), env.world.robot_velocity(physics), aim))
+        obs, _, _, _, info = env.step(
+            steer(env.world.robot_xy(physics), env.world.robot_yaw(physics), env.world.robot_velocity(physics), aim)
+        )
         visits += int((info["entered"] >= 0).sum())
     assert visits >= 4
     assert not env.task_state.visited.all(axis=1).any()
@@ -260,7 +263,9 @@ def test_goals_set_from_outside_and_invalid_goals_name_the_env():
     for _ in range(400):
         physics = env.physics_state
         aim = env.task_state.zones[rows, np.maximum(env.goals, 0)]
-        actions = steer(env.world.robot_xy(physics), env.world.robot_yaw(physics), env.world.robot_velocity(physics), aim)
+        actions = steer(
+            env.world.robot_xy(physics), env.world.robot_yaw(physics), env.world.robot_velocity(physics), aim
+        )
         actions[env.goals < 0] = 0.0  # waiting for a goal
         _, reward, _, _, info = env.step(actions)
         if info["needs_goal"].any():

@@ -157,8 +157,10 @@ def test_mean_band_of_one_seed_is_its_curve():
     "seeds, message",
     [
         ([], "no seeds"),
-        ([(np.array([0.0, 1.0]), np.array([0.0, 1.0])), (np.array([2.0, 3.0]), np.array([0.0, 1.0]))],
-         "do not overlap"),
+        (
+            [(np.array([0.0, 1.0]), np.array([0.0, 1.0])), (np.array([2.0, 3.0]), np.array([0.0, 1.0]))],
+            "do not overlap",
+        ),
         ([(np.array([0.0, 2.0, 1.0]), np.array([0.0, 1.0, 2.0]))], "strictly increasing"),
         ([(np.array([0.0, 1.0]), np.array([0.0]))], "equal 1-D shapes"),
         ([(np.array([0.0, 1.0]), np.array([0.0, np.nan]))], "finite"),
@@ -178,7 +180,7 @@ def test_learning_curves_from_csv_logs(tmp_path):
         for seed, step in enumerate((1000, 1500)):
             frames = np.arange(0, 30_001, step) + 100 * seed
             returns = slope * frames / 1000 + rng.normal(0, 1, frames.size)
-            rows = "".join(f"{f},{r}\n" for f, r in zip(frames, returns))
+            rows = "".join(f"{f},{r}\n" for f, r in zip(frames, returns, strict=True))
             log = write_csv(tmp_path / f"{method}_{seed}.csv", "frames,episode_return_mean\n" + rows)
             seeds.append(figures.read_training_csv(log))
         curves[method] = seeds
@@ -250,9 +252,7 @@ def test_cumulative_visit_times_with_nans(tmp_path):
     slow = steps * 1.5
     slow[3:, 4:] = np.nan  # most slow episodes run out of time after 4 zones
     slow[:, 5] = np.nan  # and none visits all six
-    out = figures.plot_cumulative_visit_times(
-        {"planner": steps, "PPO": slow}, tmp_path / "visits.png", n_zones=n_zones
-    )
+    out = figures.plot_cumulative_visit_times({"planner": steps, "PPO": slow}, tmp_path / "visits.png", n_zones=n_zones)
     check_png(out, figures.CURVE_FIGSIZE, series_colours=["C0", "C1"])
 
 

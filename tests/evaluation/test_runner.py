@@ -65,15 +65,37 @@ def test_bad_policies_and_empty_store(tmp_path):
 
 def test_report_writes_tables_and_figures(tmp_path):
     store_path = tmp_path / "s.sqlite"
-    assert combrl_cli.main(["solve", "--task", "colourmatch", "--instances", "1000000-1000002",
-                            "--store", str(store_path)]) == 0
+    assert (
+        combrl_cli.main(
+            ["solve", "--task", "colourmatch", "--instances", "1000000-1000002", "--store", str(store_path)]
+        )
+        == 0
+    )
     for policy in ("scripted", "random"):
-        assert combrl_cli.main(["evaluate", "--policy", policy, "--task", "colourmatch", "--episodes", "2",
-                                "--instances", "1000000-1000002", "--store", str(store_path)]) == 0
+        assert (
+            combrl_cli.main(
+                [
+                    "evaluate",
+                    "--policy",
+                    policy,
+                    "--task",
+                    "colourmatch",
+                    "--episodes",
+                    "2",
+                    "--instances",
+                    "1000000-1000002",
+                    "--store",
+                    str(store_path),
+                ]
+            )
+            == 0
+        )
     out = tmp_path / "report"
     # --runs points at an empty folder: training runs lying around the checkout must not count.
-    assert combrl_cli.main(["report", "--store", str(store_path), "--out", str(out),
-                            "--runs", str(tmp_path / "no_runs")]) == 0
+    assert (
+        combrl_cli.main(["report", "--store", str(store_path), "--out", str(out), "--runs", str(tmp_path / "no_runs")])
+        == 0
+    )
     index = (out / "index.md").read_text()
     assert "episodes set a new best-known score" in index and "| scripted | ColourMatch |" in index
     rows = json.loads((out / "results.json").read_text())
@@ -92,17 +114,26 @@ def test_report_writes_tables_and_figures(tmp_path):
 def test_report_cli_errors(tmp_path, capsys):
     assert combrl_cli.main(["report", "--store", str(tmp_path / "none.sqlite")]) == 2
     assert "no store" in capsys.readouterr().err
-    assert combrl_cli.main(["evaluate", "--policy", "/no/such/ckpt.pt", "--task", "pointtsp",
-                            "--store", str(tmp_path / "s.sqlite")]) == 2
+    assert (
+        combrl_cli.main(
+            ["evaluate", "--policy", "/no/such/ckpt.pt", "--task", "pointtsp", "--store", str(tmp_path / "s.sqlite")]
+        )
+        == 2
+    )
     assert "unknown policy" in capsys.readouterr().err
 
 
 def test_checkpoints_evaluate_reproducibly_and_only_on_their_task(tmp_path):
     from rl import Trainer, preset
 
-    trainer = Trainer("PointTSP", preset("ppo-0.99", "PointTSP", steps_per_update=128, num_envs=16,
-                                          minibatch_size=64, epochs=1, hidden=16),
-                      seed=0, out=tmp_path / "run", preset="ppo-0.99", log=False)
+    trainer = Trainer(
+        "PointTSP",
+        preset("ppo-0.99", "PointTSP", steps_per_update=128, num_envs=16, minibatch_size=64, epochs=1, hidden=16),
+        seed=0,
+        out=tmp_path / "run",
+        preset="ppo-0.99",
+        log=False,
+    )
     trainer.train(128)
     trainer.close()
     path = str(trainer.checkpoint_path)
@@ -121,8 +152,7 @@ def test_report_draws_learning_curves_from_training_runs(tmp_path):
         for seed in seeds:
             folder = tmp_path / method / seed if seed else tmp_path / method
             folder.mkdir(parents=True)
-            (folder / "progress.csv").write_text(
-                "frames,episode_return_mean\n100,1.0\n200,2.0\n300,\n400,4.0\n")
+            (folder / "progress.csv").write_text("frames,episode_return_mean\n100,1.0\n200,2.0\n300,\n400,4.0\n")
     curves, skipped = _learning_curves(tmp_path)
     assert skipped == []
     assert sorted(curves) == ["ppo", "vd"] and len(curves["ppo"]) == 2 and len(curves["vd"]) == 1

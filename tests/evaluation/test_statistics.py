@@ -172,9 +172,7 @@ def test_bootstrap_accepts_a_generator_and_advances_it():
 def test_vectorised_iqm_equals_the_per_replicate_callable(level_of_resampling):
     x = noisy_scores(shape=(3, 20, 2))
     fast = bootstrap_ci(x, iqm, n_boot=200, rng=5, level_of_resampling=level_of_resampling)
-    slow = bootstrap_ci(
-        x, lambda a: iqm(a), n_boot=200, rng=5, level_of_resampling=level_of_resampling
-    )
+    slow = bootstrap_ci(x, lambda a: iqm(a), n_boot=200, rng=5, level_of_resampling=level_of_resampling)
     assert fast.low == pytest.approx(slow.low, abs=1e-12)
     assert fast.high == pytest.approx(slow.high, abs=1e-12)
     assert fast.point == pytest.approx(iqm(x))
@@ -437,9 +435,7 @@ def test_poi_replicates_match_explicit_resampling():
     sy = rng.integers(0, 4, size=(n, 4))
     inst = rng.integers(0, 6, size=(n, 6))
     fast = _poi_replicates(_pairwise_wins(x, y), (2, 3), sx, sy, inst)
-    explicit = [
-        probability_of_improvement(x[sx[b]][:, inst[b]], y[sy[b]][:, inst[b]]) for b in range(n)
-    ]
+    explicit = [probability_of_improvement(x[sx[b]][:, inst[b]], y[sy[b]][:, inst[b]]) for b in range(n)]
     np.testing.assert_allclose(fast, explicit, rtol=0, atol=1e-12)
 
 

@@ -5,7 +5,7 @@ import multiprocessing
 import os
 import sqlite3
 import time
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta, timezone
 
 import numpy as np
 import pytest
@@ -36,7 +36,14 @@ def test_new_store_creates_folder_and_marks_the_file(tmp_path):
     finally:
         conn.close()
     assert columns == [
-        "task", "instance_seed", "best_return", "method", "version", "plan", "date", "upper_bound",
+        "task",
+        "instance_seed",
+        "best_return",
+        "method",
+        "version",
+        "plan",
+        "date",
+        "upper_bound",
     ]
 
 
@@ -88,29 +95,33 @@ def test_instances_and_tasks_are_kept_apart(store):
 
 
 def test_provenance_belongs_to_the_best_run(store):
-    first = datetime(2024, 5, 1, 12, 0, tzinfo=timezone.utc)
+    first = datetime(2024, 5, 1, 12, 0, tzinfo=UTC)
     store.offer("PointTSP", 0, 10.0, method="astar", version="1", plan=[2, 0, 1], date=first)
-    store.offer("PointTSP", 0, 9.0, method="random", version="2", plan=[0, 1, 2],
-                date=first + timedelta(days=1))
+    store.offer("PointTSP", 0, 9.0, method="random", version="2", plan=[0, 1, 2], date=first + timedelta(days=1))
     rec = store.get("PointTSP", 0)
     assert (rec.method, rec.version, rec.plan, rec.date) == ("astar", "1", [2, 0, 1], first.isoformat())
 
     later = datetime(2024, 6, 2, 8, 30, tzinfo=timezone(timedelta(hours=2)))
-    store.offer("PointTSP", 0, 11.0, method="ppo", version="3", plan={"targets": np.arange(3)},
-                date=later)
+    store.offer("PointTSP", 0, 11.0, method="ppo", version="3", plan={"targets": np.arange(3)}, date=later)
     rec = store.get("PointTSP", 0)
     assert rec == BestKnown(
-        task="PointTSP", instance_seed=0, best_return=11.0, method="ppo", version="3",
-        plan={"targets": [0, 1, 2]}, date="2024-06-02T06:30:00+00:00", upper_bound=None,
+        task="PointTSP",
+        instance_seed=0,
+        best_return=11.0,
+        method="ppo",
+        version="3",
+        plan={"targets": [0, 1, 2]},
+        date="2024-06-02T06:30:00+00:00",
+        upper_bound=None,
     )
 
 
 def test_default_date_is_now_in_utc(store):
-    before = datetime.now(timezone.utc).replace(microsecond=0)
+    before = datetime.now(UTC).replace(microsecond=0)
     store.offer("PointTSP", 0, 1.0, **OFFER)
     stamp = datetime.fromisoformat(store.get("PointTSP", 0).date)
     assert stamp.utcoffset() == timedelta(0)
-    assert before <= stamp <= datetime.now(timezone.utc)
+    assert before <= stamp <= datetime.now(UTC)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
@@ -133,8 +144,8 @@ def test_naive_dates_and_bad_seeds_are_rejected(store):
 def test_offer_many_counts_new_bests(store):
     records = [
         {"task": "PointTSP", "instance_seed": 0, "value": 1.0, **OFFER},
-        {"task": "PointTSP", "instance_seed": 0, "value": 3.0, **OFFER},   # beats the one above
-        {"task": "PointTSP", "instance_seed": 0, "value": 2.0, **OFFER},   # does not
+        {"task": "PointTSP", "instance_seed": 0, "value": 3.0, **OFFER},  # beats the one above
+        {"task": "PointTSP", "instance_seed": 0, "value": 2.0, **OFFER},  # does not
         {"task": "PointTSP", "instance_seed": np.int64(1), "value": np.float32(0.5), **OFFER},
     ]
     assert store.offer_many(records) == 3
@@ -228,7 +239,9 @@ def test_all_is_sorted_and_filters_by_task(store):
     for task, seed in [("TimedTSP", 1), ("PointTSP", 9), ("PointTSP", 2)]:
         store.offer(task, seed, float(seed), **OFFER)
     assert [(r.task, r.instance_seed) for r in store.all()] == [
-        ("PointTSP", 2), ("PointTSP", 9), ("TimedTSP", 1),
+        ("PointTSP", 2),
+        ("PointTSP", 9),
+        ("TimedTSP", 1),
     ]
     assert [r.instance_seed for r in store.all("PointTSP")] == [2, 9]
     assert store.all("ColourMatch") == []
@@ -311,10 +324,17 @@ def test_empty_file_becomes_a_store(tmp_path):
 
 
 def _fill(store):
-    store.offer("PointTSP", 0, 12.345678901234567, method="astar", version="1.2",
-                plan=[3, 1, 2], date="2024-05-01T12:00:00+00:00")
+    store.offer(
+        "PointTSP",
+        0,
+        12.345678901234567,
+        method="astar",
+        version="1.2",
+        plan=[3, 1, 2],
+        date="2024-05-01T12:00:00+00:00",
+    )
     store.set_upper_bound("PointTSP", 0, 13.0)
-    store.offer("TimedTSP", 5, -0.1, method="ppo", version="0.1", plan={"a, b": "quoted \"x\""})
+    store.offer("TimedTSP", 5, -0.1, method="ppo", version="0.1", plan={"a, b": 'quoted "x"'})
     store.set_upper_bound("ColourMatch", 2, 4.0)  # a bound with no score yet
 
 
@@ -327,11 +347,16 @@ def test_export_csv_round_trip(store, tmp_path):
     def parse(row):
         def opt(v, kind):
             return None if v == "" else kind(v)
+
         return BestKnown(
-            task=row["task"], instance_seed=int(row["instance_seed"]),
-            best_return=opt(row["best_return"], float), method=opt(row["method"], str),
-            version=opt(row["version"], str), plan=opt(row["plan"], json.loads),
-            date=opt(row["date"], str), upper_bound=opt(row["upper_bound"], float),
+            task=row["task"],
+            instance_seed=int(row["instance_seed"]),
+            best_return=opt(row["best_return"], float),
+            method=opt(row["method"], str),
+            version=opt(row["version"], str),
+            plan=opt(row["plan"], json.loads),
+            date=opt(row["date"], str),
+            upper_bound=opt(row["upper_bound"], float),
         )
 
     assert [parse(row) for row in rows] == store.all()
@@ -389,8 +414,7 @@ def _run_processes(target, args_per_process):
     """
     ctx = multiprocessing.get_context("spawn")
     barrier = ctx.Barrier(len(args_per_process), timeout=10)
-    procs = [ctx.Process(target=target, args=(*args, barrier), daemon=True)
-             for args in args_per_process]
+    procs = [ctx.Process(target=target, args=(*args, barrier), daemon=True) for args in args_per_process]
     try:
         for p in procs:
             p.start()
@@ -409,11 +433,19 @@ def _worker(path, worker, barrier):
     with BestKnownStore(path) as s:
         for i, (seed, value) in enumerate(_worker_offers(worker)):
             if i % 50 == 49:  # mix in batched transactions beside the single upserts
-                s.offer_many([{"task": "PointTSP", "instance_seed": seed, "value": value,
-                               "method": f"worker{worker}", "version": "0"}])
+                s.offer_many(
+                    [
+                        {
+                            "task": "PointTSP",
+                            "instance_seed": seed,
+                            "value": value,
+                            "method": f"worker{worker}",
+                            "version": "0",
+                        }
+                    ]
+                )
             else:
-                s.offer("PointTSP", seed, value, method=f"worker{worker}", version="0",
-                        plan=[worker, i])
+                s.offer("PointTSP", seed, value, method=f"worker{worker}", version="0", plan=[worker, i])
             s.set_upper_bound("PointTSP", seed, 100.0 - value)
 
 

@@ -36,8 +36,9 @@ def frames_of(path):
 
 
 def test_a_short_scripted_clip(tmp_path):
-    result = record_episode("scripted", "PointTSP", MAP, tmp_path / "clips" / "tsp.mp4",
-                            size=64, max_steps=40, frame_every=2)
+    result = record_episode(
+        "scripted", "PointTSP", MAP, tmp_path / "clips" / "tsp.mp4", size=64, max_steps=40, frame_every=2
+    )
     assert isinstance(result, VideoResult) and result.path == tmp_path / "clips" / "tsp.mp4"
     assert result.steps == 40 and not result.success  # truncated by max_steps
     assert result.frames == 1 + 40 // 2 and result.fps == 25.0  # the start + every 2nd step; real time
@@ -52,10 +53,18 @@ def test_the_robot_moves_in_the_video_and_not_when_the_policy_stands_still(tmp_p
         video = frames_of(path).astype(np.int16)
         return np.abs(video[-1] - video[0]).max(axis=-1)  # [H, W] per-pixel change, start to end
 
-    moving = record_episode("scripted", "PointTSP", MAP, tmp_path / "moving.mp4",
-                            size=128, max_steps=100, frame_every=10)
-    standing = record_episode("tests.evaluation.test_video:still", "PointTSP", MAP,
-                              tmp_path / "still.mp4", size=128, max_steps=100, frame_every=10)
+    moving = record_episode(
+        "scripted", "PointTSP", MAP, tmp_path / "moving.mp4", size=128, max_steps=100, frame_every=10
+    )
+    standing = record_episode(
+        "tests.evaluation.test_video:still",
+        "PointTSP",
+        MAP,
+        tmp_path / "still.mp4",
+        size=128,
+        max_steps=100,
+        frame_every=10,
+    )
     assert moving.frames == standing.frames == 11
     # The codec's noise changes pixels a little; a robot that drives off changes some a lot.
     assert (change(moving.path) > 60).sum() >= 30  # about 85 pixels at this size

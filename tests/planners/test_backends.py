@@ -163,7 +163,7 @@ def test_ortools_tsp_costs_are_not_truncated_to_zero():
     # order, so a solver that sees no costs is unlikely to stumble on it.
     path = [0, 3, 1, 5, 2, 4]
     cost = np.full((6, 6), 0.4)
-    for a, b in zip(path, path[1:]):
+    for a, b in zip(path, path[1:], strict=False):
         cost[a, b] = 0.01
     plan = _ortools.solve_tsp(TSPProblem(cost), ORTOOLS)
     assert plan.order == (3, 1, 5, 2, 4)
@@ -221,7 +221,7 @@ def random_tsptw(rng: np.random.Generator, objective: str, closed: bool) -> TSPT
     if rng.random() < 2 / 3:
         route = [start] + list(rng.permutation([i for i in range(n) if i != start]))
         t, times = 0.0, np.zeros(n)
-        for a, b in zip(route, route[1:]):
+        for a, b in zip(route, route[1:], strict=False):
             t += travel[a, b] + float(rng.integers(0, 4))
             times[b] = t
         ready = np.maximum(0.0, times - rng.integers(0, 26, size=n))
@@ -255,7 +255,7 @@ def test_ortools_tsptw_against_brute_force(objective, closed):
         value = tw_value(p, plan.order)
         assert value is not None, "OR-Tools returned a tour that misses a window"
         assert plan.cost == pytest.approx(value, abs=1e-9)
-        for j, t in zip(plan.order, plan.arrivals):
+        for j, t in zip(plan.order, plan.arrivals, strict=True):
             assert p.ready[j] - TOL <= t <= p.due[j] + TOL
         assert plan.cost >= best - TOL
         equal += plan.cost <= best + TOL
@@ -283,7 +283,7 @@ def test_ortools_tsptw_finds_a_feasible_route_on_25_nodes(objective):
     travel = np.rint(euclidean(rng, n))
     route = [0, *rng.permutation(np.arange(1, n))]
     times = np.zeros(n)
-    for a, b in zip(route, route[1:]):
+    for a, b in zip(route, route[1:], strict=False):
         times[b] = times[a] + travel[a, b] + rng.integers(0, 10)
     ready = np.maximum(0.0, times - rng.integers(0, 80, n))
     due = times + rng.integers(0, 80, n)
@@ -302,13 +302,9 @@ def test_ortools_tsptw_infeasible_raises():
         _ortools.solve_tsptw(TSPTWProblem(travel, ready=[0, 0, 0], due=[100, 2, 100]), ORTOOLS)
     # Closed: every node reachable, but the return to the start is too late.
     with pytest.raises(PlanError, match="no feasible"):
-        _ortools.solve_tsptw(
-            TSPTWProblem(travel, ready=[0, 0, 0], due=[15, 100, 100], closed=True), ORTOOLS
-        )
+        _ortools.solve_tsptw(TSPTWProblem(travel, ready=[0, 0, 0], due=[15, 100, 100], closed=True), ORTOOLS)
     # The same closed tour is fine when the start stays open long enough (1 + 10 + 10 = 21).
-    plan = _ortools.solve_tsptw(
-        TSPTWProblem(travel, ready=[0, 0, 0], due=[21, 100, 100], closed=True), ORTOOLS
-    )
+    plan = _ortools.solve_tsptw(TSPTWProblem(travel, ready=[0, 0, 0], due=[21, 100, 100], closed=True), ORTOOLS)
     assert plan.cost == 21.0
 
 
@@ -372,9 +368,7 @@ def test_ortools_deadline_against_brute_force():
 def test_ortools_deadline_skipped_node_caps_the_route():
     # Node 3 is out of reach (deadline 1, 50 away). Skipping it ends the episode at t = 1, so
     # nothing can be entered even though nodes 1 and 2 are close and have loose deadlines.
-    travel = np.array(
-        [[0, 2, 4, 50], [2, 0, 2, 50], [4, 2, 0, 50], [50, 50, 50, 0]], dtype=float
-    )
+    travel = np.array([[0, 2, 4, 50], [2, 0, 2, 50], [4, 2, 0, 50], [50, 50, 50, 0]], dtype=float)
     plan = _ortools.solve_deadline(DeadlineTSPProblem(travel, [0, 100, 100, 1]), ORTOOLS)
     assert plan.order == () and plan.visits == 0 and plan.cost == 0.0
     # With node 3's deadline at 4, entering 1 at 2 and 2 at 4 is allowed; 3 is then missed.

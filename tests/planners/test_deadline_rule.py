@@ -102,7 +102,7 @@ def test_planners_count_exactly_the_entries_the_env_rewards():
 
         # The OR-Tools replay, on whole orders and on routes that leave zones out (they stay
         # unvisited, and their deadlines still end the episode).
-        for order, played, at in zip(orders, rewarded, last):
+        for order, played, at in zip(orders, rewarded, last, strict=True):
             route = order[: rng.integers(0, n + 1)]
             kept, arrivals = deadline_prefix(problem, (order + 1).tolist())
             assert len(kept) == played and (arrivals[-1] if arrivals else 0) == at

@@ -29,14 +29,12 @@ def random_matrix(rng, n, symmetric):
 
 
 def path_cost(cost, nodes):
-    return sum(cost[a, b] for a, b in zip(nodes[:-1], nodes[1:]))
+    return sum(cost[a, b] for a, b in zip(nodes[:-1], nodes[1:], strict=True))
 
 
 def brute_tsp(cost, start, closed):
     others = [i for i in range(len(cost)) if i != start]
-    return min(
-        path_cost(cost, [start, *p] + ([start] if closed else [])) for p in itertools.permutations(others)
-    )
+    return min(path_cost(cost, [start, *p] + ([start] if closed else [])) for p in itertools.permutations(others))
 
 
 def brute_tsptw(p: TSPTWProblem):
@@ -115,7 +113,7 @@ def test_tsptw_equals_brute_force(objective, closed):
         feasible += 1
         plan = solve(problem)
         assert plan.cost == pytest.approx(expected, abs=1e-9)
-        for node, arrival in zip(plan.order, plan.arrivals):
+        for node, arrival in zip(plan.order, plan.arrivals, strict=True):
             assert problem.ready[node] <= arrival <= problem.due[node]
         if objective == "makespan":  # both exact programmes agree
             assert solve_tsptw_labels(problem).cost == pytest.approx(expected, abs=1e-9)

@@ -18,7 +18,7 @@ DATA = Path(__file__).parent / "data"
 
 def tour_length(cost: np.ndarray, tour_1based: list[int]) -> float:
     nodes = [k - 1 for k in tour_1based]
-    return sum(cost[a, b] for a, b in zip(nodes, nodes[1:] + nodes[:1]))
+    return sum(cost[a, b] for a, b in zip(nodes, nodes[1:] + nodes[:1], strict=True))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -176,14 +176,60 @@ def test_keywords_and_blank_lines_and_eof(tmp_path):
 KNOWN = {
     "burma14": (14, 3323, [1, 2, 14, 3, 4, 5, 6, 12, 7, 13, 8, 11, 9, 10]),
     "ulysses16": (16, 6859, [1, 14, 13, 12, 7, 6, 15, 5, 11, 9, 10, 16, 3, 2, 4, 8]),
-    "ulysses22": (
-        22, 7013, [1, 14, 13, 12, 7, 6, 15, 5, 11, 9, 10, 19, 20, 21, 16, 3, 2, 17, 22, 4, 18, 8]
-    ),
+    "ulysses22": (22, 7013, [1, 14, 13, 12, 7, 6, 15, 5, 11, 9, 10, 19, 20, 21, 16, 3, 2, 17, 22, 4, 18, 8]),
     "att48": (
         48,
         10628,
-        [1, 8, 38, 31, 44, 18, 7, 28, 6, 37, 19, 27, 17, 43, 30, 36, 46, 33, 20, 47, 21, 32, 39, 48,
-         5, 42, 24, 10, 45, 35, 4, 26, 2, 29, 34, 41, 16, 22, 3, 23, 14, 25, 13, 11, 12, 15, 40, 9],
+        [
+            1,
+            8,
+            38,
+            31,
+            44,
+            18,
+            7,
+            28,
+            6,
+            37,
+            19,
+            27,
+            17,
+            43,
+            30,
+            36,
+            46,
+            33,
+            20,
+            47,
+            21,
+            32,
+            39,
+            48,
+            5,
+            42,
+            24,
+            10,
+            45,
+            35,
+            4,
+            26,
+            2,
+            29,
+            34,
+            41,
+            16,
+            22,
+            3,
+            23,
+            14,
+            25,
+            13,
+            11,
+            12,
+            15,
+            40,
+            9,
+        ],
     ),
 }
 
@@ -312,7 +358,8 @@ TSPLIB_BAD = {
     "duplicate node": (HEADER + "1 0 0\n2 1 0\n2 1 1\nEOF\n", 8, ["node 2 appears twice", "line 7"]),
     "unknown edge weight type": (
         "NAME: x\nTYPE: TSP\nDIMENSION: 3\nEDGE_WEIGHT_TYPE: EUC_3D\nNODE_COORD_SECTION\n1 0 0 0\n",
-        4, ["EUC_3D", "not supported"],
+        4,
+        ["EUC_3D", "not supported"],
     ),
     "no coordinates": ("NAME: x\nTYPE: TSP\nDIMENSION: 3\nEDGE_WEIGHT_TYPE: GEO\nEOF\n", 5, ["NODE_COORD_SECTION"]),
     "no DIMENSION": ("NAME: x\nEDGE_WEIGHT_TYPE: EUC_2D\nNODE_COORD_SECTION\n1 0 0\n", 4, ["DIMENSION"]),
@@ -324,38 +371,55 @@ TSPLIB_BAD = {
     "keyword given twice": ("NAME: x\nDIMENSION: 2\nDIMENSION: 3\n", 3, ["DIMENSION appears twice"]),
     "empty file": ("\n\n", 1, ["empty"]),
     "explicit without format": (
-        "NAME: x\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_SECTION\n0 1 1 0\n", 3, ["EDGE_WEIGHT_FORMAT"],
+        "NAME: x\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_SECTION\n0 1 1 0\n",
+        3,
+        ["EDGE_WEIGHT_FORMAT"],
     ),
     "unknown matrix format": (
         "NAME: x\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_FORMAT: DIAG_ONLY\n"
-        "EDGE_WEIGHT_SECTION\n0 1 1 0\n", 4, ["DIAG_ONLY"],
+        "EDGE_WEIGHT_SECTION\n0 1 1 0\n",
+        4,
+        ["DIAG_ONLY"],
     ),
     "too few weights": (
         "NAME: x\nDIMENSION: 4\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_FORMAT: UPPER_ROW\n"
-        "EDGE_WEIGHT_SECTION\n1 2 3\n4 5\nEOF\n", 7, ["5 of the 6 weights"],
+        "EDGE_WEIGHT_SECTION\n1 2 3\n4 5\nEOF\n",
+        7,
+        ["5 of the 6 weights"],
     ),
     "too many weights": (
         "NAME: x\nDIMENSION: 3\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_FORMAT: UPPER_ROW\n"
-        "EDGE_WEIGHT_SECTION\n1 2\n3\n4\nEOF\n", 8, ["more than the 3 weights"],
+        "EDGE_WEIGHT_SECTION\n1 2\n3\n4\nEOF\n",
+        8,
+        ["more than the 3 weights"],
     ),
     "non-numeric weight": (
         "NAME: x\nDIMENSION: 3\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_FORMAT: LOWER_DIAG_ROW\n"
-        "EDGE_WEIGHT_SECTION\n0\n1 0\n2 3,5 0\nEOF\n", 8, ["'3,5'"],
+        "EDGE_WEIGHT_SECTION\n0\n1 0\n2 3,5 0\nEOF\n",
+        8,
+        ["'3,5'"],
     ),
     "negative weight": (
         "NAME: x\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_FORMAT: FULL_MATRIX\n"
-        "EDGE_WEIGHT_SECTION\n0 1\n-1 0\n", 7, ["negative"],
+        "EDGE_WEIGHT_SECTION\n0 1\n-1 0\n",
+        7,
+        ["negative"],
     ),
     "no weights section": (
-        "NAME: x\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_FORMAT: FULL_MATRIX\nEOF\n", 5,
+        "NAME: x\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_FORMAT: FULL_MATRIX\nEOF\n",
+        5,
         ["EDGE_WEIGHT_SECTION"],
     ),
     "ATSP needs a full matrix": (
         "NAME: x\nTYPE: ATSP\nDIMENSION: 3\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_FORMAT: UPPER_ROW\n"
-        "EDGE_WEIGHT_SECTION\n1 2 3\n", 5, ["FULL_MATRIX"],
+        "EDGE_WEIGHT_SECTION\n1 2 3\n",
+        5,
+        ["FULL_MATRIX"],
     ),
     "coordinates with a matrix format": (
-        "NAME: x\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EUC_2D\nEDGE_WEIGHT_FORMAT: FULL_MATRIX\n", 4, ["FUNCTION"],
+        "NAME: x\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EUC_2D\nEDGE_WEIGHT_FORMAT: FULL_MATRIX\n",
+        4,
+        ["FUNCTION"],
     ),
     "fixed edges": (HEADER + "1 0 0\n2 1 0\n3 1 1\nFIXED_EDGES_SECTION\n1 2\n-1\n", 9, ["FIXED_EDGES_SECTION"]),
 }
@@ -376,7 +440,11 @@ def test_tsplib_malformed(tmp_path, case):
 TSPTW_BAD = {
     "count line has two numbers": ("3 3\n0 1 1\n1 0 1\n1 1 0\n0 9\n0 9\n0 9\n", 1, ["node count"]),
     "count not an integer": ("\nthree\n", 2, ["'three'"]),
-    "short matrix row": ("3\n0 1 1\n1 0\n1 1 0\n0 9\n0 9\n0 9\n", 3, ["expected 3 travel times in matrix row 1, got 2"]),
+    "short matrix row": (
+        "3\n0 1 1\n1 0\n1 1 0\n0 9\n0 9\n0 9\n",
+        3,
+        ["expected 3 travel times in matrix row 1, got 2"],
+    ),
     "non-numeric travel time": ("3\n0 1 1\n1 0 1\n1 x 0\n0 9\n0 9\n0 9\n", 4, ["'x'", "not a number"]),
     "negative travel time": ("3\n0 1 1\n1 0 -1\n1 1 0\n0 9\n0 9\n0 9\n", 3, ["negative"]),
     "due before ready": ("3\n0 1 1\n1 0 1\n1 1 0\n0 9\n\n5 4\n0 9\n", 7, ["node 1", "before its ready"]),

@@ -15,7 +15,7 @@ def test_upper_bound_beats_every_scripted_return_on_the_eval_maps(task):
     instances = envs.evaluation_instances(task)
     plans = [plan_instance(inst) for inst in instances]
     results = run_plans(instances, plans)
-    for inst, result in zip(instances, results):
+    for inst, result in zip(instances, results, strict=True):
         bound, _ = upper_bound(inst)
         assert result.episode_return <= bound + 1e-9, inst.seed
     # and the controller is a real baseline, not a straw man

@@ -36,10 +36,12 @@ def test_gae_matches_hand_loop_with_termination_and_truncation(gamma):
     truncated = np.zeros((t_len, b), bool)
     terminated[4, 0] = terminated[9, 1] = True
     truncated[6, 0] = truncated[2, 2] = True
-    adv, ret = gae(*(torch.tensor(x) for x in (rewards, values, next_values, terminated, truncated)),
-                   gamma=gamma, lam=0.95)
-    expected = gae_by_hand(rewards.tolist(), values.tolist(), next_values.tolist(),
-                           terminated.tolist(), truncated.tolist(), gamma, 0.95)
+    adv, ret = gae(
+        *(torch.tensor(x) for x in (rewards, values, next_values, terminated, truncated)), gamma=gamma, lam=0.95
+    )
+    expected = gae_by_hand(
+        rewards.tolist(), values.tolist(), next_values.tolist(), terminated.tolist(), truncated.tolist(), gamma, 0.95
+    )
     np.testing.assert_allclose(adv.numpy(), expected, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(ret.numpy(), np.array(expected) + values)
 
@@ -60,7 +62,7 @@ def test_encoder_is_invariant_to_zone_order():
     perm = torch.randperm(15)
     out = model(agent, zones)
     out_perm = model(agent, zones[:, perm])
-    for a, b in zip(out, out_perm):
+    for a, b in zip(out, out_perm, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
     encoder = OrderInvariantEncoder(8, 4, 16)
     assert not torch.allclose(encoder(agent, zones), encoder(agent, zones * 2))  # it does see zones
@@ -70,8 +72,13 @@ def test_vd_loss_is_gaussian_nll_by_hand():
     mean = torch.tensor([0.0, 1.0, -2.0])
     std = torch.tensor([1.0, 0.5, 2.0])
     target = torch.tensor([1.0, 1.0, 0.0])
-    by_hand = sum(0.5 * math.log(s * s) + (y - m) ** 2 / (2 * s * s)
-                  for m, s, y in zip(mean.tolist(), std.tolist(), target.tolist())) / 3
+    by_hand = (
+        sum(
+            0.5 * math.log(s * s) + (y - m) ** 2 / (2 * s * s)
+            for m, s, y in zip(mean.tolist(), std.tolist(), target.tolist(), strict=True)
+        )
+        / 3
+    )
     assert gaussian_nll(mean, std, target).item() == pytest.approx(by_hand)
     reference = torch.nn.GaussianNLLLoss(eps=1e-12)(mean, target, std.square())
     assert gaussian_nll(mean, std, target).item() == pytest.approx(reference.item())

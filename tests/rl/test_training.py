@@ -33,9 +33,15 @@ def test_every_preset_trains_logs_finite_scalars_and_checkpoints(name, tmp_path)
     assert any((tmp_path / "tensorboard").iterdir())
     # The checkpoint loads back into a model with the same outputs.
     restored = Trainer.resume(tmp_path, log=False)
-    agent, zones = torch.randn(4, 8), torch.randn(4, trainer.env.single_observation_space["zones"].shape[0],
-                                                  trainer.env.single_observation_space["zones"].shape[1])
-    for a, b in zip(trainer.model(agent, zones), restored.model(agent, zones)):
+    agent, zones = (
+        torch.randn(4, 8),
+        torch.randn(
+            4,
+            trainer.env.single_observation_space["zones"].shape[0],
+            trainer.env.single_observation_space["zones"].shape[1],
+        ),
+    )
+    for a, b in zip(trainer.model(agent, zones), restored.model(agent, zones), strict=True):
         if a is not None:
             torch.testing.assert_close(a, b, rtol=0, atol=0)
     trainer.close()
@@ -51,7 +57,7 @@ def test_resume_continues_exactly(tmp_path):
     halves.close()
     resumed = Trainer.resume(tmp_path / "b", log=False)
     resumed.train(4 * 256)
-    for (name, p), q in zip(straight.model.state_dict().items(), resumed.model.state_dict().values()):
+    for (name, p), q in zip(straight.model.state_dict().items(), resumed.model.state_dict().values(), strict=True):
         assert torch.equal(p, q), name
 
 
