@@ -65,15 +65,6 @@ def parse_tasks(text: str) -> list[str]:
     return [envs.canonical_task_name(t.strip()) for t in text.split(",")]
 
 
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("combrl")
-    except PackageNotFoundError:
-        return "unknown"
-
-
 # ------------------------------------------------------------------------------- commands
 
 
@@ -91,6 +82,7 @@ class Solve:
     """Best-known SQLite file (created if missing)."""
 
     def run(self) -> int:
+        from envs._version import combrl_version
         from evaluation import best_known, format_summary
 
         scores = best_known(
@@ -98,7 +90,7 @@ class Solve:
             parse_seeds(self.instances),
             method=self.method,
             store=self.store,
-            version=_version(),
+            version=combrl_version(),
             progress=True,
         )
         for task_scores in scores:
@@ -162,6 +154,7 @@ class Evaluate:
     """Best-known SQLite file (created if missing)."""
 
     def run(self) -> int:
+        from envs._version import combrl_version
         from evaluation import BestKnownStore, evaluate
 
         if self.episodes < 1:
@@ -178,7 +171,7 @@ class Evaluate:
                     store=store,
                     method=self.method,
                     train_seed=self.train_seed,
-                    version=_version(),
+                    version=combrl_version(),
                     progress=True,
                 )
                 print(
@@ -467,7 +460,9 @@ def _parse(argv: list[str]) -> _Command:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv in (["--version"], ["-V"]):
-        print(f"{PROG} {_version()}")
+        from envs._version import combrl_version
+
+        print(f"{PROG} {combrl_version()}")
         return 0
     # Offscreen rendering without a display needs EGL; MuJoCo reads this when it is first imported,
     # so the application (never the library) sets it, before any command imports the envs.

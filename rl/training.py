@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 import envs
 from envs._io import atomic_write
+from envs._version import combrl_version
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .config import ConfigError, PPOConfig, preset
@@ -256,7 +257,7 @@ class Trainer:
             "controller": self.controller,
             "config": dataclasses.asdict(self.config),
             "network": {"hidden": self.config.hidden, "parameters": self.parameter_count},
-            "combrl_version": _version(),
+            "combrl_version": combrl_version(),
             "torch_version": torch.__version__,
         }
 
@@ -416,15 +417,6 @@ def _int_or_none(text: str | None) -> int | None:
         return int(text)
     except (TypeError, ValueError):
         return None
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("combrl")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 @dataclasses.dataclass(frozen=True)

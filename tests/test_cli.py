@@ -232,3 +232,14 @@ def test_train_one_update_with_two_overridden_fields_records_them(tmp_path, caps
     err = _one_line_error(capsys, "train")
     assert "--resume" in err and "--overwrite" in err
     assert (out / "checkpoint.pt").read_bytes() == before
+
+
+def test_the_cli_picks_the_gl_backend_before_anything_imports_mujoco():
+    # MuJoCo reads MUJOCO_GL when it is first imported, so `combrl` may set it only if importing
+    # the CLI module loads none of the toolkit (and so no MuJoCo) yet.
+    import subprocess
+    import sys
+
+    code = "import sys, combrl_cli; assert not {'mujoco', 'envs', 'torch'} & set(sys.modules), sorted(sys.modules)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr

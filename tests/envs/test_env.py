@@ -9,10 +9,14 @@ from gymnasium.vector import AutoresetMode
 import envs
 from envs import TaskEnv, TaskVectorEnv, make_instance
 from envs.rules import nearest_wanted_zone
-from planners import steer
+from envs.variants import variant_id
+from planners import steer  # importing planners registers the plan-guided ids
+
+VARIANT_IDS = [variant_id(task, variant) for task in envs.TASKS for variant in ("Ordered", "Goal")]
 
 
-@pytest.mark.parametrize("env_id", sorted(envs.ENV_IDS.values()))
+# The task ids and the plan-guided ids.
+@pytest.mark.parametrize("env_id", sorted(envs.ENV_IDS.values()) + sorted(VARIANT_IDS))
 def test_check_env_passes_without_warnings(env_id):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -2,12 +2,10 @@
 
 import subprocess
 import sys
-import warnings
 
 import gymnasium
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 import envs
@@ -46,16 +44,6 @@ def plan_feature(plan, n):
         if zone not in plan[:k]:
             expected[zone] = 0.5**k
     return expected
-
-
-@pytest.mark.parametrize("env_id", VARIANT_IDS)
-def test_check_env_passes_without_warnings(env_id):
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        env = gymnasium.make(env_id)
-        check_env(env.unwrapped, skip_render_check=True)
-        env.close()
-    assert [str(w.message) for w in caught] == []
 
 
 @pytest.mark.parametrize("env_id", VARIANT_IDS)
