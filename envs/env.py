@@ -3,17 +3,22 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any, TypeGuard
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 import gymnasium
 import numpy as np
+import numpy.typing as npt
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ._batch import TaskBatch, action_space, check_integer, observation_space, resolve_instance
 from .instances import HORIZON, TRAINING_SEEDS, Instance, task_spec
+from .rules import TaskState
 from .world import PointWorld
+
+if TYPE_CHECKING:  # rendering loads only when a frame is asked for
+    from .rendering import MujocoRenderer
 
 __all__ = ["TaskEnv", "TaskVectorEnv"]
 
@@ -54,7 +59,7 @@ _COMMON_DOC = """
 """
 
 
-def _renderer_for(env):
+def _renderer_for(env: TaskEnv | TaskVectorEnv) -> MujocoRenderer:
     """The env's offscreen renderer, made on first use (it needs a GL context)."""
     if env._batch.state is None:
         raise RuntimeError("call reset() before render()")
@@ -160,7 +165,7 @@ class TaskEnv(gymnasium.Env):
         instance_seeds: Sequence[int] | None = None,
         n_zones: int | None = None,
         render_size: int = 480,
-    ):
+    ) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.spec_task = task_spec(task)
@@ -174,7 +179,7 @@ class TaskEnv(gymnasium.Env):
             raise
         self.observation_space = observation_space(self.spec_task, self._batch.n_zones)
         self.action_space = action_space()
-        self._renderer = None
+        self._renderer: MujocoRenderer | None = None
         self._done = True
 
     @property
@@ -183,12 +188,12 @@ class TaskEnv(gymnasium.Env):
         return self._batch.instances[0]
 
     @property
-    def task_state(self):
-        """The rules' state of this episode, a batch of one."""
+    def task_state(self) -> TaskState | None:
+        """The rules' state of this episode, a batch of one (``None`` before the first reset)."""
         return self._batch.state
 
     @property
-    def world(self):
+    def world(self) -> PointWorld:
         return self._batch.world
 
     @property
@@ -196,7 +201,9 @@ class TaskEnv(gymnasium.Env):
         """[nstate] MuJoCo full-physics state (time, qpos, qvel)."""
         return self._batch.physics[0].copy()
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         # Gymnasium takes only Python ints (a numpy seed fails with its own non-ValueError error).
         super().reset(seed=None if seed is None else check_integer(seed, "seed", minimum=0))
         chosen = _check_options(
@@ -215,13 +222,13 @@ class TaskEnv(gymnasium.Env):
         info = {k: v[0].item() for k, v in self._batch.reset_info().items()}
         return obs, info
 
-    def step(self, action):
+    def step(self, action: npt.ArrayLike) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         if self._done:
             raise RuntimeError("the episode has ended (or never began): call reset() first")
-        action = np.asarray(action)
-        if action.shape != (2,):
-            raise ValueError(f"action has shape {action.shape}, expected (2,) as [thrust, yaw-rate]")
-        outcome = self._batch.step(self._batch.check_actions(action[None]))
+        array = np.asarray(action)
+        if array.shape != (2,):
+            raise ValueError(f"action has shape {array.shape}, expected (2,) as [thrust, yaw-rate]")
+        outcome = self._batch.step(self._batch.check_actions(array[None]))
         self._done = bool(outcome.terminated[0] or outcome.truncated[0])
         obs = {k: v[0] for k, v in self._batch.observation().items()}
         info = {k: v[0].item() for k, v in self._batch.info(outcome).items()}
@@ -233,12 +240,12 @@ class TaskEnv(gymnasium.Env):
             info,
         )
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
         return _renderer_for(self).render(self._batch, 0)
 
-    def close(self):
+    def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
@@ -272,7 +279,7 @@ class TaskVectorEnv(VectorEnv):
         instance_seeds: Sequence[int] | None = None,
         n_zones: int | None = None,
         render_size: int = 480,
-    ):
+    ) -> None:
         num_envs = check_integer(num_envs, "num_envs", minimum=1)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -303,18 +310,19 @@ class TaskVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
         self._needs_reset = np.zeros(num_envs, dtype=bool)
-        self._renderer = None
+        self._renderer: MujocoRenderer | None = None
 
     @property
     def instances(self) -> list[Instance | None]:
         return list(self._batch.instances)
 
     @property
-    def task_state(self):
+    def task_state(self) -> TaskState | None:
+        """The rules' state of the B episodes (``None`` before the first reset)."""
         return self._batch.state
 
     @property
-    def world(self):
+    def world(self) -> PointWorld:
         return self._batch.world
 
     @property
@@ -322,7 +330,7 @@ class TaskVectorEnv(VectorEnv):
         """[B, nstate] MuJoCo full-physics states (a copy)."""
         return self._batch.physics.copy()
 
-    def snapshot(self) -> dict:
+    def snapshot(self) -> dict[str, Any]:
         """The whole state of the batch (physics, rules, instances, every generator, pending
         autoresets) as picklable data: :meth:`restore` continues exactly from it."""
         return {
@@ -332,7 +340,7 @@ class TaskVectorEnv(VectorEnv):
             "autoreset_mode": self.autoreset_mode.value,
         }
 
-    def restore(self, snapshot: dict) -> None:
+    def restore(self, snapshot: dict[str, Any]) -> None:
         if AutoresetMode(snapshot["autoreset_mode"]) != self.autoreset_mode:
             raise ValueError("the snapshot was taken with another autoreset mode")
         if len(snapshot["rngs"]) != len(self._rngs):
@@ -342,7 +350,7 @@ class TaskVectorEnv(VectorEnv):
             generator.bit_generator.state = state
         self._needs_reset = np.array(snapshot["needs_reset"], dtype=bool)
 
-    def observation(self) -> dict:
+    def observation(self) -> dict[str, np.ndarray]:
         """The current batched observation (what the last step or reset returned)."""
         return self._batch.observation()
 
@@ -352,7 +360,9 @@ class TaskVectorEnv(VectorEnv):
             for r in rows
         ]
 
-    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         if seed is not None:
             seeds = self._sub_env_seeds(seed)
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
@@ -381,9 +391,10 @@ class TaskVectorEnv(VectorEnv):
         self._needs_reset[:] = False
         return self._batch.observation(), self._with_masks(self._batch.reset_info())
 
-    def step(self, actions):
-        actions = self._batch.check_actions(actions)
-        outcome = self._batch.step(actions)
+    def step(
+        self, actions: npt.ArrayLike
+    ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        outcome = self._batch.step(self._batch.check_actions(actions))
         rewards = outcome.reward
         terminated = outcome.terminated.copy()
         truncated = outcome.truncated.copy()
@@ -418,11 +429,11 @@ class TaskVectorEnv(VectorEnv):
         self._batch.reset_rows(done_rows, self._draw_instances(done_rows))
         for key, value in self._batch.reset_info().items():
             infos[key][done_rows] = value[done_rows]
-        infos = self._with_masks(infos)
-        infos["final_obs"], infos["_final_obs"] = final_obs, done_mask
-        infos["final_info"] = {k: v for k, v in self._with_masks(final_info, done_mask).items()}
-        infos["_final_info"] = done_mask
-        return self._batch.observation(), rewards, terminated, truncated, infos
+        masked = self._with_masks(infos)
+        masked["final_obs"], masked["_final_obs"] = final_obs, done_mask
+        masked["final_info"] = {k: v for k, v in self._with_masks(final_info, done_mask).items()}
+        masked["_final_info"] = done_mask
+        return self._batch.observation(), rewards, terminated, truncated, masked
 
     def _sub_env_seeds(self, seed: int | Sequence[int]) -> list[int]:
         """One seed per sub-env: ``seed + i`` from one integer, or one from each of a sequence."""
@@ -443,13 +454,13 @@ class TaskVectorEnv(VectorEnv):
             out[f"_{key}"] = np.ones(len(value), dtype=bool) if mask is None else mask.copy()
         return out
 
-    def render(self):
+    def render(self) -> tuple[np.ndarray, ...] | None:
         if self.render_mode != "rgb_array":
             return None
         renderer = _renderer_for(self)
         return tuple(renderer.render(self._batch, i) for i in range(self.num_envs))
 
-    def close_extras(self, **kwargs):
+    def close_extras(self, **kwargs: Any) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
