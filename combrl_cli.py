@@ -247,7 +247,9 @@ class Render:
         from evaluation import record_episode
 
         task = envs.canonical_task_name(self.task)
-        video = record_episode(self.policy, task, self.instance, Path(self.out), size=self.size, seed=self.seed)
+        video = record_episode(
+            self.policy, task, self.instance, Path(self.out), size=self.size, seed=self.seed, progress=True
+        )
         print(
             f"{task} map {self.instance}, {self.policy}: return {video.episode_return:.3f} in "
             f"{video.steps} steps (success {video.success}) -> {video.path} ({video.frames} frames)"

@@ -29,10 +29,17 @@ from .instances import (
     make_instance,
     task_spec,
 )
+from .play import EpisodeRecord, play_episodes
+from .variants import GoalEnv, GoalVectorEnv, OrderedEnv, OrderedVectorEnv, variant_id
 from .world import MAX_SPEED, PointWorld
 
 __all__ = [
     "ENV_IDS",
+    "EpisodeRecord",
+    "GoalEnv",
+    "GoalVectorEnv",
+    "OrderedEnv",
+    "OrderedVectorEnv",
     "EVALUATION_SEEDS",
     "HORIZON",
     "MAX_SPEED",
@@ -48,8 +55,10 @@ __all__ = [
     "canonical_task_name",
     "evaluation_instances",
     "make_instance",
+    "play_episodes",
     "rules",
     "task_spec",
+    "variant_id",
 ]
 
 ENV_IDS = {name: spec.env_id for name, spec in TASKS.items()}

@@ -55,7 +55,7 @@ def play_episodes(
 ) -> list[EpisodeRecord]:
     """Step ``env`` (just reset, its observation ``obs``) until every sub-env's episode ended.
 
-    ``progress``: a label for a bar of episodes ended, shown on a terminal only."""
+    ``progress``: a label for a bar of env steps (and episodes ended), shown on a terminal only."""
     b = env.num_envs
     returns = np.zeros(b)
     discounted = np.zeros(b)
@@ -72,7 +72,8 @@ def play_episodes(
     paths = [[env.world.robot_xy(env.physics_state)[i].copy()] for i in range(b)] if record_trajectories else None
     rewards_seen: list[list[float]] | None = [[] for _ in range(b)] if record_rewards else None
     observe = getattr(policy, "observe", None)
-    bar = tqdm(total=b, desc=progress, unit="episode", leave=False, disable=progress is None or not sys.stderr.isatty())
+    shown = progress is not None and sys.stderr.isatty()
+    bar = tqdm(total=HORIZON, desc=progress, unit="step", leave=False, disable=not shown)
     for _ in range(HORIZON):
         actions = np.asarray(policy(obs, env), dtype=np.float64)
         actions = np.where(done[:, None], 0.0, actions)
@@ -96,7 +97,8 @@ def play_episodes(
         if observe is not None:
             observe(info, env, live)
         done |= ended
-        bar.update(int(ended.sum()))
+        bar.update(1)
+        bar.set_postfix(ended=f"{int(done.sum())}/{b}", refresh=False)
         if done.all():
             break
     bar.close()

@@ -8,12 +8,10 @@ controller, method ``scripted``), not a straw man: its return on the demo map is
 from __future__ import annotations
 
 import dataclasses
-import sys
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 import envs
 from planners import plan_instance, run_plans
@@ -71,12 +69,10 @@ def demo_baseline(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     shown: list[DemoEpisode] = []
-    for task in tqdm(
-        list(tasks), desc="demo", unit="task", leave=False, disable=not (progress and sys.stderr.isatty())
-    ):
-        task = envs.canonical_task_name(task)
+    for name in tasks:  # each filming shows its own bar of steps
+        task = envs.canonical_task_name(name)
         stem = task.lower()
-        video = record_episode(BASELINE_METHOD, task, instance, out / f"{stem}.mp4", size=size)
+        video = record_episode(BASELINE_METHOD, task, instance, out / f"{stem}.mp4", size=size, progress=progress)
         frame = save_frame(_last_frame(video.path), out / f"{stem}_frame.png")
         inst = envs.make_instance(task, instance)
         [driven] = run_plans([inst], [plan_instance(inst)], record_trajectories=True)

@@ -93,6 +93,7 @@ def record_episode(
     fps: float | None = None,
     seed: int = 0,
     max_steps: int | None = None,
+    progress: bool = False,
 ) -> VideoResult:
     """Play one episode of ``task`` on instance seed ``instance`` with ``policy`` and film it.
 
@@ -105,6 +106,7 @@ def record_episode(
         fps: playback rate; ``None`` plays in real time (50 / ``frame_every``).
         seed: seeds the env and the policy, as the evaluation's ``seed`` does.
         max_steps: end the episode (truncated) after this many steps; ``None``: the full 2000.
+        progress: show a bar of the steps filmed, on a terminal.
 
     Returns the video's path, frame count and rate, and the episode's return, length and success.
     """
@@ -137,7 +139,9 @@ def record_episode(
             try:
                 camera = _Camera(factory(env, seed), env, writer.append_data, frame_every)
                 camera.film()  # the start
-                [record] = play_episodes(env, camera, obs, gamma=EVAL_GAMMA)
+                [record] = play_episodes(
+                    env, camera, obs, gamma=EVAL_GAMMA, progress=f"filming {task}" if progress else None
+                )
                 camera.film()  # the end, unless its step was filmed already
             finally:
                 writer.close()  # also on errors: ffmpeg must exit before the temp file goes
