@@ -107,15 +107,29 @@ class Plan:
     """The problem file."""
     method: Literal["exact", "ortools", "python-tsp", "python-tsp-heuristic"] = "exact"
     time_limit: float = 5.0
-    """Seconds, for OR-Tools and the heuristics."""
+    """Seconds, for OR-Tools and the heuristics (at most 86400); OR-Tools also stops once its best
+    tour has not improved for a while (SolverOptions.stagnation_s). Ctrl-C prints the best tour so far."""
     json: bool = False
     """Print the plan as JSON."""
 
     def run(self) -> int:
-        from planners import SolverOptions, TSPProblem, read_problem, solve
+        from planners import SolverOptions, read_problem, solve
+        from planners.solve import PlanInterrupted
 
         problem = read_problem(self.file)
-        plan = solve(problem, SolverOptions(method=self.method, time_limit_s=self.time_limit))
+        options = SolverOptions(method=self.method, time_limit_s=self.time_limit)
+        try:
+            plan = solve(problem, options)
+        except PlanInterrupted as stop:  # Ctrl-C: the best tour so far is still worth printing
+            self._print(problem, stop.plan)
+            print(f"{PROG} plan: interrupted; printed the best tour found so far", file=sys.stderr)
+            return 130
+        self._print(problem, plan)
+        return 0
+
+    def _print(self, problem: Any, plan: Any) -> None:
+        from planners import TSPProblem
+
         # TSPLIB numbers its nodes from 1; the TSPTW format's depot is node 0.
         base = 1 if isinstance(problem, TSPProblem) else 0
         out = plan.to_dict()
@@ -124,12 +138,14 @@ class Plan:
         if self.json:
             print(json.dumps(out))
         else:
+            status = "optimal" if plan.optimal else "not proven optimal"
+            if plan.interrupted:
+                status = "interrupted, best so far"
             print(
                 f"{problem.name or self.file}: cost {plan.cost:g} ({plan.objective}), "
-                f"{'optimal' if plan.optimal else 'not proven optimal'}, {plan.method}, {plan.runtime_s:.3f} s"
+                f"{status}, {plan.method}, {plan.runtime_s:.3f} s"
             )
             print("tour:", " ".join(str(i) for i in out["tour"]))
-        return 0
 
 
 @dataclasses.dataclass

@@ -8,7 +8,7 @@ use node 0 for the robot's start and node i + 1 for zone i; ``Plan.order`` then 
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
@@ -52,7 +52,7 @@ def _vector(values, n: int, name: str, dtype=np.float64) -> np.ndarray:
 def path_cost(cost: np.ndarray, start: int, order, closed: bool) -> float:
     """Sum of ``cost`` along start → order (→ start, for a closed tour), in floats."""
     nodes = [start, *order] + ([start] if closed else [])
-    return float(sum(cost[a, b] for a, b in zip(nodes[:-1], nodes[1:])))
+    return float(sum(cost[a, b] for a, b in zip(nodes[:-1], nodes[1:], strict=True)))
 
 
 def _check_start(start: int, n: int) -> int:
@@ -185,9 +185,13 @@ class Plan:
     """Predicted time of each visit in ``order`` (time problems only)."""
     visits: int | None = None
     """DeadlineTSP: how many nodes the plan enters before a deadline ends it."""
+    interrupted: bool = False
+    """The search was stopped by Ctrl-C (SIGINT): the best plan found by then, never optimal."""
 
     def __post_init__(self):
         object.__setattr__(self, "order", tuple(int(i) for i in self.order))
+        if self.interrupted and self.optimal:
+            raise PlanError("an interrupted search proves nothing: its plan cannot be optimal")
         if self.arrivals is not None:
             object.__setattr__(self, "arrivals", tuple(float(a) for a in self.arrivals))
             if len(self.arrivals) != len(self.order):
@@ -216,6 +220,7 @@ class Plan:
             "runtime_s": self.runtime_s,
             "arrivals": None if self.arrivals is None else list(self.arrivals),
             "visits": self.visits,
+            "interrupted": self.interrupted,
         }
 
 
@@ -227,22 +232,61 @@ class SolverOptions:
     """``exact``: our dynamic programmes; ``ortools``: OR-Tools routing; ``python-tsp``: its exact
     DP; ``python-tsp-heuristic``: its local search."""
     time_limit_s: float = 2.0
-    """Wall-clock limit for OR-Tools and the heuristics (the exact DP always finishes)."""
+    """Wall-clock limit for OR-Tools and the heuristics (the exact DP always finishes); finite, in
+    (0, 24 h]."""
     max_exact_nodes: int = 18
     """The exact DP refuses larger problems (memory grows as 2^n · n)."""
     seed: int = 0
     """Seed for randomised heuristics."""
     cost_scale: float = 1000.0
-    """OR-Tools takes integer arc costs: costs are multiplied by this and rounded."""
+    """OR-Tools takes integer costs and times: they are multiplied by a scale and rounded. This is
+    the preferred scale; with ``auto_scale`` it is kept only where it is exact or precise enough for
+    the data and fits int64, and replaced by one chosen from the data otherwise (see
+    ``planners._ortools``). With ``auto_scale=False`` it is used as given, and a problem it would
+    overflow is refused."""
+    auto_scale: bool = True
+    """Choose OR-Tools' integer scale from the data (the default); False: use ``cost_scale`` as is."""
+    stagnation_s: float | None = None
+    """OR-Tools stops early once its best objective has not improved for this many seconds (it
+    never runs past ``time_limit_s``). None: ``max(1 s, n / 25 s)`` for ``n`` nodes, the measured
+    plateau length of guided local search (see ``planners._ortools``); ``math.inf``: always use
+    the whole time limit."""
+
+    MAX_TIME_LIMIT_S: ClassVar[float] = 24 * 3600.0
+    """The longest ``time_limit_s`` accepted (24 h): a larger value is a typo (milliseconds for
+    seconds) far more often than a real budget, and OR-Tools' limit is int64 milliseconds."""
+
+    @staticmethod
+    def _positive(value, name: str, upper: float, hint: str) -> float:
+        """``value`` as a float in (0, ``upper``] (``upper`` may be inf), or a PlanError with ``hint``."""
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            number = float("nan")
+        if isinstance(value, bool) or not 0 < number <= upper:
+            raise PlanError(f"{name} must be {hint}, got {value!r}")
+        return number
 
     def __post_init__(self):
         if self.method not in ("exact", "ortools", "python-tsp", "python-tsp-heuristic"):
             raise PlanError(
                 f"unknown method {self.method!r}; choose exact, ortools, python-tsp or python-tsp-heuristic"
             )
-        if not self.time_limit_s > 0:
-            raise PlanError(f"time_limit_s must be > 0, got {self.time_limit_s}")
+        limit = self.MAX_TIME_LIMIT_S
+        hint = (
+            f"a finite number of seconds in (0, {limit:g}], i.e. at most {limit / 3600:g} h "
+            "(e.g. time_limit_s=5; seconds, not milliseconds)"
+        )
+        object.__setattr__(self, "time_limit_s", self._positive(self.time_limit_s, "time_limit_s", limit, hint))
+        if self.stagnation_s is not None:
+            hint = "None (the default), a number of seconds > 0, or math.inf to always use time_limit_s"
+            stall = self._positive(self.stagnation_s, "stagnation_s", float("inf"), hint)
+            object.__setattr__(self, "stagnation_s", stall)
         if self.max_exact_nodes < 1 or self.max_exact_nodes > 24:
             raise PlanError("max_exact_nodes must be in 1 … 24")
-        if not self.cost_scale > 0:
-            raise PlanError("cost_scale must be > 0")
+        scale = self._positive(self.cost_scale, "cost_scale", float("inf"), "a finite number > 0, e.g. 1000")
+        if scale == float("inf"):
+            raise PlanError(f"cost_scale must be a finite number > 0, e.g. 1000, got {self.cost_scale!r}")
+        object.__setattr__(self, "cost_scale", scale)
+        if not isinstance(self.auto_scale, bool):
+            raise PlanError(f"auto_scale must be True or False, got {self.auto_scale!r}")

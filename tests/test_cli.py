@@ -243,3 +243,34 @@ def test_the_cli_picks_the_gl_backend_before_anything_imports_mujoco():
     code = "import sys, combrl_cli; assert not {'mujoco', 'envs', 'torch'} & set(sys.modules), sorted(sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
+
+
+def test_plan_ctrl_c_prints_the_best_tour_so_far_and_exits_130(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import numpy as np
+
+    xy = np.random.default_rng(0).uniform(0, 1000, (300, 2)).round()
+    path = tmp_path / "big.tsp"
+    path.write_text(
+        "NAME : big\nTYPE : TSP\nDIMENSION : 300\nEDGE_WEIGHT_TYPE : EUC_2D\nNODE_COORD_SECTION\n"
+        + "".join(f"{i + 1} {x:g} {y:g}\n" for i, (x, y) in enumerate(xy))
+        + "EOF\n"
+    )
+    root = Path(__file__).parents[1]
+    argv = [sys.executable, "-c", "import combrl_cli, sys; sys.exit(combrl_cli.main())", "plan", str(path)]
+    child = subprocess.Popen([*argv, "--method", "ortools", "--time-limit", "60", "--json"], cwd=root,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        time.sleep(5.0)  # imports, reading, the first tours; its stall window is 12 s at 300 nodes
+        child.send_signal(signal.SIGINT)
+        out, err = child.communicate(timeout=10)
+    finally:
+        child.kill()
+    assert child.returncode == 130, err
+    assert err.strip() == "combrl plan: interrupted; printed the best tour found so far"
+    plan = json.loads(out)
+    assert plan["interrupted"] is True and sorted(plan["tour"][:-1]) == list(range(1, 301))
