@@ -467,6 +467,7 @@ def solve_colour(problem: ColourProblem, options: SolverOptions | None = None) -
                 start=0,
                 closed=False,
                 arrivals=tuple(times),
+                revisits=True,
             )
         for z in range(n):
             step = cooldown if z == here else float(travel[here + 1, z + 1])

@@ -166,8 +166,9 @@ class ColourProblem:
 
 @dataclasses.dataclass(frozen=True)
 class Plan:
-    """A planner's result. Validates itself: the order is a sequence of distinct nodes (except
-    ColourMatch plans, which may revisit zones)."""
+    """A planner's result. Validates itself: the order is a sequence of distinct nodes other than
+    the start (a ColourMatch plan, ``revisits=True``, may enter a zone again), one arrival time per
+    visit, a finite cost, a runtime >= 0, and an interrupted search is never optimal."""
 
     order: tuple[int, ...]
     """Nodes in visiting order, the start excluded (and the return of a closed tour excluded)."""
@@ -187,9 +188,15 @@ class Plan:
     """DeadlineTSP: how many nodes the plan enters before a deadline ends it."""
     interrupted: bool = False
     """The search was stopped by Ctrl-C (SIGINT): the best plan found by then, never optimal."""
+    revisits: bool = False
+    """The order may repeat nodes: ColourMatch plans enter a zone again to change its colour again."""
 
     def __post_init__(self):
         object.__setattr__(self, "order", tuple(int(i) for i in self.order))
+        if any(i < 0 for i in self.order) or self.start in self.order:
+            raise PlanError(f"a plan's order must name non-negative nodes other than the start {self.start}")
+        if not self.revisits and len(set(self.order)) != len(self.order):
+            raise PlanError(f"the plan visits a node twice: {list(self.order)} (only revisits=True plans may)")
         if self.interrupted and self.optimal:
             raise PlanError("an interrupted search proves nothing: its plan cannot be optimal")
         if self.arrivals is not None:

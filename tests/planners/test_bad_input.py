@@ -180,3 +180,21 @@ def test_tsptw_node_count_typo_fails_on_the_first_row_without_allocating(tmp_pat
     assert isinstance(error, FormatError), error
     assert str(error) == "n3.txt, line 2: expected 9000 travel times in matrix row 0, got 3"
     assert peak < 2 << 20, peak  # the old reader made a 9000 × 9000 matrix first (648 MB)
+
+
+def test_a_plan_validates_itself_as_its_docstring_promises():
+    from planners import Plan, PlanError
+
+    good = dict(cost=3.0, objective="length", optimal=True, method="exact", runtime_s=0.0)
+    Plan(order=(1, 2, 3), **good)
+    with pytest.raises(PlanError, match="visits a node twice"):
+        Plan(order=(1, 2, 1), **good)
+    with pytest.raises(PlanError, match="other than the start"):
+        Plan(order=(0, 1), **good)
+    with pytest.raises(PlanError, match="non-negative"):
+        Plan(order=(1, -2), **good)
+    assert Plan(order=(1, 2, 1), revisits=True, **good).order == (1, 2, 1)  # ColourMatch plans
+    with pytest.raises(PlanError, match="one arrival time per visit"):
+        Plan(order=(1, 2), arrivals=(1.0,), **good)
+    with pytest.raises(PlanError, match="cannot be optimal"):
+        Plan(order=(1,), interrupted=True, **good)
