@@ -261,7 +261,9 @@ def test_plan_ctrl_c_prints_the_best_tour_so_far_and_exits_130(tmp_path):
         + "EOF\n"
     )
     root = Path(__file__).parents[1]
-    argv = [sys.executable, "-c", "import combrl_cli, sys; sys.exit(combrl_cli.main())", "plan", str(path)]
+    # SIGINT as at a terminal: a background job (CI's) starts with it ignored.
+    code = "import combrl_cli, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    argv = [sys.executable, "-c", code + "sys.exit(combrl_cli.main())", "plan", str(path)]
     child = subprocess.Popen([*argv, "--method", "ortools", "--time-limit", "60", "--json"], cwd=root,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:

@@ -33,6 +33,15 @@ FAST = SolverOptions(method="ortools", time_limit_s=0.3)
 EXACT = SolverOptions(method="exact")
 
 
+@pytest.fixture(autouse=True)
+def _ctrl_c_delivered():
+    """Ctrl-C as at a terminal: a shell starts background jobs (CI's too) with SIGINT ignored,
+    which Python then leaves ignored, and a test of Ctrl-C would test nothing."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 def write_explicit(path: Path, matrix: np.ndarray, digits: int) -> Path:
     rows = "\n".join(" ".join(f"{x:.{digits}f}" for x in row) for row in matrix)
     path.write_text(
@@ -281,7 +290,8 @@ def test_case7_a_callers_own_sigint_handler_is_still_called(monkeypatch):
 
 
 CHILD = """
-import json, math, sys
+import json, math, signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal (see _ctrl_c_delivered)
 import numpy as np
 from planners import SolverOptions, TSPProblem, solve
 from planners.solve import PlanInterrupted
