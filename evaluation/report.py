@@ -419,8 +419,12 @@ def write_report(
     for caption, path in made:
         rel = path.relative_to(out)
         lines += [f"## {caption}", "", f"![{caption}]({rel.as_posix()})", ""]
-        if path.name == "normalised_returns.png":  # beside the figure: what it was computed on
+        # Beside each figure of scores: the seeds, maps and episodes behind it, and what was left out.
+        if path.name == "normalised_returns.png":
             lines += ["Computed on:", "", *coverage_notes([r for r in rows if "normalised_iqm" in r]), ""]
+        elif path.name.endswith("_visit_times.png"):
+            task_rows = [r for r in rows if r["task"].lower() == path.name.removesuffix("_visit_times.png")]
+            lines += ["Computed on:", "", *coverage_notes(task_rows), ""]
     return atomic_write(out / "index.md", "\n".join(lines))
 
 

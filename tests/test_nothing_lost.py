@@ -152,6 +152,8 @@ def test_case6_maps_without_a_best_known_score_are_counted_in_index_md(tmp_path)
     assert f"normalised scores on {used} of the 10 maps: {zero} have no positive best-known score" in index
     section = index[index.index("## Normalised return") :]
     assert "Computed on:" in section and f"{zero} have no positive best-known score" in section
+    visits = index[index.index("## PointTSP: cumulative time to visit i zones") :]
+    assert "Computed on:" in visits and "random on PointTSP: 1 training seed(s) × 10 maps × 1 episodes" in visits
 
 
 # --- case 8: the smaller ones -------------------------------------------------------------------

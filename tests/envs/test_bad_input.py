@@ -13,7 +13,7 @@ from envs.variants import OrderedEnv
 # --- 3. reset options ---------------------------------------------------------------------------
 
 
-def test_single_env_rejects_misspelt_instances_key_and_says_instance():
+def test_case8_single_env_rejects_misspelt_instances_key_and_says_instance():
     env = TaskEnv("PointTSP")
     with pytest.raises(ValueError) as info:
         env.reset(options={"instances": [5]})
@@ -24,7 +24,7 @@ def test_single_env_rejects_misspelt_instances_key_and_says_instance():
     assert env.instance is None  # nothing was played: the old env drew a random map here
 
 
-def test_vector_env_rejects_misspelt_instance_key_and_says_instances():
+def test_case8_vector_env_rejects_misspelt_instance_key_and_says_instances():
     env = TaskVectorEnv("PointTSP", 2)
     with pytest.raises(ValueError) as info:
         env.reset(options={"instance": 5})
@@ -95,7 +95,7 @@ def test_bad_reset_seed_is_a_value_error(bad):
 
 
 @pytest.mark.parametrize("bad", [2.5, True, "2", None, 0, -1])
-def test_num_envs_2_5_is_a_value_error_naming_num_envs(bad):
+def test_case8_num_envs_2_5_is_a_value_error_naming_num_envs(bad):
     with pytest.raises(ValueError, match=r"num_envs must be an integer"):
         TaskVectorEnv("PointTSP", bad)
 
@@ -110,7 +110,7 @@ def test_num_envs_accepts_numpy_and_integral_values():
 
 @pytest.mark.parametrize("bad", [-3, 0, 2.5, True, "4"])
 @pytest.mark.parametrize("cls", [TaskEnv, lambda task, **kw: TaskVectorEnv(task, 2, **kw)])
-def test_n_zones_minus_3_is_a_value_error_naming_n_zones(cls, bad):
+def test_case8_n_zones_minus_3_is_a_value_error_naming_n_zones(cls, bad):
     with pytest.raises(ValueError, match=r"n_zones must be an integer"):
         cls("PointTSP", n_zones=bad)
 
@@ -123,7 +123,7 @@ def test_colourmatch_needs_two_zones():
 
 @pytest.mark.parametrize("bad", [0, 8, 2.5, False, 4096])
 @pytest.mark.parametrize("cls", [TaskEnv, lambda task, **kw: TaskVectorEnv(task, 1, **kw)])
-def test_render_size_0_is_a_value_error_naming_render_size(cls, bad):
+def test_case8_render_size_0_is_a_value_error_naming_render_size(cls, bad):
     # The upper end is MuJoCo's offscreen framebuffer (1024 in point.xml): larger frames used
     # to fail only at the first render(); 0 used to return an empty frame.
     with pytest.raises(ValueError, match=r"render_size must be an integer"):

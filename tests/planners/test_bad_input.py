@@ -39,7 +39,7 @@ def dp_must_not_run(monkeypatch):
 # --- 1. python-tsp's exact DP has a size guard ------------------------------------------------
 
 
-def test_plan_att48_with_python_tsp_is_refused_naming_other_backends(dp_must_not_run, capsys):
+def test_case5_plan_att48_with_python_tsp_is_refused_naming_other_backends(dp_must_not_run, capsys):
     assert combrl_cli.main(["plan", str(DATA / "att48.tsp"), "--method", "python-tsp"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("combrl plan: error: python-tsp's exact DP handles up to"), err
@@ -100,7 +100,7 @@ def _limit_memory() -> None:
     resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
 
 
-def test_typo_dimension_1e9_is_a_format_error_at_its_line(tmp_path):
+def test_case8_typo_dimension_1e9_is_a_format_error_at_its_line(tmp_path):
     path = tmp_path / "att48.tsp"
     path.write_text(_with_dimension((DATA / "att48.tsp").read_text(), 1_000_000_000))
     # In a child under a 4 GiB address-space limit: the old reader allocated a 16 GB array and
