@@ -1,11 +1,13 @@
-"""End-to-end PPO frames/s with the paper's settings, split into collection and update time.
+"""End-to-end PPO frames/s with the paper's settings, split into collection and update time, for
+the paper's network (SPEC §8, width 185) and the small one (width 64), on every task.
 
 64 000 env steps per update (128 000 on ColourMatch), 10 epochs, minibatch 1 600, 256 envs,
 2 torch threads; the median over ``--updates`` updates after one warm-up update. The same run
 also times the env alone (``TaskVectorEnv`` with the same number of envs, random actions, the same
 number of frames as one update's collection, median of 3), so that the figures can be read as
 ratios on a machine whose speed varies: ``collect_over_env`` is what acting and storing cost on
-top of stepping, ``end_to_end_over_env`` what the whole of PPO costs.
+top of stepping, ``end_to_end_over_env`` what the whole of PPO costs; ``update_frames_per_s`` is
+the rate of the update alone (frames of the batch / seconds of its epochs).
 
     python benchmarks/training.py --out benchmarks/results/training.json
 """
@@ -13,6 +15,7 @@ top of stepping, ``end_to_end_over_env`` what the whole of PPO costs.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import tempfile
@@ -29,31 +32,38 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=list(envs.TASKS))
     parser.add_argument("--preset", default="ppo-0.99")
     parser.add_argument("--updates", type=int, default=3)
+    parser.add_argument("--networks", nargs="+", default=["paper", "small"], choices=["paper", "small"])
     parser.add_argument("--out", default="benchmarks/results/training.json")
     args = parser.parse_args()
-    results = {}
+    results: dict[str, dict[str, dict]] = {network: {} for network in args.networks}
     for task in args.tasks:
-        config = preset(args.preset, task)
-        with tempfile.TemporaryDirectory() as out:
-            trainer = Trainer(task, config, seed=0, out=out, log=False)
-            rows = trainer.train(config.steps_per_update * (args.updates + 1), checkpoint_every=0)[1:]
-            trainer.close()
-        collect = statistics.median(r["collect_s"] for r in rows)
-        update = statistics.median(r["update_s"] for r in rows)
-        env_rate = _env_only_rate(task, config.num_envs, config.steps_per_update)
-        frames_per_s = config.steps_per_update / (collect + update)
-        collect_rate = config.steps_per_update / collect
-        results[task] = {
-            "steps_per_update": config.steps_per_update,
-            "frames_per_s": frames_per_s,
-            "collect_s": collect,
-            "update_s": update,
-            "collect_frames_per_s": collect_rate,
-            "env_only_frames_per_s": env_rate,
-            "collect_over_env": collect_rate / env_rate,
-            "end_to_end_over_env": frames_per_s / env_rate,
-        }
-        print(task, json.dumps(results[task]), flush=True)
+        base = preset(args.preset, task)
+        env_rate = _env_only_rate(task, base.num_envs, base.steps_per_update)  # once per task: shared
+        for network in args.networks:
+            config = dataclasses.replace(base, network=network)
+            with tempfile.TemporaryDirectory() as out:
+                trainer = Trainer(task, config, seed=0, out=out, log=False)
+                parameters = trainer.parameter_count
+                rows = trainer.train(config.steps_per_update * (args.updates + 1), checkpoint_every=0)[1:]
+                trainer.close()
+            collect = statistics.median(r["collect_s"] for r in rows)
+            update = statistics.median(r["update_s"] for r in rows)
+            frames_per_s = config.steps_per_update / (collect + update)
+            collect_rate = config.steps_per_update / collect
+            results[network][task] = {
+                "width": config.width,
+                "parameters": parameters,
+                "steps_per_update": config.steps_per_update,
+                "frames_per_s": frames_per_s,
+                "collect_s": collect,
+                "update_s": update,
+                "collect_frames_per_s": collect_rate,
+                "update_frames_per_s": config.steps_per_update / update,
+                "env_only_frames_per_s": env_rate,
+                "collect_over_env": collect_rate / env_rate,
+                "end_to_end_over_env": frames_per_s / env_rate,
+            }
+            print(network, task, json.dumps(results[network][task]), flush=True)
     report = {
         "benchmark": "training",
         "preset": args.preset,

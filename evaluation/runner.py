@@ -33,8 +33,7 @@ from .store import BestKnownStore, EpisodeRow
 
 if TYPE_CHECKING:  # planners and rl load only for the policies that need them
     from planners import Plan, PlanFollower
-    from rl import ActorCritic
-    from rl.policy import CheckpointPolicy
+    from rl.policy import CheckpointPolicy, Network
 
 __all__ = ["EvaluationResult", "PolicyError", "RandomPolicy", "evaluate", "policy_env", "policy_factory"]
 
@@ -77,7 +76,7 @@ def _scripted_factory(env: TaskVectorEnv, seed: int) -> PlanFollower:
 class _CheckpointFactory:
     """``factory(env, seed)`` of a checkpoint's policy; ``controller`` says which env it drives."""
 
-    def __init__(self, model: ActorCritic, controller: str) -> None:
+    def __init__(self, model: Network, controller: str) -> None:
         self.model = model
         self.controller = controller  # a plan-following policy drives in the goal env (policy_env)
 

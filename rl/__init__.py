@@ -10,24 +10,38 @@ From Python, the ``combrl train`` command is::
 """
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .config import PRESETS, ConfigError, PPOConfig, preset
-from .networks import ActorCritic, OrderInvariantEncoder
+from .config import PRESETS, ConfigError, PPOConfig, config_from_dict, preset
+from .networks import (
+    NETWORKS,
+    ActorCritic,
+    OrderInvariantEncoder,
+    Outputs,
+    PaperActorCritic,
+    SmallActorCritic,
+    build_network,
+)
 from .policy import CheckpointPolicy, load_policy
-from .ppo import gae, gaussian_nll, policy_loss
+from .ppo import gae, gaussian_nll, policy_loss, value_loss
 from .training import CONTROLLERS, RunFolderError, Trainer, TrainResult, resume, train
 
 __all__ = [
     "CONTROLLERS",
+    "NETWORKS",
     "PRESETS",
     "ActorCritic",
     "CheckpointError",
     "CheckpointPolicy",
     "ConfigError",
     "OrderInvariantEncoder",
+    "Outputs",
+    "PaperActorCritic",
     "PPOConfig",
     "RunFolderError",
+    "SmallActorCritic",
     "TrainResult",
     "Trainer",
+    "build_network",
+    "config_from_dict",
     "gae",
     "gaussian_nll",
     "load_checkpoint",
@@ -37,4 +51,5 @@ __all__ = [
     "resume",
     "save_checkpoint",
     "train",
+    "value_loss",
 ]

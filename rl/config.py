@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Literal
 
-__all__ = ["PRESETS", "ConfigError", "PPOConfig", "preset"]
+__all__ = ["LEGACY_FIELDS", "PRESETS", "ConfigError", "PPOConfig", "config_from_dict", "preset"]
 
 
 class ConfigError(ValueError):
@@ -46,10 +46,20 @@ class PPOConfig:
     """Gradients are clipped to this global L2 norm."""
     clip_epsilon: float = 0.2
     """PPO's clipping range ε of the probability ratio."""
-    hidden: int = 64
-    """Width of every hidden layer (ReLU)."""
+    network: Literal["paper", "small"] = "paper"
+    """paper: the reference network of SPEC §8 (heads mean = 2·(sigmoid − 0.5), std = sigmoid +
+    1e-3); small: the toolkit's earlier CPU-budget network (state-independent log std)."""
+    hidden: int | None = None
+    """Width of every hidden layer; None: the network's own (paper 185, small 64)."""
     init_log_std: float = -0.5
-    """Initial log standard deviation of the Gaussian policy."""
+    """Small network only: initial log standard deviation of its Gaussian policy."""
+    normalize_advantages: bool = False
+    """Standardise advantages per minibatch (the reference does not)."""
+    adam_eps: float = 1e-8
+    """Adam's epsilon (the reference keeps PyTorch's 1e-8)."""
+    clip_value: bool = True
+    """Clip the value update to ±clip_epsilon around the rollout's value, as the reference does
+    (PPO-VD: its mean)."""
     threads: int = 2
     """torch CPU threads (fixed, so that training is reproducible)."""
     integrator: Literal["Euler", "implicitfast"] = "Euler"
@@ -65,7 +75,11 @@ class PPOConfig:
             raise ConfigError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
         if not 1 <= self.time_limit <= 2000:
             raise ConfigError(f"time_limit must be in [1, 2000] steps, got {self.time_limit}")
-        for name in ("steps_per_update", "num_envs", "epochs", "minibatch_size", "hidden", "threads"):
+        if self.hidden is not None and self.hidden < 1:
+            raise ConfigError(f"hidden must be >= 1 (or None: the network's own width), got {self.hidden}")
+        if not self.adam_eps > 0:
+            raise ConfigError(f"adam_eps must be > 0, got {self.adam_eps}")
+        for name in ("steps_per_update", "num_envs", "epochs", "minibatch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.steps_per_update % self.num_envs:
@@ -84,6 +98,13 @@ class PPOConfig:
         for name in ("entropy_coef", "value_coef"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+    @property
+    def width(self) -> int:
+        """The hidden width the network is built with."""
+        from .networks import default_width
+
+        return default_width(self.network) if self.hidden is None else self.hidden
 
     @property
     def rollout_length(self) -> int:
@@ -111,3 +132,15 @@ def preset(name: str, task: str | None = None, **overrides: Any) -> PPOConfig:
     if task == "PointTSP" and name == "ppo-vd-1":
         config = dataclasses.replace(config, epochs=6)
     return dataclasses.replace(config, **overrides)
+
+
+LEGACY_FIELDS = {"network": "small", "normalize_advantages": True, "adam_eps": 1e-5, "clip_value": False}
+"""What a configuration saved before these fields existed meant: the small network, per-minibatch
+advantage normalisation, Adam eps 1e-5, no value clipping."""
+
+
+def config_from_dict(values: dict) -> PPOConfig:
+    """A saved configuration (a checkpoint's, a config.json's); older ones get LEGACY_FIELDS."""
+    if "network" not in values:
+        values = {**LEGACY_FIELDS, **values}
+    return PPOConfig(**values)

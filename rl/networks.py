@@ -1,25 +1,54 @@
-"""The order-invariant actor-critic of the paper (§3.1, appendix): Deep-Set encoder, Gaussian
-policy, and a critic that predicts a value or (PPO-VD) a mean and a standard deviation.
+"""The order-invariant actor-critics: the paper's reference network (SPEC §8) and a small one.
 
-Shapes: B = batch, N = zones, d = zone features; observations are {"agent": [B, 8],
-"zones": [B, N, d]}.
+Both see observations {"agent": [B, 8], "zones": [B, N, d]} (B = batch, N = zones, d = zone
+features), are invariant to the order of the zone rows, and return :class:`Outputs`: the Gaussian
+policy's mean and standard deviation and the critic's value (PPO-VD: its mean and std).
+
+* ``paper`` (:class:`PaperActorCritic`, the reference ``ZoneEnvModel``): per zone
+  f(concat(x, z_i)) = Linear-ReLU-Linear-ReLU-Linear, mean over zones, g = one Linear on
+  concat(x, mean); actor Linear-ReLU then heads mean = 2·(sigmoid − 0.5), std = sigmoid + 1e-3;
+  critic Linear-ReLU-Linear. Width 185 for flat PPO (≈177 k parameters on PointTSP).
+* ``small`` (:class:`SmallActorCritic`): the toolkit's earlier CPU-budget network, width 64,
+  ReLU after g, linear mean and a state-independent log std.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-__all__ = ["ActorCritic", "OrderInvariantEncoder"]
+__all__ = [
+    "NETWORKS",
+    "ActorCritic",
+    "OrderInvariantEncoder",
+    "Outputs",
+    "PaperActorCritic",
+    "SmallActorCritic",
+    "build_network",
+    "default_width",
+]
+
+
+class Outputs(NamedTuple):
+    """What an actor-critic returns for a batch ([B, A] action tensors, [B] values)."""
+
+    mean: torch.Tensor
+    std: torch.Tensor
+    value: torch.Tensor
+    value_std: torch.Tensor | None
+    """PPO-VD only: the critic's standard deviation of the return."""
+
+
+def _gaussian(mean: torch.Tensor, std: torch.Tensor) -> torch.distributions.Normal:
+    return torch.distributions.Normal(mean, std)
 
 
 class OrderInvariantEncoder(nn.Module):
-    """w1 = mean_i f(concat(x, z_i)) with f a two-hidden-layer MLP; w2 = g(concat(w1, x)), g linear
-    (followed by a ReLU, as every layer here).
-
-    The mean over zones makes the output invariant to the order of the zone rows.
-    """
+    """The small network's encoder: w1 = mean_i f(concat(x, z_i)), f two hidden ReLU layers;
+    w2 = ReLU(g(concat(w1, x))). The mean over zones makes it invariant to the zones' order."""
 
     def __init__(self, agent_dim: int, zone_dim: int, hidden: int) -> None:
         super().__init__()
@@ -38,8 +67,8 @@ class OrderInvariantEncoder(nn.Module):
         return F.relu(self.g(torch.cat([pooled, agent], dim=-1)))
 
 
-class ActorCritic(nn.Module):
-    """Gaussian actor (state-independent log std) and critic on one shared encoder."""
+class SmallActorCritic(nn.Module):
+    """The small network: Gaussian actor with a state-independent log std, critic, one encoder."""
 
     def __init__(
         self,
@@ -59,15 +88,97 @@ class ActorCritic(nn.Module):
         )
         self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
 
-    def forward(
-        self, agent: torch.Tensor, zones: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """-> (action mean [B, A], value mean [B], value std [B] or None)."""
+    def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> Outputs:
         h = self.encoder(agent, zones)
         critic = self.critic(h)
+        mean = self.actor(h)
+        std = self.log_std.exp().expand_as(mean)
         if self.value_distribution:
-            return self.actor(h), critic[:, 0], F.softplus(critic[:, 1]) + 1e-3
-        return self.actor(h), critic[:, 0], None
+            return Outputs(mean, std, critic[:, 0], F.softplus(critic[:, 1]) + 1e-3)
+        return Outputs(mean, std, critic[:, 0], None)
 
-    def distribution(self, mean: torch.Tensor) -> torch.distributions.Normal:
-        return torch.distributions.Normal(mean, self.log_std.exp().expand_as(mean))
+    @staticmethod
+    def distribution(mean: torch.Tensor, std: torch.Tensor) -> torch.distributions.Normal:
+        return _gaussian(mean, std)
+
+
+ActorCritic = SmallActorCritic
+"""The name checkpoints of the small network were written under."""
+
+
+class PaperActorCritic(nn.Module):
+    """The paper's reference network (SPEC §8), computed with fewer FLOPs but the same function.
+
+    Two rewrites, each exact in real arithmetic (a test checks outputs and gradients against a
+    literal layer-by-layer implementation):
+
+    * f's first layer on concat(x, z_i) splits into W_x x (once per observation) + W_z z_i.
+    * f's last layer is linear and the mean over zones is linear, so they commute:
+      mean_i(W h_i + b) = W mean_i(h_i) + b. It runs once per observation instead of N times,
+      which removes about 40 % of the network's FLOPs at N = 15.
+    """
+
+    def __init__(
+        self, agent_dim: int, zone_dim: int, action_dim: int = 2, hidden: int = 185, value_distribution: bool = False
+    ) -> None:
+        super().__init__()
+        self.f_agent = nn.Linear(agent_dim, hidden)
+        self.f_zone = nn.Linear(zone_dim, hidden, bias=False)
+        self.f_hidden = nn.Linear(hidden, hidden)
+        self.f_out = nn.Linear(hidden, hidden)
+        self.g = nn.Linear(agent_dim + hidden, hidden)
+        self.actor_hidden = nn.Linear(hidden, hidden)
+        self.actor_mean = nn.Linear(hidden, action_dim)
+        self.actor_std = nn.Linear(hidden, action_dim)
+        self.critic_hidden = nn.Linear(hidden, hidden)
+        self.critic_out = nn.Linear(hidden, 2 if value_distribution else 1)
+        self.value_distribution = value_distribution
+
+    def embed(self, agent: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
+        """[B, 8], [B, N, d] -> [B, hidden]: g(concat(x, mean_i f(concat(x, z_i))))."""
+        h = F.relu(self.f_zone(zones) + self.f_agent(agent).unsqueeze(1))  # [B, N, h]
+        pooled = F.relu(self.f_hidden(h)).mean(dim=1)  # [B, h], before f's last (linear) layer
+        return self.g(torch.cat([agent, self.f_out(pooled)], dim=-1))
+
+    def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> Outputs:
+        w = self.embed(agent, zones)
+        a = F.relu(self.actor_hidden(w))
+        mean = 2.0 * (torch.sigmoid(self.actor_mean(a)) - 0.5)
+        std = torch.sigmoid(self.actor_std(a)) + 1e-3
+        critic = self.critic_out(F.relu(self.critic_hidden(w)))
+        if self.value_distribution:
+            return Outputs(mean, std, critic[:, 0], F.softplus(critic[:, 1]) + 1e-3)
+        return Outputs(mean, std, critic[:, 0], None)
+
+    @staticmethod
+    def distribution(mean: torch.Tensor, std: torch.Tensor) -> torch.distributions.Normal:
+        return _gaussian(mean, std)
+
+
+NETWORKS = ("paper", "small")
+_WIDTHS = {"paper": 185, "small": 64}
+
+
+def default_width(network: str) -> int:
+    """The width a network has unless told otherwise (paper: SPEC §8's flat PPO, 185)."""
+    return _WIDTHS[network]
+
+
+def build_network(
+    network: str,
+    agent_dim: int,
+    zone_dim: int,
+    *,
+    hidden: int | None = None,
+    value_distribution: bool = False,
+    init_log_std: float = -0.5,
+    action_dim: int = 2,
+) -> PaperActorCritic | SmallActorCritic:
+    """The actor-critic named ``network`` (``paper`` or ``small``); ``init_log_std`` is the small
+    network's (the paper's std is a head)."""
+    if network not in NETWORKS:
+        raise ValueError(f"unknown network {network!r}; choose one of {', '.join(NETWORKS)}")
+    width = default_width(network) if hidden is None else hidden
+    if network == "paper":
+        return PaperActorCritic(agent_dim, zone_dim, action_dim, width, value_distribution)
+    return SmallActorCritic(agent_dim, zone_dim, action_dim, width, value_distribution, init_log_std)

@@ -9,7 +9,10 @@ import numpy as np
 import torch
 
 from .checkpoint import load_checkpoint
-from .networks import ActorCritic
+from .config import config_from_dict
+from .networks import PaperActorCritic, SmallActorCritic, build_network
+
+Network = PaperActorCritic | SmallActorCritic
 
 if TYPE_CHECKING:
     from envs import TaskVectorEnv
@@ -21,7 +24,7 @@ class CheckpointPolicy:
     """Samples the Gaussian policy (the paper evaluates stochastic episodes) from its own seeded
     generator, or takes its mean with ``deterministic``."""
 
-    def __init__(self, model: ActorCritic, seed: int = 0, deterministic: bool = False) -> None:
+    def __init__(self, model: Network, seed: int = 0, deterministic: bool = False) -> None:
         self.model, self.deterministic = model.eval(), deterministic
         self.generator = torch.Generator().manual_seed(int(seed))
 
@@ -29,21 +32,29 @@ class CheckpointPolicy:
         from .training import obs_tensors
 
         with torch.inference_mode():
-            mean, _, _ = self.model(*obs_tensors(obs))
+            mean, std, _, _ = self.model(*obs_tensors(obs))
             if self.deterministic:
                 return mean.numpy()
             noise = torch.randn(mean.shape, generator=self.generator)
-            return (mean + self.model.log_std.exp() * noise).numpy()
+            return (mean + std * noise).numpy()
 
 
-def load_policy(path: str | Path, task: str) -> tuple[ActorCritic, dict]:
+def load_policy(path: str | Path, task: str) -> tuple[Network, dict]:
     """(model, checkpoint metadata) of a checkpoint trained on ``task``; other tasks are refused."""
     data = load_checkpoint(path, task=task)
-    config = data["config"]
-    model = ActorCritic(data["agent_dim"], data["zone_dim"], 2, config["hidden"], config["value_distribution"])
+    config = config_from_dict(data["config"])
+    model = build_network(
+        config.network,
+        data["agent_dim"],
+        data["zone_dim"],
+        hidden=config.width,
+        value_distribution=config.value_distribution,
+        init_log_std=config.init_log_std,
+    )
     model.load_state_dict(data["model"])
     from .training import controller_of
 
     meta = {k: data[k] for k in ("task", "preset", "seed", "frames")}
+    meta["network"] = config.network
     meta["controller"] = controller_of(data)
     return model, meta

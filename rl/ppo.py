@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["gae", "gaussian_nll", "policy_loss"]
+__all__ = ["gae", "gaussian_nll", "policy_loss", "value_loss"]
 
 
 def gae(
@@ -51,5 +51,30 @@ def policy_loss(
 def gaussian_nll(mean: torch.Tensor, std: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Mean negative log-likelihood of ``target`` under N(mean, std²), without the constant:
     0.5·log σ² + (target − mean)² / (2σ²) — PPO-VD's value loss."""
+    return _nll_terms(mean, std, target).mean()
+
+
+def _nll_terms(mean: torch.Tensor, std: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     var = std.square()
-    return (0.5 * (var.log() + (target - mean).square() / var)).mean()
+    return 0.5 * (var.log() + (target - mean).square() / var)
+
+
+def value_loss(
+    value: torch.Tensor,
+    value_std: torch.Tensor | None,
+    target: torch.Tensor,
+    old_value: torch.Tensor | None = None,
+    clip_epsilon: float = 0.2,
+) -> torch.Tensor:
+    """The critic's loss on [M] tensors: 0.5·(V − target)², or PPO-VD's Gaussian NLL when
+    ``value_std`` is given. With ``old_value`` (the rollout's V), the update is clipped as in the
+    reference: V_clip = old + clamp(V − old, ±ε), and the larger (pessimistic) of the clipped and
+    unclipped losses counts, so the value cannot move far from the rollout's in one update."""
+
+    def loss(v: torch.Tensor) -> torch.Tensor:
+        return 0.5 * (v - target).square() if value_std is None else _nll_terms(v, value_std, target)
+
+    if old_value is None:
+        return loss(value).mean()
+    clipped = old_value + (value - old_value).clamp(-clip_epsilon, clip_epsilon)
+    return torch.maximum(loss(value), loss(clipped)).mean()

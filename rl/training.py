@@ -29,9 +29,9 @@ from envs._io import atomic_write
 from envs._version import combrl_version
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .config import ConfigError, PPOConfig, preset
-from .networks import ActorCritic
-from .ppo import gae, gaussian_nll, policy_loss
+from .config import ConfigError, PPOConfig, config_from_dict, preset
+from .networks import build_network
+from .ppo import gae, policy_loss, value_loss
 
 if TYPE_CHECKING:  # tensorboard loads slowly: imported when a run first logs
     from torch.utils.tensorboard import SummaryWriter
@@ -132,8 +132,16 @@ class Trainer:
         spec = envs.task_spec(self.task)
         agent_dim = obs_tensors(self.obs)[0].shape[1]
         zone_dim = int(self.obs["zones"].shape[-1])  # d of the [B, N, d] zone rows
-        self.model = ActorCritic(agent_dim, zone_dim, 2, config.hidden, config.value_distribution, config.init_log_std)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate, eps=1e-5)
+        self.agent_dim, self.zone_dim = agent_dim, zone_dim
+        self.model = build_network(
+            config.network,
+            agent_dim,
+            zone_dim,
+            hidden=config.width,
+            value_distribution=config.value_distribution,
+            init_log_std=config.init_log_std,
+        )
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate, eps=config.adam_eps)
         self.frames = 0
         self.updates = 0
         self.episode_return = np.zeros(config.num_envs)
@@ -163,10 +171,9 @@ class Trainer:
         with torch.inference_mode():
             agent, zones = _obs_tensors(self.obs)
             for t in range(cfg.rollout_length):
-                mean, value, _ = model(agent, zones)
-                std = model.log_std.exp()
+                mean, std, value, _ = model(agent, zones)
                 action = mean + std * torch.randn(mean.shape, generator=self.generator)
-                logp = model.distribution(mean).log_prob(action).sum(-1)
+                logp = model.distribution(mean, std).log_prob(action).sum(-1)
                 obs, reward, terminated, truncated, info = self.env.step(action.numpy())
                 buf["agent"][t], buf["zones"][t] = agent, zones
                 buf["actions"][t], buf["logp"][t], buf["values"][t] = action, logp, value
@@ -174,12 +181,12 @@ class Trainer:
                 buf["terminated"][t] = torch.from_numpy(terminated)
                 buf["truncated"][t] = torch.from_numpy(truncated)
                 agent, zones = _obs_tensors(obs)
-                next_value = model(agent, zones)[1]
+                next_value = model(agent, zones).value
                 done = terminated | truncated
                 if truncated.any():  # bootstrap from the episode's own final observation
                     rows = np.flatnonzero(truncated)
                     final = {k: np.stack([info["final_obs"][r][k] for r in rows]) for k in info["final_obs"][rows[0]]}
-                    next_value[torch.from_numpy(rows)] = model(*obs_tensors(final))[1]
+                    next_value[torch.from_numpy(rows)] = model(*obs_tensors(final)).value
                 buf["next_values"][t] = next_value
                 # Logged returns are the task's, whatever reward the policy learns from.
                 self.episode_return += info.get("task_reward", reward)
@@ -208,7 +215,7 @@ class Trainer:
             cfg.gae_lambda,
         )
         n = cfg.steps_per_update
-        flat = {k: buf[k].reshape(n, *buf[k].shape[2:]) for k in ("agent", "zones", "actions", "logp")}
+        flat = {k: buf[k].reshape(n, *buf[k].shape[2:]) for k in ("agent", "zones", "actions", "logp", "values")}
         advantages, returns = advantages.reshape(n), returns.reshape(n)
         keys = ["policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"]
         stats: dict[str, list[float]] = {k: [] for k in keys + (["value_std_mean"] if cfg.value_distribution else [])}
@@ -216,16 +223,15 @@ class Trainer:
             order = torch.randperm(n, generator=self.generator)
             for lo in range(0, n - cfg.minibatch_size + 1, cfg.minibatch_size):
                 idx = order[lo : lo + cfg.minibatch_size]
-                mean, value, value_std = model(flat["agent"][idx], flat["zones"][idx])
-                dist = model.distribution(mean)
+                mean, std, value, value_std = model(flat["agent"][idx], flat["zones"][idx])
+                dist = model.distribution(mean, std)
                 new_logp = dist.log_prob(flat["actions"][idx]).sum(-1)
                 adv = advantages[idx]
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                if cfg.normalize_advantages:
+                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
                 p_loss, clip_fraction = policy_loss(new_logp, flat["logp"][idx], adv, cfg.clip_epsilon)
-                if cfg.value_distribution:
-                    v_loss = gaussian_nll(value, value_std, returns[idx])
-                else:
-                    v_loss = 0.5 * (value - returns[idx]).square().mean()
+                old_value = flat["values"][idx] if cfg.clip_value else None
+                v_loss = value_loss(value, value_std, returns[idx], old_value, cfg.clip_epsilon)
                 entropy = dist.entropy().sum(-1).mean()
                 loss = p_loss + cfg.value_coef * v_loss - cfg.entropy_coef * entropy
                 self.optimizer.zero_grad(set_to_none=True)
@@ -256,7 +262,7 @@ class Trainer:
             "seed": self.seed,
             "controller": self.controller,
             "config": dataclasses.asdict(self.config),
-            "network": {"hidden": self.config.hidden, "parameters": self.parameter_count},
+            "network": {"name": self.config.network, "hidden": self.config.width, "parameters": self.parameter_count},
             "combrl_version": combrl_version(),
             "torch_version": torch.__version__,
         }
@@ -359,8 +365,8 @@ class Trainer:
                 "preset": self.preset,
                 "seed": self.seed,
                 "controller": self.controller,
-                "agent_dim": self.model.encoder.f_agent.in_features,
-                "zone_dim": self.model.encoder.f_zone.in_features,
+                "agent_dim": self.agent_dim,
+                "zone_dim": self.zone_dim,
                 "config": dataclasses.asdict(self.config),
                 "frames": self.frames,
                 "updates": self.updates,
@@ -379,7 +385,7 @@ class Trainer:
         """Continue the run in ``out`` exactly where its last checkpoint left it."""
         data = load_checkpoint(Path(out) / "checkpoint.pt")
         try:
-            config = PPOConfig(**data["config"])
+            config = config_from_dict(data["config"])
         except (TypeError, ValueError) as error:
             raise CheckpointError(f"{out}: the checkpoint's configuration is invalid: {error}") from None
         trainer = cls(
@@ -485,7 +491,7 @@ def train(
         trainer.write_config_text(resolved)
         if announce is not None:
             announce(
-                f"{task}, {trainer.preset}, {controller}: network width {config.hidden}, "
+                f"{task}, {trainer.preset}, {controller}: {config.network} network, width {config.width}, "
                 f"{trainer.parameter_count:,} parameters; run folder {out}"
             )
         trainer.train(frames, progress=progress)

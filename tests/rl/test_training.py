@@ -125,7 +125,7 @@ def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path
     config = preset("ppo-0.99", "PointTSP", **TINY)
     trainer = Trainer("PointTSP", config, seed=0, out=tmp_path, preset="ppo-0.99", controller="plan-following")
     trainer.train(2 * 256)
-    assert trainer.model.encoder.f_agent.in_features == 10  # agent features + the goal's x, y
+    assert trainer.agent_dim == 10 and trainer.model.f_agent.in_features == 10  # agent features + the goal x, y
     rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
     assert all(math.isfinite(float(rows[-1][k])) for k in ("policy_loss", "episode_return_mean"))
     trainer.close()
