@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Literal
 
-__all__ = ["LEGACY_FIELDS", "PRESETS", "ConfigError", "PPOConfig", "config_from_dict", "preset"]
+__all__ = ["LEGACY_FIELDS", "PRESETS", "ConfigError", "PPOConfig", "config_from_dict", "preset", "resolve_device"]
 
 
 class ConfigError(ValueError):
@@ -62,6 +62,9 @@ class PPOConfig:
     (PPO-VD: its mean)."""
     threads: int = 2
     """torch CPU threads (fixed, so that training is reproducible)."""
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    """Where acting, the update and the rollout storage run: auto takes a CUDA GPU when there is
+    one and the CPU otherwise; cuda insists on a GPU."""
     integrator: Literal["Euler", "implicitfast"] = "Euler"
     """MuJoCo integrator: Euler as the paper's reference; implicitfast tames the stiff yaw servo
     (SPEC section 1)."""
@@ -144,3 +147,19 @@ def config_from_dict(values: dict) -> PPOConfig:
     if "network" not in values:
         values = {**LEGACY_FIELDS, **values}
     return PPOConfig(**values)
+
+
+def resolve_device(name: str) -> str:
+    """``auto`` -> ``cuda`` when a CUDA GPU is usable, else ``cpu``; ``cuda`` without one is an error."""
+    import torch
+
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(
+            "--device cuda: this machine has no usable CUDA GPU (torch.cuda.is_available() is False, "
+            f"torch {torch.__version__}); use --device cpu or auto"
+        )
+    if name not in ("cpu", "cuda"):
+        raise ConfigError(f"unknown device {name!r}; choose auto, cpu or cuda")
+    return name

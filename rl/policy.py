@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from .checkpoint import load_checkpoint
-from .config import config_from_dict
+from .config import config_from_dict, resolve_device
 from .networks import PaperActorCritic, SmallActorCritic, build_network
 
 Network = PaperActorCritic | SmallActorCritic
@@ -26,21 +26,25 @@ class CheckpointPolicy:
 
     def __init__(self, model: Network, seed: int = 0, deterministic: bool = False) -> None:
         self.model, self.deterministic = model.eval(), deterministic
-        self.generator = torch.Generator().manual_seed(int(seed))
+        self.device = next(model.parameters()).device
+        self.generator = torch.Generator(device=self.device).manual_seed(int(seed))
 
     def __call__(self, obs: dict[str, np.ndarray], env: TaskVectorEnv) -> np.ndarray:
         from .training import obs_tensors
 
         with torch.inference_mode():
-            mean, std, _, _ = self.model(*obs_tensors(obs))
+            agent, zones = obs_tensors(obs)
+            mean, std, _, _ = self.model(agent.to(self.device), zones.to(self.device))
             if self.deterministic:
-                return mean.numpy()
-            noise = torch.randn(mean.shape, generator=self.generator)
-            return (mean + std * noise).numpy()
+                return mean.cpu().numpy()
+            noise = torch.randn(mean.shape, generator=self.generator, device=self.device)
+            return (mean + std * noise).cpu().numpy()
 
 
-def load_policy(path: str | Path, task: str) -> tuple[Network, dict]:
-    """(model, checkpoint metadata) of a checkpoint trained on ``task``; other tasks are refused."""
+def load_policy(path: str | Path, task: str, device: str = "auto") -> tuple[Network, dict]:
+    """(model, checkpoint metadata) of a checkpoint trained on ``task``; other tasks are refused.
+
+    The model is placed on ``device`` (auto: a CUDA GPU if there is one), whatever device trained it."""
     data = load_checkpoint(path, task=task)
     config = config_from_dict(data["config"])
     model = build_network(
@@ -51,7 +55,8 @@ def load_policy(path: str | Path, task: str) -> tuple[Network, dict]:
         value_distribution=config.value_distribution,
         init_log_std=config.init_log_std,
     )
-    model.load_state_dict(data["model"])
+    model.load_state_dict(data["model"])  # the checkpoint is read onto the CPU
+    model = model.to(resolve_device(device))
     from .training import controller_of
 
     meta = {k: data[k] for k in ("task", "preset", "seed", "frames")}

@@ -29,7 +29,7 @@ from envs._io import atomic_write
 from envs._version import combrl_version
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .config import ConfigError, PPOConfig, config_from_dict, preset
+from .config import ConfigError, PPOConfig, config_from_dict, preset, resolve_device
 from .networks import build_network
 from .ppo import gae, policy_loss, value_loss
 
@@ -94,7 +94,7 @@ def obs_tensors(obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]
     agent = obs["agent"]
     if "goal" in obs:
         agent = np.concatenate([agent, obs["goal"].astype(np.float32)], axis=-1)
-    return torch.from_numpy(np.ascontiguousarray(agent)), torch.from_numpy(obs["zones"])
+    return torch.from_numpy(np.ascontiguousarray(agent)), torch.from_numpy(np.ascontiguousarray(obs["zones"]))
 
 
 _obs_tensors = obs_tensors
@@ -119,7 +119,10 @@ class Trainer:
         self.out = Path(out)
         torch.set_num_threads(config.threads)
         torch.manual_seed(self.seed)
-        self.generator = torch.Generator().manual_seed(self.seed)
+        self.device = torch.device(resolve_device(config.device))
+        # Sampling and shuffling draw from a generator where the tensors live; on the CPU this is
+        # the generator of every earlier run, so CPU results are unchanged bit for bit.
+        self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
         self.env = make_env(
             self.task,
             config.num_envs,
@@ -140,23 +143,24 @@ class Trainer:
             hidden=config.width,
             value_distribution=config.value_distribution,
             init_log_std=config.init_log_std,
-        )
+        ).to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate, eps=config.adam_eps)
         self.frames = 0
         self.updates = 0
         self.episode_return = np.zeros(config.num_envs)
         t, b, n, d = config.rollout_length, config.num_envs, spec.n_zones, zone_dim
-        # Rollout storage, allocated once.
+        # Rollout storage, allocated once, where the update runs.
+        dev = self.device
         self.buf = {
-            "agent": torch.zeros(t, b, agent_dim),
-            "zones": torch.zeros(t, b, n, d),
-            "actions": torch.zeros(t, b, 2),
-            "logp": torch.zeros(t, b),
-            "values": torch.zeros(t, b),
-            "rewards": torch.zeros(t, b),
-            "next_values": torch.zeros(t, b),
-            "terminated": torch.zeros(t, b, dtype=torch.bool),
-            "truncated": torch.zeros(t, b, dtype=torch.bool),
+            "agent": torch.zeros(t, b, agent_dim, device=dev),
+            "zones": torch.zeros(t, b, n, d, device=dev),
+            "actions": torch.zeros(t, b, 2, device=dev),
+            "logp": torch.zeros(t, b, device=dev),
+            "values": torch.zeros(t, b, device=dev),
+            "rewards": torch.zeros(t, b, device=dev),
+            "next_values": torch.zeros(t, b, device=dev),
+            "terminated": torch.zeros(t, b, dtype=torch.bool, device=dev),
+            "truncated": torch.zeros(t, b, dtype=torch.bool, device=dev),
         }
         self.log = log
         self._writer: SummaryWriter | None = None
@@ -169,24 +173,24 @@ class Trainer:
         finished_returns: list[float] = []
         finished_success: list[bool] = []
         with torch.inference_mode():
-            agent, zones = _obs_tensors(self.obs)
+            agent, zones = self._tensors(self.obs)
             for t in range(cfg.rollout_length):
                 mean, std, value, _ = model(agent, zones)
-                action = mean + std * torch.randn(mean.shape, generator=self.generator)
+                action = mean + std * torch.randn(mean.shape, generator=self.generator, device=self.device)
                 logp = model.distribution(mean, std).log_prob(action).sum(-1)
-                obs, reward, terminated, truncated, info = self.env.step(action.numpy())
+                obs, reward, terminated, truncated, info = self.env.step(action.cpu().numpy())
                 buf["agent"][t], buf["zones"][t] = agent, zones
                 buf["actions"][t], buf["logp"][t], buf["values"][t] = action, logp, value
                 buf["rewards"][t] = torch.from_numpy(reward).float()
                 buf["terminated"][t] = torch.from_numpy(terminated)
                 buf["truncated"][t] = torch.from_numpy(truncated)
-                agent, zones = _obs_tensors(obs)
+                agent, zones = self._tensors(obs)
                 next_value = model(agent, zones).value
                 done = terminated | truncated
                 if truncated.any():  # bootstrap from the episode's own final observation
                     rows = np.flatnonzero(truncated)
                     final = {k: np.stack([info["final_obs"][r][k] for r in rows]) for k in info["final_obs"][rows[0]]}
-                    next_value[torch.from_numpy(rows)] = model(*obs_tensors(final)).value
+                    next_value[torch.from_numpy(rows).to(self.device)] = model(*self._tensors(final)).value
                 buf["next_values"][t] = next_value
                 # Logged returns are the task's, whatever reward the policy learns from.
                 self.episode_return += info.get("task_reward", reward)
@@ -201,6 +205,11 @@ class Trainer:
             "success_rate": float(np.mean(finished_success)) if finished_success else math.nan,
             "episodes": len(finished_returns),
         }
+
+    def _tensors(self, obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """:func:`obs_tensors` on the run's device (no copy on the CPU)."""
+        agent, zones = obs_tensors(obs)
+        return agent.to(self.device), zones.to(self.device)
 
     # -------------------------------------------------------------------- update
     def update(self) -> dict:
@@ -220,7 +229,7 @@ class Trainer:
         keys = ["policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"]
         stats: dict[str, list[float]] = {k: [] for k in keys + (["value_std_mean"] if cfg.value_distribution else [])}
         for _ in range(cfg.epochs):
-            order = torch.randperm(n, generator=self.generator)
+            order = torch.randperm(n, generator=self.generator, device=self.device)
             for lo in range(0, n - cfg.minibatch_size + 1, cfg.minibatch_size):
                 idx = order[lo : lo + cfg.minibatch_size]
                 mean, std, value, value_std = model(flat["agent"][idx], flat["zones"][idx])
@@ -373,6 +382,7 @@ class Trainer:
                 "model": self.model.state_dict(),
                 "optimizer": self.optimizer.state_dict(),
                 "generator": self.generator.get_state(),
+                "device": self.device.type,
                 "torch_rng": torch.get_rng_state(),
                 "env": self.env.snapshot(),
                 "obs": self.obs,
@@ -388,6 +398,13 @@ class Trainer:
             config = config_from_dict(data["config"])
         except (TypeError, ValueError) as error:
             raise CheckpointError(f"{out}: the checkpoint's configuration is invalid: {error}") from None
+        saved, here = data.get("device", "cpu"), resolve_device(config.device)
+        if saved != here:  # a generator's state restores only on its own kind of device
+            raise CheckpointError(
+                f"{out} was trained on {saved} and this machine would resume it on {here}: exact resume "
+                f"needs the same device (its sampling generator is a {saved} one); resume it where a "
+                f"{saved} device is available. Evaluating the checkpoint works on either."
+            )
         trainer = cls(
             data["task"],
             config,

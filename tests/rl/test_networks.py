@@ -147,3 +147,20 @@ def test_presets_train_the_paper_network_and_old_configurations_load_as_the_smal
     assert build_network("small", 8, 3).__class__.__name__ == "SmallActorCritic"
     with pytest.raises(ValueError, match="unknown network"):
         build_network("huge", 8, 3)
+
+
+def test_device_cuda_without_a_gpu_is_a_clear_error_and_auto_falls_back(tmp_path, capsys):
+    import combrl_cli
+    from rl import ConfigError
+    from rl.config import resolve_device
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    assert resolve_device("auto") == "cpu"
+    with pytest.raises(ConfigError, match="no usable CUDA GPU"):
+        resolve_device("cuda")
+    argv = ["train", "--device", "cuda", "--frames", "256", "--out", str(tmp_path / "run")]
+    assert combrl_cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--device cuda: this machine has no usable CUDA GPU" in err
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
