@@ -7,8 +7,10 @@ Methods: PPO γ 0.99 and PPO-VD γ 1 (flat, the paper's settings), and the plan-
 controller (goal-conditioned low level trained with PPO on the shaped reward; the exact planner
 picks the goals) when the goal-conditioned env is available.
 
-A study folder (``--runs``) that holds a method's checkpoint is resumed; without one the method
-starts afresh and its earlier rows in the CSV are dropped. ``train_s`` is the wall time of one
+A study folder (``--runs``, committed under benchmarks/results) that holds a method's checkpoint is
+resumed; without one the method starts afresh and its earlier rows in the CSV are dropped. Methods
+ending in ``-small`` train the toolkit's earlier network with its earlier settings; ``-paper`` the
+presets' network of SPEC §8. ``train_s`` is the wall time of one
 segment: training from the previous point to this one plus the evaluation at this point.
 """
 
@@ -29,11 +31,16 @@ from envs._io import atomic_write
 from envs.rendering import save_figure
 from evaluation.runner import evaluate
 from rl import Trainer, preset
+from rl.config import LEGACY_FIELDS
 
-METHODS = {
-    "ppo-0.99": ("ppo-0.99", "flat"),
-    "ppo-vd-1": ("ppo-vd-1", "flat"),
-    "plan-following": ("ppo-0.99", "plan-following"),
+# name -> (preset, controller, configuration overrides). "-small" runs are the toolkit's earlier
+# network and settings (LEGACY_FIELDS: advantage normalisation, Adam eps 1e-5, no value
+# clipping), as the study's first rows ran; "-paper" runs the presets as they are now (SPEC §8).
+METHODS: dict[str, tuple[str, str, dict[str, Any]]] = {
+    "ppo-0.99-small": ("ppo-0.99", "flat", LEGACY_FIELDS),
+    "ppo-vd-1-small": ("ppo-vd-1", "flat", LEGACY_FIELDS),
+    "plan-following-small": ("ppo-0.99", "plan-following", LEGACY_FIELDS),
+    "ppo-0.99-paper": ("ppo-0.99", "flat", {}),
 }
 
 
@@ -41,7 +48,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, nargs="+", default=[1_000_000, 2_000_000, 5_000_000, 10_000_000])
     parser.add_argument("--methods", nargs="+", default=list(METHODS))
-    parser.add_argument("--runs", default="runs/study")
+    # Committed, so that a study continues on another machine from its last checkpoint.
+    parser.add_argument("--runs", default="benchmarks/results/study_runs")
     parser.add_argument("--out", default="benchmarks/results/learning_study")
     parser.add_argument("--episodes", type=int, default=1)
     args = parser.parse_args()
@@ -55,14 +63,19 @@ def main() -> None:
                 for r in csv.DictReader(handle)
             ]
     for method in args.methods:
-        preset_name, kind = METHODS[method]
+        preset_name, kind, overrides = METHODS[method]
         run = Path(args.runs) / method
         if (run / "checkpoint.pt").exists():
             trainer = Trainer.resume(run)
         else:  # a fresh run: points from an earlier run of this method are no longer its points
             rows = [r for r in rows if r["method"] != method]
             trainer = Trainer(
-                "PointTSP", preset(preset_name, "PointTSP"), seed=0, out=run, preset=preset_name, controller=kind
+                "PointTSP",
+                preset(preset_name, "PointTSP", **overrides),
+                seed=0,
+                out=run,
+                preset=preset_name,
+                controller=kind,
             )
         for frames in sorted(args.frames):
             start = time.perf_counter()
