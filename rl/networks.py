@@ -43,7 +43,14 @@ class Outputs(NamedTuple):
 
 
 def _gaussian(mean: torch.Tensor, std: torch.Tensor) -> torch.distributions.Normal:
+    """The policy's distribution: independent Normals per action dimension (samples unsquashed)."""
     return torch.distributions.Normal(mean, std)
+
+
+def _outputs(mean: torch.Tensor, std: torch.Tensor, critic: torch.Tensor) -> Outputs:
+    """Outputs from the critic's [B, 1] (value) or [B, 2] (PPO-VD: mean, softplus std) head."""
+    value_std = F.softplus(critic[:, 1]) + 1e-3 if critic.shape[1] == 2 else None
+    return Outputs(mean, std, critic[:, 0], value_std)
 
 
 class OrderInvariantEncoder(nn.Module):
@@ -93,13 +100,9 @@ class SmallActorCritic(nn.Module):
         critic = self.critic(h)
         mean = self.actor(h)
         std = self.log_std.exp().expand_as(mean)
-        if self.value_distribution:
-            return Outputs(mean, std, critic[:, 0], F.softplus(critic[:, 1]) + 1e-3)
-        return Outputs(mean, std, critic[:, 0], None)
+        return _outputs(mean, std, critic)
 
-    @staticmethod
-    def distribution(mean: torch.Tensor, std: torch.Tensor) -> torch.distributions.Normal:
-        return _gaussian(mean, std)
+    distribution = staticmethod(_gaussian)
 
 
 ActorCritic = SmallActorCritic
@@ -146,13 +149,9 @@ class PaperActorCritic(nn.Module):
         mean = 2.0 * (torch.sigmoid(self.actor_mean(a)) - 0.5)
         std = torch.sigmoid(self.actor_std(a)) + 1e-3
         critic = self.critic_out(F.relu(self.critic_hidden(w)))
-        if self.value_distribution:
-            return Outputs(mean, std, critic[:, 0], F.softplus(critic[:, 1]) + 1e-3)
-        return Outputs(mean, std, critic[:, 0], None)
+        return _outputs(mean, std, critic)
 
-    @staticmethod
-    def distribution(mean: torch.Tensor, std: torch.Tensor) -> torch.distributions.Normal:
-        return _gaussian(mean, std)
+    distribution = staticmethod(_gaussian)
 
 
 NETWORKS = ("paper", "small")
