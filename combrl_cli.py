@@ -5,7 +5,6 @@ calls the library function of its use and prints. Every error, from the parser o
 takes one path: ``combrl <command>: error: <what and how to fix it>`` on stderr and exit 2.
 """
 
-import collections
 import dataclasses
 import json
 import os
@@ -33,7 +32,7 @@ class UsageError(ValueError):
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``eval`` -> the 100 evaluation seeds; ``1,2,5-9`` -> those seeds, each listed once."""
+    """``eval`` -> the 100 evaluation seeds; ``1,2,5-9`` -> those seeds."""
     import envs
 
     if text.strip() == "eval":
@@ -48,12 +47,7 @@ def parse_seeds(text: str) -> list[int]:
         if hi < lo:
             raise UsageError(f"bad seed range {part.strip()!r} in {text!r}: write the low seed first, e.g. '{hi}-{lo}'")
         seeds.extend(range(lo, hi + 1))
-    repeated = sorted(s for s, n in collections.Counter(seeds).items() if n > 1)
-    if repeated:
-        raise UsageError(
-            f"seed list {text!r} names {', '.join(map(str, repeated[:5]))} more than once: list each map once"
-        )
-    return seeds
+    return seeds  # a map listed twice is refused by the library, which every caller goes through
 
 
 def parse_tasks(text: str) -> list[str]:
@@ -397,6 +391,10 @@ COMMANDS = {
 }
 
 
+COMMAND_ORDER = ("solve", "train", "evaluate", "report", "demo", "render", "plan", "instance")
+"""The commands as `combrl --help` lists them: the three uses first."""
+
+
 class _Command(Protocol):
     """What the parsed command line is: one of the command dataclasses above."""
 
@@ -405,14 +403,12 @@ class _Command(Protocol):
 
 def _command_union(argv: list[str]) -> Any:
     """The tyro type of the whole CLI: one subcommand per use."""
-    commands = dict(COMMANDS)
-    if argv[:1] == ["train"] or not argv or argv[0].startswith("-"):
-        commands["train"] = _train_command(*_train_defaults(argv[1:] if argv[:1] == ["train"] else []))
-    else:
-        commands["train"] = _train_command("ppo-0.99", "PointTSP")
+    # Only `train`'s own flags can choose its defaults; any other command gets the preset defaults.
+    train = _train_command(*_train_defaults(argv[1:] if argv[:1] == ["train"] else []))
+    commands = {**COMMANDS, "train": train}
     options = tuple(
         Annotated[commands[name], tyro.conf.subcommand(name, description=(commands[name].__doc__ or "").split("\n")[0])]
-        for name in _command_names()
+        for name in COMMAND_ORDER
     )
     # A union over a tuple built at run time: PEP 604's `A | B` has no spelling for that.
     return Union[options]  # noqa: UP007
@@ -439,14 +435,10 @@ def _parse_error_message(event: object) -> str:
         names = ", ".join(a.arg.display_name() for a in event.missing_arguments)
         return f"missing required argument(s): {names}"
     if isinstance(event, _errors.MissingSubcommand):
-        return f"missing command: choose one of {', '.join(_command_names())}"
+        return f"missing command: choose one of {', '.join(COMMAND_ORDER)}"
     if isinstance(event, _errors.InstantiationFailure):
         return f"{flag(event.argument) + ': ' if event.argument is not None else ''}{event.message}"
     return f"could not parse the command line ({type(event).__name__})"
-
-
-def _command_names() -> list[str]:
-    return ["solve", "train", "evaluate", "report", "demo", "render", "plan", "instance"]
 
 
 class _ParseError(Exception):
@@ -487,13 +479,13 @@ def main(argv: list[str] | None = None) -> int:
     if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
         os.environ["MUJOCO_GL"] = "egl"
     command = argv[0] if argv and not argv[0].startswith("-") else None
-    if command is not None and command not in _command_names():
-        return _fail(None, f"unknown command {command!r}: choose one of {', '.join(_command_names())}")
+    if command is not None and command not in COMMAND_ORDER:
+        return _fail(None, f"unknown command {command!r}: choose one of {', '.join(COMMAND_ORDER)}")
     try:
         parsed = _parse(argv)
     except _ParseError as error:
         command_name = error.prog.split()[1] if len(error.prog.split()) > 1 else command
-        return _fail(command_name if command_name in _command_names() else None, error.message)
+        return _fail(command_name if command_name in COMMAND_ORDER else None, error.message)
     except (ValueError, OSError) as error:  # the train pre-scan: unknown preset or task
         return _fail(command, str(error))
     try:

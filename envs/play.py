@@ -97,8 +97,9 @@ def play_episodes(
         if observe is not None:
             observe(info, env, live)
         done |= ended
-        bar.update(1)
-        bar.set_postfix(ended=f"{int(done.sum())}/{b}", refresh=False)
+        if shown:  # nothing to format per step when no bar is drawn
+            bar.update(1)
+            bar.set_postfix(ended=f"{int(done.sum())}/{b}", refresh=False)
         if done.all():
             break
     bar.close()

@@ -24,6 +24,7 @@ from tqdm import tqdm
 import envs
 from planners import SolverOptions, plan_instance, run_plans, upper_bound
 
+from .runner import distinct_maps
 from .store import DEFAULT_STORE_PATH, BestKnownStore
 
 __all__ = ["BASELINE_METHOD", "SoundnessError", "TaskScores", "best_known", "format_summary"]
@@ -100,6 +101,7 @@ def best_known(
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
         raise ValueError("no instance seeds given")
+    distinct_maps(seeds)
     options = SolverOptions(method=method)
     summaries = []
     with _open_store(store) as db:

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 import envs
-from planners import plan_instance, run_plans
 
 from .best_known import BASELINE_METHOD
 from .video import record_episode
@@ -75,15 +74,9 @@ def demo_baseline(
         video = record_episode(BASELINE_METHOD, task, instance, out / f"{stem}.mp4", size=size, progress=progress)
         frame = save_frame(_last_frame(video.path), out / f"{stem}_frame.png")
         inst = envs.make_instance(task, instance)
-        [driven] = run_plans([inst], [plan_instance(inst)], record_trajectories=True)
-        if abs(driven.episode_return - video.episode_return) > 1e-9:  # the same deterministic episode
-            raise RuntimeError(
-                f"{task}: the filmed episode returned {video.episode_return} but the driven plan "
-                f"{driven.episode_return}; the scripted baseline is not deterministic here"
-            )
-        assert driven.trajectory is not None  # run_plans(record_trajectories=True) records it
+        assert video.trajectory is not None  # record_episode records the robot's path
         fig, ax = plt.subplots(figsize=(5, 5), dpi=100)
-        draw_instance(inst, ax, trajectories={BASELINE_METHOD: driven.trajectory})
+        draw_instance(inst, ax, trajectories={BASELINE_METHOD: video.trajectory})
         drawing = save_figure(fig, out / f"{stem}_trajectory.png")
         plt.close(fig)
         shown.append(

@@ -324,7 +324,8 @@ def write_report(
     atomic_write(out / "results.json", json.dumps(rows, indent=1))
 
     fig_dir = out / "figures"
-    made: list[tuple[str, Path]] = []  # (caption, figure file)
+    # (caption, figure file, lines under it: what a figure of scores was computed on)
+    made: list[tuple[str, Path, list[str]]] = []
     intervals: defaultdict[str, dict[str, stats.Interval]] = defaultdict(dict)
     for row in rows:
         if "normalised_iqm" in row:
@@ -335,6 +336,7 @@ def write_report(
             (
                 "Normalised return (IQM, 90 % CI) per method and task",
                 figures.plot_normalised_returns(dict(intervals), fig_dir / "normalised_returns.png"),
+                coverage_notes([r for r in rows if "normalised_iqm" in r]),
             )
         )
     for task in tqdm(
@@ -351,6 +353,7 @@ def write_report(
             (
                 f"{task}: cumulative time to visit i zones",
                 figures.plot_cumulative_visit_times(times, fig_dir / f"{task.lower()}_visit_times.png", n_zones=n),
+                coverage_notes([r for r in rows if r["task"] == task]),
             )
         )
         inst, paths = _example_trajectories(task, [t.method for t in task_tables])
@@ -359,12 +362,14 @@ def write_report(
                 (
                     f"{task}: trajectories on map {inst.seed}",
                     figures.plot_trajectories(inst, paths, fig_dir / f"{task.lower()}_trajectories.png"),
+                    [],
                 )
             )
         made.append(
             (
                 f"{task}: variance of the return vs horizon (20 random-policy rollouts, one start)",
                 figures.plot_return_variance(_return_variance(task), fig_dir / f"{task.lower()}_return_variance.png"),
+                [],
             )
         )
     curves, skipped_runs = _learning_curves(Path(runs)) if runs is not None else ({}, [])
@@ -373,6 +378,7 @@ def write_report(
             (
                 "Learning curves (mean and band over seeds)",
                 figures.plot_learning_curves(curves, fig_dir / "learning_curves.png"),
+                [],
             )
         )
 
@@ -416,15 +422,11 @@ def write_report(
             *[f"- {reason}" for reason in skipped_runs],
             "",
         ]
-    for caption, path in made:
+    for caption, path, notes in made:
         rel = path.relative_to(out)
         lines += [f"## {caption}", "", f"![{caption}]({rel.as_posix()})", ""]
-        # Beside each figure of scores: the seeds, maps and episodes behind it, and what was left out.
-        if path.name == "normalised_returns.png":
-            lines += ["Computed on:", "", *coverage_notes([r for r in rows if "normalised_iqm" in r]), ""]
-        elif path.name.endswith("_visit_times.png"):
-            task_rows = [r for r in rows if r["task"].lower() == path.name.removesuffix("_visit_times.png")]
-            lines += ["Computed on:", "", *coverage_notes(task_rows), ""]
+        if notes:  # beside a figure of scores: the seeds, maps and episodes behind it, what was left out
+            lines += ["Computed on:", "", *notes, ""]
     return atomic_write(out / "index.md", "\n".join(lines))
 
 

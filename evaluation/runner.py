@@ -35,7 +35,15 @@ if TYPE_CHECKING:  # planners and rl load only for the policies that need them
     from planners import Plan, PlanFollower
     from rl.policy import CheckpointPolicy, Network
 
-__all__ = ["EvaluationResult", "PolicyError", "RandomPolicy", "evaluate", "policy_env", "policy_factory"]
+__all__ = [
+    "EvaluationResult",
+    "PolicyError",
+    "RandomPolicy",
+    "distinct_maps",
+    "evaluate",
+    "policy_env",
+    "policy_factory",
+]
 
 EVAL_GAMMA = 0.99
 """γ_eval of the discounted return recorded beside the undiscounted one (the paper's Table 1)."""
@@ -170,6 +178,15 @@ class _UserPolicy:
             ) from error
 
 
+def distinct_maps(seeds: Sequence[int], hint: str = "") -> None:
+    """Refuse a list of instance seeds that names a map twice, naming those maps."""
+    repeated = sorted(s for s, n in collections.Counter(seeds).items() if n > 1)
+    if repeated:
+        raise ValueError(
+            f"maps {repeated[:5]} are listed more than once: list each map once" + (f", and {hint}" if hint else "")
+        )
+
+
 def policy_env(factory: PolicyFactory, task: str, num_envs: int, **env_kwargs: Any) -> TaskVectorEnv:
     """The batched env that a factory of :func:`policy_factory` drives, ``num_envs`` wide
     (``env_kwargs``, e.g. ``render_mode``, go to the env): the goal env for a plan-following
@@ -227,12 +244,8 @@ def evaluate(
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("no instances to evaluate on")
-    repeated = sorted(s for s, n in collections.Counter(seeds).items() if n > 1)
-    if repeated:  # the episodes of a repeated map would share keys in the store
-        raise ValueError(
-            f"maps {repeated[:5]} are listed more than once: list each map once, "
-            "and ask for more episodes per map instead"
-        )
+    # The episodes of a repeated map would share keys in the store.
+    distinct_maps(seeds, hint="ask for more episodes per map instead")
     factory, default_method = policy_factory(policy, task)
     method = method or default_method
     instances = [envs.make_instance(task, s) for s in seeds]

@@ -46,6 +46,8 @@ class VideoResult:
     """Undiscounted return of the episode."""
     steps: int
     success: bool
+    trajectory: np.ndarray | None = None
+    """[steps + 1, 2] the robot's positions over the episode."""
 
 
 class _Camera:
@@ -140,7 +142,12 @@ def record_episode(
                 camera = _Camera(factory(env, seed), env, writer.append_data, frame_every)
                 camera.film()  # the start
                 [record] = play_episodes(
-                    env, camera, obs, gamma=EVAL_GAMMA, progress=f"filming {task}" if progress else None
+                    env,
+                    camera,
+                    obs,
+                    gamma=EVAL_GAMMA,
+                    record_trajectories=True,
+                    progress=f"filming {task}" if progress else None,
                 )
                 camera.film()  # the end, unless its step was filmed already
             finally:
@@ -154,4 +161,5 @@ def record_episode(
         episode_return=record.episode_return,
         steps=record.steps,
         success=record.success,
+        trajectory=record.trajectory,
     )

@@ -97,9 +97,6 @@ def obs_tensors(obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]
     return torch.from_numpy(np.ascontiguousarray(agent)), torch.from_numpy(np.ascontiguousarray(obs["zones"]))
 
 
-_obs_tensors = obs_tensors
-
-
 class Trainer:
     """One training run of one preset on one task, in ``out``."""
 
