@@ -1,5 +1,6 @@
 """The learning study: PointTSP, one seed per method, mean undiscounted return on the 100
-evaluation maps (one stochastic episode each) at given frame counts; CSV + PNG.
+evaluation maps at given frame counts, by default on the store's protocol (SPEC §7: 5 stochastic
+episodes per map; the CSV's ``episodes`` column says how many each point used); CSV + PNG.
 
     python benchmarks/learning_study.py --frames 1000000 2000000 5000000 10000000
 
@@ -41,6 +42,9 @@ METHODS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "ppo-vd-1-small": ("ppo-vd-1", "flat", LEGACY_FIELDS),
     "plan-following-small": ("ppo-0.99", "plan-following", LEGACY_FIELDS),
     "ppo-0.99-paper": ("ppo-0.99", "flat", {}),
+    # The paper's learner with one thing changed, to find what holds the return down:
+    "ppo-0.99-paper-advnorm": ("ppo-0.99", "flat", {"normalize_advantages": True}),
+    "ppo-0.99-paper-16x4000": ("ppo-0.99", "flat", {"num_envs": 16}),  # the reference's rollout shape
 }
 
 
@@ -51,7 +55,7 @@ def main() -> None:
     # Committed, so that a study continues on another machine from its last checkpoint.
     parser.add_argument("--runs", default="benchmarks/results/study_runs")
     parser.add_argument("--out", default="benchmarks/results/learning_study")
-    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--episodes", type=int, default=5)
     args = parser.parse_args()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -59,7 +63,8 @@ def main() -> None:
     if out.with_suffix(".csv").exists():  # a continued study keeps the points it already has
         with open(out.with_suffix(".csv"), newline="") as handle:
             rows = [
-                {k: (v if k == "method" else int(v) if k == "frames" else float(v)) for k, v in r.items()}
+                # points from before the column existed were one episode per map
+                {"episodes": 1} | {k: _parse(k, v) for k, v in r.items()}
                 for r in csv.DictReader(handle)
             ]
     for method in args.methods:
@@ -89,6 +94,7 @@ def main() -> None:
                     "frames": trainer.frames,
                     "eval_return_mean": float(result.returns.mean()),
                     "eval_success": float(result.success.mean()),
+                    "episodes": args.episodes,
                     "train_s": time.perf_counter() - start,
                 }
             )
@@ -97,9 +103,16 @@ def main() -> None:
         trainer.close()
 
 
+FIELDS = ["method", "frames", "eval_return_mean", "eval_success", "episodes", "train_s"]
+
+
+def _parse(key: str, value: str) -> str | int | float:
+    return value if key == "method" else int(value) if key in ("frames", "episodes") else float(value)
+
+
 def _write(rows: list[dict[str, Any]], out: Path) -> None:
     def write(handle: IO[str]) -> None:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(handle, fieldnames=FIELDS)
         writer.writeheader()
         writer.writerows(rows)
 
