@@ -403,12 +403,17 @@ class _Command(Protocol):
 
 def _command_union(argv: list[str]) -> Any:
     """The tyro type of the whole CLI: one subcommand per use."""
-    # Only `train`'s own flags can choose its defaults; any other command gets the preset defaults.
-    train = _train_command(*_train_defaults(argv[1:] if argv[:1] == ["train"] else []))
-    commands = {**COMMANDS, "train": train}
+    names = COMMAND_ORDER
+    commands: dict[str, Any] = dict(COMMANDS)
+    if argv[:1] and argv[0] in COMMANDS:
+        # Another command: train's type, built from rl's presets, would import torch and MuJoCo
+        # (seconds) for nothing.
+        names = tuple(name for name in COMMAND_ORDER if name != "train")
+    else:  # only train's own flags can choose its defaults; `combrl --help` gets the preset's
+        commands["train"] = _train_command(*_train_defaults(argv[1:] if argv[:1] == ["train"] else []))
     options = tuple(
         Annotated[commands[name], tyro.conf.subcommand(name, description=(commands[name].__doc__ or "").split("\n")[0])]
-        for name in COMMAND_ORDER
+        for name in names
     )
     # A union over a tuple built at run time: PEP 604's `A | B` has no spelling for that.
     return Union[options]  # noqa: UP007

@@ -12,6 +12,7 @@ From Python, the ``combrl train`` command is::
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .config import PRESETS, ConfigError, PPOConfig, config_from_dict, preset
 from .networks import (
+    HEADS,
     NETWORKS,
     ActorCritic,
     OrderInvariantEncoder,
@@ -26,6 +27,7 @@ from .training import CONTROLLERS, RunFolderError, Trainer, TrainResult, resume,
 
 __all__ = [
     "CONTROLLERS",
+    "HEADS",
     "NETWORKS",
     "PRESETS",
     "ActorCritic",

@@ -51,8 +51,13 @@ class PPOConfig:
     1e-3); small: the toolkit's earlier CPU-budget network (state-independent log std)."""
     hidden: int | None = None
     """Width of every hidden layer; None: the network's own (paper 185, small 64)."""
+    heads: Literal["reference", "free"] | None = None
+    """The Gaussian policy's heads. reference (SPEC §8): mean = 2·(sigmoid − 0.5) and a
+    state-dependent std = sigmoid + 1e-3; free: a linear mean and a state-independent log std
+    (starting at init_log_std). None: the network's own (paper reference, small free; the small
+    network has free heads only)."""
     init_log_std: float = -0.5
-    """Small network only: initial log standard deviation of its Gaussian policy."""
+    """Free heads only: initial log standard deviation of the Gaussian policy."""
     normalize_advantages: bool = False
     """Standardise advantages per minibatch (the reference does not)."""
     adam_eps: float = 1e-8
@@ -80,6 +85,8 @@ class PPOConfig:
             raise ConfigError(f"time_limit must be in [1, 2000] steps, got {self.time_limit}")
         if self.hidden is not None and self.hidden < 1:
             raise ConfigError(f"hidden must be >= 1 (or None: the network's own width), got {self.hidden}")
+        if self.network == "small" and self.heads == "reference":
+            raise ConfigError("the small network has free heads only; reference heads need network paper")
         if not self.adam_eps > 0:
             raise ConfigError(f"adam_eps must be > 0, got {self.adam_eps}")
         for name in ("steps_per_update", "num_envs", "epochs", "minibatch_size", "threads"):
@@ -108,6 +115,28 @@ class PPOConfig:
         from .networks import default_width
 
         return default_width(self.network) if self.hidden is None else self.hidden
+
+    @property
+    def policy_heads(self) -> str:
+        """The heads the network is built with."""
+        if self.heads is not None:
+            return self.heads
+        return "reference" if self.network == "paper" else "free"
+
+    def build_network(self, agent_dim: int, zone_dim: int, action_dim: int = 2) -> Any:
+        """The actor-critic this configuration trains, for observations of these sizes."""
+        from .networks import build_network
+
+        return build_network(
+            self.network,
+            agent_dim,
+            zone_dim,
+            hidden=self.width,
+            heads=self.policy_heads,
+            value_distribution=self.value_distribution,
+            init_log_std=self.init_log_std,
+            action_dim=action_dim,
+        )
 
     @property
     def rollout_length(self) -> int:

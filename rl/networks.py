@@ -7,7 +7,8 @@ policy's mean and standard deviation and the critic's value (PPO-VD: its mean an
 * ``paper`` (:class:`PaperActorCritic`, the reference ``ZoneEnvModel``): per zone
   f(concat(x, z_i)) = Linear-ReLU-Linear-ReLU-Linear, mean over zones, g = one Linear on
   concat(x, mean); actor Linear-ReLU then heads mean = 2·(sigmoid − 0.5), std = sigmoid + 1e-3;
-  critic Linear-ReLU-Linear. Width 185 for flat PPO (≈177 k parameters on PointTSP).
+  critic Linear-ReLU-Linear. Width 185 for flat PPO (≈177 k parameters on PointTSP). With
+  ``heads="free"`` its policy heads are the small network's instead (a study option).
 * ``small`` (:class:`SmallActorCritic`): the toolkit's earlier CPU-budget network, width 64,
   ReLU after g, linear mean and a state-independent log std.
 """
@@ -21,6 +22,7 @@ from torch import nn
 from torch.nn import functional as F
 
 __all__ = [
+    "HEADS",
     "NETWORKS",
     "ActorCritic",
     "OrderInvariantEncoder",
@@ -122,9 +124,18 @@ class PaperActorCritic(nn.Module):
     """
 
     def __init__(
-        self, agent_dim: int, zone_dim: int, action_dim: int = 2, hidden: int = 185, value_distribution: bool = False
+        self,
+        agent_dim: int,
+        zone_dim: int,
+        action_dim: int = 2,
+        hidden: int = 185,
+        value_distribution: bool = False,
+        heads: str = "reference",
+        init_log_std: float = -0.5,
     ) -> None:
         super().__init__()
+        if heads not in HEADS:
+            raise ValueError(f"unknown heads {heads!r}; choose one of {', '.join(HEADS)}")
         self.f_agent = nn.Linear(agent_dim, hidden)
         self.f_zone = nn.Linear(zone_dim, hidden, bias=False)
         self.f_hidden = nn.Linear(hidden, hidden)
@@ -132,7 +143,11 @@ class PaperActorCritic(nn.Module):
         self.g = nn.Linear(agent_dim + hidden, hidden)
         self.actor_hidden = nn.Linear(hidden, hidden)
         self.actor_mean = nn.Linear(hidden, action_dim)
-        self.actor_std = nn.Linear(hidden, action_dim)
+        self.heads = heads
+        if heads == "reference":
+            self.actor_std = nn.Linear(hidden, action_dim)
+        else:  # free: a linear mean and a state-independent log std, as the small network's
+            self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
         self.critic_hidden = nn.Linear(hidden, hidden)
         self.critic_out = nn.Linear(hidden, 2 if value_distribution else 1)
         self.value_distribution = value_distribution
@@ -146,8 +161,12 @@ class PaperActorCritic(nn.Module):
     def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> Outputs:
         w = self.embed(agent, zones)
         a = F.relu(self.actor_hidden(w))
-        mean = 2.0 * (torch.sigmoid(self.actor_mean(a)) - 0.5)
-        std = torch.sigmoid(self.actor_std(a)) + 1e-3
+        if self.heads == "reference":
+            mean = 2.0 * (torch.sigmoid(self.actor_mean(a)) - 0.5)
+            std = torch.sigmoid(self.actor_std(a)) + 1e-3
+        else:
+            mean = self.actor_mean(a)
+            std = self.log_std.exp().expand_as(mean)
         critic = self.critic_out(F.relu(self.critic_hidden(w)))
         return _outputs(mean, std, critic)
 
@@ -155,6 +174,7 @@ class PaperActorCritic(nn.Module):
 
 
 NETWORKS = ("paper", "small")
+HEADS = ("reference", "free")
 _WIDTHS = {"paper": 185, "small": 64}
 
 
@@ -169,15 +189,20 @@ def build_network(
     zone_dim: int,
     *,
     hidden: int | None = None,
+    heads: str | None = None,
     value_distribution: bool = False,
     init_log_std: float = -0.5,
     action_dim: int = 2,
 ) -> PaperActorCritic | SmallActorCritic:
-    """The actor-critic named ``network`` (``paper`` or ``small``); ``init_log_std`` is the small
-    network's (the paper's std is a head)."""
+    """The actor-critic named ``network`` (``paper`` or ``small``). ``heads``: None for the
+    network's own (paper: reference, small: free); ``init_log_std`` is free heads' start."""
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; choose one of {', '.join(NETWORKS)}")
     width = default_width(network) if hidden is None else hidden
     if network == "paper":
-        return PaperActorCritic(agent_dim, zone_dim, action_dim, width, value_distribution)
+        return PaperActorCritic(
+            agent_dim, zone_dim, action_dim, width, value_distribution, heads or "reference", init_log_std
+        )
+    if heads not in (None, "free"):
+        raise ValueError(f"the small network has free heads only, not {heads!r}")
     return SmallActorCritic(agent_dim, zone_dim, action_dim, width, value_distribution, init_log_std)

@@ -10,7 +10,7 @@ import torch
 
 from .checkpoint import load_checkpoint
 from .config import config_from_dict, resolve_device
-from .networks import PaperActorCritic, SmallActorCritic, build_network
+from .networks import PaperActorCritic, SmallActorCritic
 
 Network = PaperActorCritic | SmallActorCritic
 
@@ -47,14 +47,7 @@ def load_policy(path: str | Path, task: str, device: str = "auto") -> tuple[Netw
     The model is placed on ``device`` (auto: a CUDA GPU if there is one), whatever device trained it."""
     data = load_checkpoint(path, task=task)
     config = config_from_dict(data["config"])
-    model = build_network(
-        config.network,
-        data["agent_dim"],
-        data["zone_dim"],
-        hidden=config.width,
-        value_distribution=config.value_distribution,
-        init_log_std=config.init_log_std,
-    )
+    model = config.build_network(data["agent_dim"], data["zone_dim"])
     model.load_state_dict(data["model"])  # the checkpoint is read onto the CPU
     model = model.to(resolve_device(device))
     from .training import controller_of

@@ -30,7 +30,6 @@ from envs._version import combrl_version
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .config import ConfigError, PPOConfig, config_from_dict, preset, resolve_device
-from .networks import build_network
 from .ppo import gae, policy_loss, value_loss
 
 if TYPE_CHECKING:  # tensorboard loads slowly: imported when a run first logs
@@ -133,14 +132,7 @@ class Trainer:
         agent_dim = obs_tensors(self.obs)[0].shape[1]
         zone_dim = int(self.obs["zones"].shape[-1])  # d of the [B, N, d] zone rows
         self.agent_dim, self.zone_dim = agent_dim, zone_dim
-        self.model = build_network(
-            config.network,
-            agent_dim,
-            zone_dim,
-            hidden=config.width,
-            value_distribution=config.value_distribution,
-            init_log_std=config.init_log_std,
-        ).to(self.device)
+        self.model = config.build_network(agent_dim, zone_dim).to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate, eps=config.adam_eps)
         self.frames = 0
         self.updates = 0
@@ -268,7 +260,12 @@ class Trainer:
             "seed": self.seed,
             "controller": self.controller,
             "config": dataclasses.asdict(self.config),
-            "network": {"name": self.config.network, "hidden": self.config.width, "parameters": self.parameter_count},
+            "network": {
+                "name": self.config.network,
+                "hidden": self.config.width,
+                "heads": self.config.policy_heads,
+                "parameters": self.parameter_count,
+            },
             "combrl_version": combrl_version(),
             "torch_version": torch.__version__,
         }

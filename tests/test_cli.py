@@ -262,12 +262,18 @@ def test_plan_ctrl_c_prints_the_best_tour_so_far_and_exits_130(tmp_path):
     )
     root = Path(__file__).parents[1]
     # SIGINT as at a terminal: a background job (CI's) starts with it ignored.
-    code = "import combrl_cli, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-    argv = [sys.executable, "-c", code + "sys.exit(combrl_cli.main())", "plan", str(path)]
+    # The child says when its imports are done, so that a loaded machine's slow start is not
+    # mistaken for the solve.
+    code = (
+        "import combrl_cli, planners, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "print('imported', file=sys.stderr, flush=True); sys.exit(combrl_cli.main())"
+    )
+    argv = [sys.executable, "-c", code, "plan", str(path)]
     child = subprocess.Popen([*argv, "--method", "ortools", "--time-limit", "60", "--json"], cwd=root,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
-        time.sleep(5.0)  # imports, reading, the first tours; its stall window is 12 s at 300 nodes
+        assert child.stderr is not None and child.stderr.readline().strip() == "imported"
+        time.sleep(5.0)  # reading and the first tours; its stall window is 12 s at 300 nodes
         child.send_signal(signal.SIGINT)
         out, err = child.communicate(timeout=10)
     finally:
@@ -276,3 +282,16 @@ def test_plan_ctrl_c_prints_the_best_tour_so_far_and_exits_130(tmp_path):
     assert err.strip() == "combrl plan: interrupted; printed the best tour found so far"
     plan = json.loads(out)
     assert plan["interrupted"] is True and sorted(plan["tour"][:-1]) == list(range(1, 301))
+
+
+def test_commands_other_than_train_parse_without_importing_torch():
+    # Only train's flags come from rl's presets; `combrl plan` should not wait seconds for torch.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, combrl_cli; parsed = combrl_cli._parse(['plan', 'x.tsp', '--method', 'ortools']); "
+        "assert parsed.method == 'ortools' and 'torch' not in sys.modules, sorted(sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr

@@ -2,13 +2,14 @@
 its size, and the reference's value clipping by hand."""
 
 import dataclasses
+import math
 
 import pytest
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from rl import PaperActorCritic, PPOConfig, build_network, config_from_dict, value_loss
+from rl import ConfigError, PaperActorCritic, PPOConfig, build_network, config_from_dict, value_loss
 
 
 class LiteralReference(nn.Module):
@@ -115,6 +116,28 @@ def test_the_heads_stay_in_range_on_extreme_inputs_and_log_probs_are_normals():
     by_hand = -((actions - mean) ** 2) / (2 * std**2) - std.log() - 0.5 * torch.log(torch.tensor(2 * torch.pi))
     torch.testing.assert_close(net.distribution(mean, std).log_prob(actions), expected)
     torch.testing.assert_close(expected, by_hand)
+
+
+def test_free_heads_are_a_linear_mean_and_a_state_independent_std():
+    torch.manual_seed(2)
+    reference = PaperActorCritic(8, 3)
+    free = PPOConfig(heads="free", init_log_std=-0.5).build_network(8, 3)
+    assert free.heads == "free" and not hasattr(free, "actor_std")
+    # One log std per action dimension instead of the std head's Linear(185, 2).
+    count = lambda net: sum(p.numel() for p in net.parameters())  # noqa: E731
+    assert count(reference) - count(free) == 185 * 2 + 2 - 2
+    agent, zones = 1e3 * torch.randn(16, 8), 1e3 * torch.randn(16, 15, 3)
+    mean, std, _, _ = free(agent, zones)
+    assert mean.abs().max() > 1  # unbounded
+    torch.testing.assert_close(std, torch.full_like(std, math.exp(-0.5)))
+    # The linear mean is the reference's pre-sigmoid output for the same weights.
+    free.load_state_dict({k: v for k, v in reference.state_dict().items() if not k.startswith("actor_std")}
+                         | {"log_std": free.log_std.detach()})  # fmt: skip
+    squashed = reference(agent[:4] / 1e3, zones[:4] / 1e3).mean
+    torch.testing.assert_close(2 * (torch.sigmoid(free(agent[:4] / 1e3, zones[:4] / 1e3).mean) - 0.5), squashed)
+    with pytest.raises(ConfigError, match="free heads only"):
+        PPOConfig(network="small", heads="reference")
+    assert PPOConfig(network="small").policy_heads == "free" and PPOConfig().policy_heads == "reference"
 
 
 def test_value_clipping_by_hand():
