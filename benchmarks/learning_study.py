@@ -45,6 +45,7 @@ METHODS: dict[str, tuple[str, str, dict[str, Any]]] = {
     # The paper's learner with one thing changed, to find what holds the return down:
     "ppo-0.99-paper-advnorm": ("ppo-0.99", "flat", {"normalize_advantages": True}),
     "ppo-0.99-paper-16x4000": ("ppo-0.99", "flat", {"num_envs": 16}),  # the reference's rollout shape
+    "ppo-0.99-paper-freeheads": ("ppo-0.99", "flat", {"heads": "free"}),  # the small network's heads
 }
 
 
