@@ -121,6 +121,13 @@ class PaperActorCritic(nn.Module):
     * f's last layer is linear and the mean over zones is linear, so they commute:
       mean_i(W h_i + b) = W mean_i(h_i) + b. It runs once per observation instead of N times,
       which removes about 40 % of the network's FLOPs at N = 15.
+    * From the pooled features to the actor's and critic's hidden layers, three linear maps
+      follow each other with no activation between them: f's last layer, g, and the hidden
+      layers' own Linear (actor and critic side by side). Their product is one Linear on
+      concat(x, pooled), of width 2h, formed from the weights on every call (a few h³ FLOPs,
+      independent of the batch): one batch matrix product instead of four, about half the FLOPs
+      of this part, forward and backward. Gradients reach every original weight through the
+      product, so the parameters, the optimiser and the checkpoints are those of the reference.
     """
 
     def __init__(
@@ -152,23 +159,34 @@ class PaperActorCritic(nn.Module):
         self.critic_out = nn.Linear(hidden, 2 if value_distribution else 1)
         self.value_distribution = value_distribution
 
-    def embed(self, agent: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
-        """[B, 8], [B, N, d] -> [B, hidden]: g(concat(x, mean_i f(concat(x, z_i))))."""
+    def pool(self, agent: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
+        """[B, 8], [B, N, d] -> [B, h]: the mean over zones of f's second hidden layer (f's last,
+        linear, layer is applied after the mean, inside :meth:`hidden_input`)."""
         h = F.relu(self.f_zone(zones) + self.f_agent(agent).unsqueeze(1))  # [B, N, h]
-        pooled = F.relu(self.f_hidden(h)).mean(dim=1)  # [B, h], before f's last (linear) layer
-        return self.g(torch.cat([agent, self.f_out(pooled)], dim=-1))
+        return F.relu(self.f_hidden(h)).mean(dim=1)
+
+    def hidden_input(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(K, k) with concat(actor_hidden(w), critic_hidden(w)) = concat(x, pooled) Kᵀ + k for
+        w = g(concat(x, f_out(pooled))): the product of the three linear maps."""
+        agent_dim = self.f_agent.in_features
+        g_agent, g_pooled = self.g.weight[:, :agent_dim], self.g.weight[:, agent_dim:]
+        both = torch.cat([self.actor_hidden.weight, self.critic_hidden.weight])  # [2h, h]
+        weight = both @ torch.cat([g_agent, g_pooled @ self.f_out.weight], dim=1)  # [2h, 8 + h]
+        bias = both @ (g_pooled @ self.f_out.bias + self.g.bias) + torch.cat(
+            [self.actor_hidden.bias, self.critic_hidden.bias]
+        )
+        return weight, bias
 
     def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> Outputs:
-        w = self.embed(agent, zones)
-        a = F.relu(self.actor_hidden(w))
+        hidden = F.relu(F.linear(torch.cat([agent, self.pool(agent, zones)], dim=-1), *self.hidden_input()))
+        a, c = hidden.split(self.actor_hidden.out_features, dim=-1)
         if self.heads == "reference":
             mean = 2.0 * (torch.sigmoid(self.actor_mean(a)) - 0.5)
             std = torch.sigmoid(self.actor_std(a)) + 1e-3
         else:
             mean = self.actor_mean(a)
             std = self.log_std.exp().expand_as(mean)
-        critic = self.critic_out(F.relu(self.critic_hidden(w)))
-        return _outputs(mean, std, critic)
+        return _outputs(mean, std, self.critic_out(c))
 
     distribution = staticmethod(_gaussian)
 

@@ -133,7 +133,11 @@ class Trainer:
         zone_dim = int(self.obs["zones"].shape[-1])  # d of the [B, N, d] zone rows
         self.agent_dim, self.zone_dim = agent_dim, zone_dim
         self.model = config.build_network(agent_dim, zone_dim).to(self.device)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate, eps=config.adam_eps)
+        # fused: one kernel for all parameters instead of one per tensor and step (the same update;
+        # a few per cent of the update's time at the paper's size).
+        self.optimizer = torch.optim.Adam(
+            self.model.parameters(), lr=config.learning_rate, eps=config.adam_eps, fused=True
+        )
         self.frames = 0
         self.updates = 0
         self.episode_return = np.zeros(config.num_envs)

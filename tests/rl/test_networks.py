@@ -51,14 +51,18 @@ class LiteralReference(nn.Module):
             net.f_agent.weight.copy_(first.weight[:, :agent_dim])
             net.f_agent.bias.copy_(first.bias)
             net.f_zone.weight.copy_(first.weight[:, agent_dim:])
-            pairs = [
-                (net.f_hidden, self.f[2]), (net.f_out, self.f[4]), (net.g, self.g), (net.actor_hidden, self.actor[0]),
-                (net.actor_mean, self.mean_head), (net.actor_std, self.std_head),
-                (net.critic_hidden, self.critic[0]), (net.critic_out, self.critic[2]),
-            ]  # fmt: skip
-            for mine, theirs in pairs:
+            for name, theirs in self.named_layers().items():
+                mine = getattr(net, name)
                 mine.weight.copy_(theirs.weight)
                 mine.bias.copy_(theirs.bias)
+
+    def named_layers(self) -> dict[str, nn.Linear]:
+        """This network's Linear for each of PaperActorCritic's but f's first layer, by its name there."""
+        return {
+            "f_hidden": self.f[2], "f_out": self.f[4], "g": self.g, "actor_hidden": self.actor[0],
+            "actor_mean": self.mean_head, "actor_std": self.std_head,
+            "critic_hidden": self.critic[0], "critic_out": self.critic[2],
+        }  # fmt: skip
 
 
 @pytest.mark.parametrize("zone_dim, value_distribution", [(3, False), (4, True), (7, False)])
@@ -85,12 +89,16 @@ def test_the_optimised_network_is_the_literal_one_in_outputs_and_gradients(zone_
     loss(a).backward()
     loss(b).backward()
     grads = {name: p.grad for name, p in optimised.named_parameters()}
-    first = literal.f[0].weight.grad
-    torch.testing.assert_close(grads["f_agent.weight"], first[:, :8], rtol=1e-10, atol=1e-12)
-    torch.testing.assert_close(grads["f_zone.weight"], first[:, 8:], rtol=1e-10, atol=1e-12)
-    torch.testing.assert_close(grads["f_out.weight"], literal.f[4].weight.grad, rtol=1e-10, atol=1e-12)
-    torch.testing.assert_close(grads["g.weight"], literal.g.weight.grad, rtol=1e-10, atol=1e-12)
-    torch.testing.assert_close(grads["actor_std.bias"], literal.std_head.bias.grad, rtol=1e-10, atol=1e-12)
+    first = literal.f[0]
+    expected = {
+        "f_agent.weight": first.weight.grad[:, :8], "f_agent.bias": first.bias.grad,
+        "f_zone.weight": first.weight.grad[:, 8:],
+    }  # fmt: skip
+    for name, layer in literal.named_layers().items():
+        expected |= {f"{name}.weight": layer.weight.grad, f"{name}.bias": layer.bias.grad}
+    assert expected.keys() == grads.keys()  # every parameter's gradient is checked
+    for name, grad in grads.items():
+        torch.testing.assert_close(grad, expected[name], rtol=1e-10, atol=1e-12, msg=name)
 
 
 @pytest.mark.parametrize("zone_dim, expected", [(3, 177_000), (4, 177_000), (7, 177_000)])
