@@ -14,7 +14,7 @@ exactly these)::
 from .best_known import BASELINE_METHOD, SoundnessError, TaskScores, best_known, format_summary
 from .demo import DemoEpisode, demo_baseline
 from .report import ReportError, write_report
-from .runner import EvaluationResult, PolicyError, RandomPolicy, evaluate, policy_factory
+from .runner import EvaluationResult, PolicyError, RandomPolicy, evaluate, policy_factory, record_evaluation
 from .store import (
     APPLICATION_ID,
     DEFAULT_STORE_PATH,
@@ -49,5 +49,6 @@ __all__ = [
     "format_summary",
     "policy_factory",
     "record_episode",
+    "record_evaluation",
     "write_report",
 ]

@@ -217,6 +217,8 @@ class EvaluationResult:
     """Episode rows new to the store (0 without a store)."""
     replaced: int = 0
     """Rows of this same evaluation run before (same method, seeds, maps), now replaced."""
+    episodes: tuple[EpisodeRow, ...] = ()
+    """Every episode as the store keeps it, instance-major."""
 
 
 def evaluate(
@@ -258,50 +260,59 @@ def evaluate(
     env.close()
 
     shape = (len(instances), episodes)
-    returns = np.array([r.episode_return for r in records]).reshape(shape)
-    result_rows: list[EpisodeRow] = []
-    new_best = 0
-    for k, rec in enumerate(records):
-        instance_seed = rec.instance_seed
-        assert instance_seed is not None  # every map here is envs.make_instance(task, seed)
-        improved = False
-        if store is not None:
-            improved = store.offer(
-                task,
-                instance_seed,
-                rec.episode_return,
-                method=method,
-                version=version,
-                plan={"policy": policy, "episode": k % episodes},
-            )
-            new_best += improved
-        result_rows.append(
-            EpisodeRow(
-                method=method,
-                train_seed=train_seed,
-                task=task,
-                instance_seed=instance_seed,
-                episode=k % episodes,
-                eval_seed=seed,
-                policy_id=policy,
-                episode_return=rec.episode_return,
-                return_099=rec.discounted_return,
-                length=rec.steps,
-                success=rec.success,
-                entries=rec.entries,
-                set_best=improved,
-            )
+    map_seeds = [rec.instance_seed for rec in records]
+    assert None not in map_seeds  # every map here is envs.make_instance(task, seed)
+    rows = tuple(
+        EpisodeRow(
+            method=method,
+            train_seed=train_seed,
+            task=task,
+            instance_seed=int(map_seed or 0),
+            episode=k % episodes,
+            eval_seed=seed,
+            policy_id=policy,
+            episode_return=rec.episode_return,
+            return_099=rec.discounted_return,
+            length=rec.steps,
+            success=rec.success,
+            entries=rec.entries,
         )
-    recorded = store.record_episodes(result_rows) if store is not None else None
-    return EvaluationResult(
+        for k, (rec, map_seed) in enumerate(zip(records, map_seeds, strict=True))
+    )
+    result = EvaluationResult(
         method=method,
         task=task,
         instance_seeds=tuple(seeds),
-        returns=returns,
+        returns=np.array([r.episode_return for r in records]).reshape(shape),
         returns_099=np.array([r.discounted_return for r in records]).reshape(shape),
         lengths=np.array([r.steps for r in records]).reshape(shape),
         success=np.array([r.success for r in records]).reshape(shape),
-        new_best=new_best,
-        added=recorded.added if recorded else 0,
-        replaced=recorded.replaced if recorded else 0,
+        new_best=0,
+        episodes=rows,
+    )
+    return record_evaluation(result, store, version=version) if store is not None else result
+
+
+def record_evaluation(result: EvaluationResult, store: BestKnownStore, *, version: str = "unknown") -> EvaluationResult:
+    """Record an evaluation's episodes in ``store`` and offer each to its map's best-known score
+    (one writer: a grid's workers evaluate, its driver records). Returns the result with what
+    the store did (new best scores, rows added and replaced)."""
+    rows = []
+    for row in result.episodes:
+        improved = store.offer(
+            row.task,
+            row.instance_seed,
+            row.episode_return,
+            method=row.method,
+            version=version,
+            plan={"policy": row.policy_id, "episode": row.episode},
+        )
+        rows.append(dataclasses.replace(row, set_best=improved))
+    recorded = store.record_episodes(rows)
+    return dataclasses.replace(
+        result,
+        episodes=tuple(rows),
+        new_best=sum(row.set_best for row in rows),
+        added=recorded.added,
+        replaced=recorded.replaced,
     )

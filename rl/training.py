@@ -274,10 +274,18 @@ class Trainer:
             "torch_version": torch.__version__,
         }
 
-    def train(self, frames: int, *, checkpoint_every: int = 1, progress: bool = False) -> list[dict]:
+    def train(
+        self,
+        frames: int,
+        *,
+        checkpoint_every: int = 1,
+        progress: bool = False,
+        on_update: Callable[[dict], object] | None = None,
+    ) -> list[dict]:
         """Train until ``frames`` env steps in total; returns the logged rows of this call.
 
-        ``progress`` shows a bar (frames, frames/s, return) on a terminal."""
+        ``progress`` shows a bar (frames, frames/s, return) on a terminal; ``on_update(row)`` is
+        called after each update's log and checkpoint (a grid reports its metrics with it)."""
         if frames < 1:
             raise ConfigError(f"frames must be >= 1, got {frames}")
         rows = []
@@ -308,6 +316,8 @@ class Trainer:
                     self._log(row)
                 if checkpoint_every and self.updates % checkpoint_every == 0:
                     self.save()
+                if on_update is not None:
+                    on_update(row)
                 bar.update(self.config.steps_per_update)
                 bar.set_postfix(ret=f"{row['episode_return_mean']:.2f}", fps=f"{row['frames_per_s']:,.0f}")
         return rows
@@ -481,13 +491,15 @@ def train(
     overwrite: bool = False,
     progress: bool = False,
     announce: Callable[[str], object] | None = None,
+    on_update: Callable[[dict], object] | None = None,
 ) -> TrainResult:
     """Train a fresh run of ``config`` (a :class:`PPOConfig` or a preset name) on ``task`` for
     ``frames`` env steps into the folder ``out``, which must not hold a run unless ``overwrite``.
 
     The folder receives ``config.json`` (the full resolved configuration, also in TensorBoard's
     text tab), ``progress.csv``, TensorBoard events and ``checkpoint.pt`` after every update.
-    ``announce(text)``, if given, is called once with the run's set-up line (network size).
+    ``announce(text)``, if given, is called once with the run's set-up line (network size);
+    ``on_update(row)`` after every update, once its checkpoint is written.
     """
     task = envs.canonical_task_name(task)
     if controller not in CONTROLLERS:
@@ -509,17 +521,19 @@ def train(
                 f"{task}, {trainer.preset}, {controller}: {config.network} network, width {config.width}, "
                 f"{trainer.parameter_count:,} parameters; run folder {out}"
             )
-        trainer.train(frames, progress=progress)
+        trainer.train(frames, progress=progress, on_update=on_update)
         return _result(trainer)
     finally:
         trainer.close()
 
 
-def resume(out: str | Path, *, frames: int, progress: bool = False) -> TrainResult:
+def resume(
+    out: str | Path, *, frames: int, progress: bool = False, on_update: Callable[[dict], object] | None = None
+) -> TrainResult:
     """Continue the run in ``out`` from its checkpoint, bit for bit, until ``frames`` in total."""
     trainer = Trainer.resume(out)
     try:
-        trainer.train(frames, progress=progress)
+        trainer.train(frames, progress=progress, on_update=on_update)
         return _result(trainer)
     finally:
         trainer.close()

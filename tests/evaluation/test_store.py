@@ -419,7 +419,7 @@ def _run_processes(target, args_per_process):
         for p in procs:
             p.start()
         for p in procs:
-            p.join(timeout=30)
+            p.join(timeout=90)  # spawned children import the toolkit: slow on a loaded machine
     finally:
         for p in procs:
             if p.is_alive():
