@@ -143,6 +143,74 @@ class Plan:
 
 
 @dataclasses.dataclass
+class Grid:
+    """Train every preset × task × seed as a Ray Tune trial, evaluate each, record them in the store."""
+
+    presets: str = "ppo-0.99,ppo-vd-1"
+    """Comma list of presets."""
+    tasks: str = "pointtsp"
+    """pointtsp, timedtsp, colourmatch, a comma list of them, or all."""
+    seeds: str = "0-4"
+    """Training seeds, like 0-4 or 0,3."""
+    frames: int = 10_000_000
+    """Env steps per trial."""
+    out: str = "runs/grid"
+    """The grid's folder (grid.json and Tune's experiment)."""
+    resume: str | None = None
+    """Continue the grid in this folder (its grid.json says what it trains); finished trials are kept."""
+    address: str | None = None
+    """A Ray cluster's head (host:port, or auto); without it Ray starts on this machine."""
+    storage: str | None = None
+    """Where Tune keeps trials and checkpoints: a path or URI every node can reach (default --out)."""
+    cpus_per_run: int = 2
+    """CPUs per trial (also its torch threads)."""
+    gpus_per_run: float = 0
+    """GPUs per trial; with any the trial trains on CUDA."""
+    set: tuple[str, ...] = ()
+    """PPOConfig fields on top of every preset, like --set hidden=128 network=small."""
+    eval_episodes: int = 5
+    """Episodes per evaluation map (the protocol: 5)."""
+    eval_maps: int = 100
+    """How many of the 100 evaluation maps each trial is evaluated on."""
+    max_failures: int = 3
+    """Restarts of a trial whose worker died."""
+    store: str = DEFAULT_STORE
+    """Best-known SQLite file the driver records the evaluations in."""
+
+    def run(self) -> int:
+        from evaluation.grid import GridSpec, parse_overrides, resume_grid, run_grid
+
+        if self.resume is not None:
+            result = resume_grid(self.resume, store=self.store, address=self.address, progress=print)
+        else:
+            spec = GridSpec(
+                presets=tuple(p.strip() for p in self.presets.split(",") if p.strip()),
+                tasks=tuple(parse_tasks(self.tasks)),
+                seeds=tuple(parse_seeds(self.seeds)) if self.seeds.strip() else (),
+                frames=self.frames,
+                overrides=parse_overrides(self.set),
+                cpus_per_run=self.cpus_per_run,
+                gpus_per_run=self.gpus_per_run,
+                eval_episodes=self.eval_episodes,
+                eval_maps=self.eval_maps,
+                max_failures=self.max_failures,
+            )
+            result = run_grid(
+                spec, self.out, store=self.store, address=self.address, storage=self.storage, progress=print
+            )
+        for trial in result.trials:
+            score = "—" if trial.eval_return_mean is None else f"{trial.eval_return_mean:.3f}"
+            print(f"{trial.status:10s} {trial.task} {trial.method} seed {trial.seed}: {trial.frames:,} frames, "
+                  f"mean return {score}" + (f" ({trial.error})" if trial.error else ""))  # fmt: skip
+        print(f"{result.recorded_episodes} episode rows recorded in {self.store}; grid folder {result.out}")
+        if result.failed:
+            print(f"{PROG} grid: {len(result.failed)} trial(s) failed; --resume {result.out} tries them again",
+                  file=sys.stderr)  # fmt: skip
+            return 1
+        return 0
+
+
+@dataclasses.dataclass
 class Evaluate:
     """Evaluate a policy on an instance set; record every episode and offer it to the best-known."""
 
@@ -382,6 +450,7 @@ def _train_defaults(argv: list[str]) -> tuple[str, str]:
 
 COMMANDS = {
     "solve": Solve,
+    "grid": Grid,
     "plan": Plan,
     "evaluate": Evaluate,
     "report": Report,
@@ -391,7 +460,7 @@ COMMANDS = {
 }
 
 
-COMMAND_ORDER = ("solve", "train", "evaluate", "report", "demo", "render", "plan", "instance")
+COMMAND_ORDER = ("solve", "train", "evaluate", "report", "grid", "demo", "render", "plan", "instance")
 """The commands as `combrl --help` lists them: the three uses first."""
 
 

@@ -372,15 +372,18 @@ def write_report(
                 [],
             )
         )
-    curves, skipped_runs = _learning_curves(Path(runs)) if runs is not None else ({}, [])
-    if curves:
+    curves_by_task, skipped_runs = _learning_curves(Path(runs)) if runs is not None else ({}, [])
+    for task, curves in curves_by_task.items():  # task None: run folders that do not say
         made.append(
             (
-                "Learning curves (mean and band over seeds)",
-                figures.plot_learning_curves(curves, fig_dir / "learning_curves.png"),
+                f"Learning curves{'' if task is None else ' on ' + task} (mean and band over seeds)",
+                figures.plot_learning_curves(
+                    curves, fig_dir / ("learning_curves.png" if task is None else f"{task.lower()}_learning_curves.png")
+                ),
                 [],
             )
         )
+    curves = bool(curves_by_task)
 
     total_new = sum(t.new_best for t in tables)
     total_eps = sum(t.returns.size for t in tables)
@@ -430,18 +433,32 @@ def write_report(
     return atomic_write(out / "index.md", "\n".join(lines))
 
 
-def _learning_curves(runs: Path) -> tuple[dict[str, list[tuple[np.ndarray, np.ndarray]]], list[str]]:
-    """({method: [(frames, returns) per seed]}, skipped) from ``runs/<method>/<seed>/progress.csv``
-    (several seeds) or ``runs/<method>/progress.csv`` (one). A run folder whose log cannot be
-    read, or whose frames do not increase (a run logged twice), is skipped, with the reason in
-    ``skipped``: one bad folder must not cost the report."""
-    from .figures import read_training_csv
+Curves = dict[str, list[tuple[np.ndarray, np.ndarray]]]
 
-    curves: defaultdict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
+
+def _learning_curves(runs: Path) -> tuple[dict[str | None, Curves], list[str]]:
+    """({task or None: {method: [(frames, returns) per seed]}}, skipped).
+
+    Grids (a folder with ``grid.json``: ``runs`` itself or one below it) give one set of curves
+    per task, each trial's method as the store names it. Other runs are
+    ``runs/<method>/<seed>/progress.csv`` (several seeds) or ``runs/<method>/progress.csv`` (one),
+    under task None. A run folder whose log cannot be read, or whose frames do not increase (a
+    run logged twice), is skipped, with the reason in ``skipped``: one bad folder must not cost
+    the report."""
+    from .figures import read_training_csv
+    from .grid import SPEC_FILE, grid_runs
+
+    grids = [runs] if (runs / SPEC_FILE).exists() else sorted(p.parent for p in runs.glob(f"*/{SPEC_FILE}"))
+    found: list[tuple[Path, str | None, str]] = []
+    for grid in grids:
+        found += [(run / "progress.csv", task, method) for run, task, method in grid_runs(grid)]
+    if runs not in grids:
+        others = [p for p in sorted(runs.glob("*/*/progress.csv")) if p.parent.parent not in grids]
+        found += [(p, None, p.parent.parent.name) for p in others]
+        found += [(p, None, p.parent.name) for p in sorted(runs.glob("*/progress.csv")) if p.parent not in grids]
+    curves: dict[str | None, defaultdict[str, list[tuple[np.ndarray, np.ndarray]]]] = {}
     skipped: list[str] = []
-    found = [(p, p.parent.parent.name) for p in sorted(runs.glob("*/*/progress.csv"))]
-    found += [(p, p.parent.name) for p in sorted(runs.glob("*/progress.csv"))]
-    for csv_path, method in found:
+    for csv_path, task, method in found:
         try:
             frames, returns = read_training_csv(csv_path)
         except (ValueError, OSError, UnicodeDecodeError) as error:
@@ -454,5 +471,5 @@ def _learning_curves(runs: Path) -> tuple[dict[str, list[tuple[np.ndarray, np.nd
                 f"{frames[at - 1]:.0f}); two runs logged into one folder?"
             )
             continue
-        curves[method].append((frames, returns))
-    return dict(curves), skipped
+        curves.setdefault(task, defaultdict(list))[method].append((frames, returns))
+    return {task: dict(by_method) for task, by_method in curves.items()}, skipped

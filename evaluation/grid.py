@@ -1,0 +1,522 @@
+"""Grids of training runs on Ray Tune: every (preset, task, seed) one trial.
+
+A trial runs the toolkit's own trainer (:func:`rl.train`, the code path of ``combrl train``) in
+``<trial folder>/run`` — ``config.json``, ``progress.csv``, TensorBoard events, ``checkpoint.pt`` —
+and reports its metrics to Tune after every update, with the checkpoint. A trial whose worker
+dies is restarted by Tune (``max_failures`` times) and resumes from its last checkpoint, so it
+ends where an uninterrupted run ends, bit for bit. When a trial has trained its frames it
+evaluates its checkpoint on the evaluation maps (Ray work too) and returns the episodes in its
+final checkpoint; the driver, the only writer, records them in the best-known store as the
+trial's method, task and training seed.
+
+The grid's folder holds ``grid.json`` (what was asked) and Tune's experiment ``grid/``;
+``resume_grid`` continues a grid whose driver stopped, redoing no finished trial.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+import shutil
+import socket
+import tempfile
+import types
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import envs
+import rl
+from envs._io import atomic_write
+from envs._version import combrl_version
+
+from .runner import EvaluationResult, evaluate, record_evaluation
+from .store import BestKnownStore, EpisodeRow
+
+__all__ = [
+    "GridError",
+    "GridResult",
+    "GridSpec",
+    "TrialOutcome",
+    "grid_runs",
+    "parse_overrides",
+    "resume_grid",
+    "run_grid",
+    "trial_method",
+]
+
+EXPERIMENT = "grid"
+SPEC_FILE = "grid.json"
+EVALUATION_FILE = "evaluation.json"
+_CHECKPOINT_FILES = ("checkpoint.pt", "config.json", "progress.csv")
+
+
+class GridError(ValueError):
+    """A grid that cannot run as asked (bad preset, task, seeds, resources or address)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class GridSpec:
+    """What a grid trains: every preset × task × seed, each for ``frames`` env steps."""
+
+    presets: tuple[str, ...]
+    tasks: tuple[str, ...]
+    seeds: tuple[int, ...]
+    frames: int
+    overrides: tuple[tuple[str, Any], ...] = ()
+    """``PPOConfig`` fields set on top of every preset (the method's name then says so)."""
+    cpus_per_run: int = 2
+    """CPUs Tune reserves per trial; also the trial's torch threads unless overridden."""
+    gpus_per_run: float = 0
+    """GPUs per trial: with any, the trial trains on CUDA; with none, on the CPU."""
+    eval_episodes: int = 5
+    """Episodes per evaluation map (the protocol: 5)."""
+    eval_maps: int = len(envs.EVALUATION_SEEDS)
+    """How many of the evaluation maps each trial is evaluated on (the protocol: all 100)."""
+    max_failures: int = 3
+    """Restarts of a trial whose worker died before the trial counts as failed."""
+
+    def trials(self) -> list[tuple[str, str, int]]:
+        return [(p, t, s) for p in self.presets for t in self.tasks for s in self.seeds]
+
+    def config(self, preset: str, task: str) -> rl.PPOConfig:
+        """The trial's configuration: the preset on the task, the overrides, its threads and device."""
+        values = dict(self.overrides)
+        values.setdefault("threads", self.cpus_per_run)
+        values["device"] = "cuda" if self.gpus_per_run > 0 else "cpu"  # auto would take a GPU Tune did not give
+        return rl.preset(preset, task, **values)
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self) | {"overrides": dict(self.overrides)}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> GridSpec:
+        data = dict(data)
+        return cls(
+            presets=tuple(data.pop("presets")),
+            tasks=tuple(data.pop("tasks")),
+            seeds=tuple(int(s) for s in data.pop("seeds")),
+            overrides=tuple(dict(data.pop("overrides", {})).items()),
+            **data,
+        )
+
+
+def parse_overrides(items: Sequence[str]) -> tuple[tuple[str, Any], ...]:
+    """``["hidden=128", "network=small"]`` -> ``(("hidden", 128), ("network", "small"))``: each a
+    ``PPOConfig`` field, its value read as JSON (numbers, true/false, null) or else as text."""
+    import typing
+
+    hints = typing.get_type_hints(rl.PPOConfig)
+    overrides: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in hints:
+            known = ", ".join(f.name for f in dataclasses.fields(rl.PPOConfig))
+            raise GridError(f"bad override {item!r}: use FIELD=VALUE with a PPOConfig field ({known})")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        overrides[key] = _typed(item, key, value, hints[key])
+    return tuple(sorted(overrides.items()))
+
+
+def _typed(item: str, key: str, value: Any, hint: Any) -> Any:
+    """``value`` as the field's type (``int | None`` takes null), or a :class:`GridError`."""
+    import typing
+
+    options = typing.get_args(hint) if typing.get_origin(hint) in (typing.Union, types.UnionType) else (hint,)
+    if value is None and type(None) in options:
+        return None
+    if bool in options:
+        if isinstance(value, bool):
+            return value
+        raise GridError(f"bad override {item!r}: {key} takes true or false")
+    if int in options and isinstance(value, (int, float)) and not isinstance(value, bool) and float(value).is_integer():
+        return int(value)
+    if float in options and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if int in options or float in options:
+        raise GridError(f"bad override {item!r}: {key} takes {'an integer' if int in options else 'a number'}")
+    allowed = [a for option in options for a in typing.get_args(option)] if options else []
+    if allowed and value not in allowed:
+        raise GridError(f"bad override {item!r}: {key} is one of {', '.join(map(str, allowed))}")
+    return value
+
+
+def trial_method(preset: str, overrides: Sequence[tuple[str, Any]] = ()) -> str:
+    """The store's method name of a grid's runs: the preset, plus any overrides (``ppo-0.99`` or
+    ``ppo-0.99+hidden=128,network=small``), so a changed configuration is never filed as the preset."""
+    if not overrides:
+        return preset
+    return preset + "+" + ",".join(f"{k}={v}" for k, v in sorted(overrides))
+
+
+@dataclasses.dataclass(frozen=True)
+class TrialOutcome:
+    preset: str
+    task: str
+    seed: int
+    method: str
+    status: str
+    """TERMINATED (trained and evaluated) or ERROR."""
+    frames: int
+    eval_return_mean: float | None
+    path: str
+    error: str | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class GridResult:
+    out: Path
+    trials: tuple[TrialOutcome, ...]
+    recorded_episodes: int
+    """Episode rows the driver recorded in the store in this call."""
+
+    @property
+    def failed(self) -> tuple[TrialOutcome, ...]:
+        return tuple(t for t in self.trials if t.status != "TERMINATED")
+
+
+# ------------------------------------------------------------------------------ validation
+
+
+def validate(spec: GridSpec) -> GridSpec:
+    """Every trial's configuration built once (unknown presets, tasks and bad overrides fail
+    here, before Ray starts); tasks in canonical spelling. Raises :class:`GridError`."""
+    if not spec.presets:
+        raise GridError("no presets: give --presets, e.g. ppo-0.99,ppo-vd-1")
+    if not spec.tasks:
+        raise GridError("no tasks: give --tasks, e.g. pointtsp")
+    if not spec.seeds:
+        raise GridError("no seeds: give --seeds, e.g. 0-4")
+    if len(set(spec.seeds)) != len(spec.seeds):
+        raise GridError(f"a seed is listed twice in {list(spec.seeds)}: two trials would be the same run")
+    if spec.frames < 1:
+        raise GridError(f"frames must be >= 1, got {spec.frames}")
+    if spec.cpus_per_run < 1 or spec.gpus_per_run < 0 or spec.max_failures < 0:
+        raise GridError("--cpus-per-run must be >= 1, --gpus-per-run and max_failures >= 0")
+    if spec.eval_episodes < 1 or not 1 <= spec.eval_maps <= len(envs.EVALUATION_SEEDS):
+        raise GridError(f"eval_episodes must be >= 1 and eval_maps in [1, {len(envs.EVALUATION_SEEDS)}]")
+    try:
+        tasks = tuple(envs.canonical_task_name(t) for t in spec.tasks)
+        spec = dataclasses.replace(spec, tasks=tasks)
+        for preset in spec.presets:
+            for task in tasks:
+                spec.config(preset, task)
+    except (KeyError, ValueError, TypeError) as error:  # ConfigError is a ValueError
+        raise GridError(str(error).strip("'\"")) from None
+    return spec
+
+
+def check_address(address: str, timeout_s: float = 3.0) -> None:
+    """A ``host:port`` (or ``ray://host:port``) that nothing answers on is an error now, not a
+    hang inside ``ray.init``. ``auto`` (a cluster this machine belongs to) is left to Ray."""
+    if address == "auto":
+        return
+    match = re.fullmatch(r"(?:ray://)?\[?([^\]]+?)\]?:(\d+)", address)
+    if match is None:
+        raise GridError(f"bad --address {address!r}: use host:port of a Ray head (e.g. 10.0.0.5:6379) or auto")
+    host, port = match[1], int(match[2])
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as error:
+        raise GridError(
+            f"no Ray head answers at {address} ({error.strerror or error}); start one with "
+            "'ray start --head' there, or leave --address out to run on this machine"
+        ) from None
+
+
+def _check_resources(spec: GridSpec, cluster: Mapping[str, float], where: str) -> None:
+    """A trial must fit on one node: a request larger than every node would wait forever."""
+    cpus, gpus = cluster.get("CPU", 0.0), cluster.get("GPU", 0.0)
+    if spec.cpus_per_run > cpus:
+        raise GridError(f"--cpus-per-run {spec.cpus_per_run} is more than {where} has ({cpus:g} CPUs)")
+    if spec.gpus_per_run > gpus:
+        raise GridError(f"--gpus-per-run {spec.gpus_per_run:g} is more than {where} has ({gpus:g} GPUs)")
+
+
+# ------------------------------------------------------------------------------ the trial
+
+
+def _trial(config: dict[str, Any]) -> None:
+    """One Tune trial: train (or resume) the run in ``<trial folder>/run``, report every update,
+    then evaluate and report the episodes in the final checkpoint."""
+    from ray import tune
+
+    spec = GridSpec.from_json(config["spec"])
+    preset, task, seed = config["preset"], config["task"], int(config["seed"])
+    method = trial_method(preset, spec.overrides)
+    run = Path(tune.get_context().get_trial_dir()) / "run"
+
+    def report(row: Mapping[str, Any]) -> None:
+        metrics = {k: v for k, v in row.items() if isinstance(v, (int, float))}
+        with tempfile.TemporaryDirectory() as tmp:
+            for name in _CHECKPOINT_FILES:
+                if (run / name).exists():
+                    shutil.copy2(run / name, Path(tmp) / name)
+            tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(tmp))
+
+    if not (run / "checkpoint.pt").exists():
+        restored = tune.get_checkpoint()  # another node, or a folder lost with its worker
+        if restored is not None:
+            run.mkdir(parents=True, exist_ok=True)
+            with restored.as_directory() as folder:
+                for name in _CHECKPOINT_FILES:
+                    if (Path(folder) / name).exists():
+                        shutil.copy2(Path(folder) / name, run / name)
+    if (run / "checkpoint.pt").exists():
+        result = rl.resume(run, frames=spec.frames, on_update=report)
+    else:
+        result = rl.train(
+            task, spec.config(preset, task), frames=spec.frames, seed=seed, out=run, preset_name=preset,
+            on_update=report,
+        )  # fmt: skip
+    evaluation = evaluate(
+        str(result.checkpoint),
+        task,
+        seeds=list(envs.EVALUATION_SEEDS)[: spec.eval_maps],
+        episodes=spec.eval_episodes,
+        method=method,
+        train_seed=seed,
+    )
+    atomic_write(run / EVALUATION_FILE, json.dumps([dataclasses.asdict(r) for r in evaluation.episodes]) + "\n")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in (*_CHECKPOINT_FILES, EVALUATION_FILE):
+            shutil.copy2(run / name, Path(tmp) / name)
+        metrics = {"frames": result.frames, "eval_return_mean": float(evaluation.returns.mean()), "evaluated": 1}
+        tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(tmp))
+
+
+def _trial_name(trial: Any) -> str:
+    c = trial.config
+    name = f"{c['task']}_{trial_method(c['preset'], GridSpec.from_json(c['spec']).overrides)}_seed{c['seed']}"
+    return re.sub(r"[^A-Za-z0-9_.+=,-]", "_", name)
+
+
+def grid_runs(out: str | Path) -> list[tuple[Path, str, str]]:
+    """(run folder, task, method) of every trial of the grid in ``out`` that has started, where
+    its storage is a local path (a URI's trials are read with Tune's own tools)."""
+    out = Path(out)
+    saved = json.loads((out / SPEC_FILE).read_text())
+    spec = GridSpec.from_json(saved["spec"])
+    experiment = Path(saved["storage"]) / EXPERIMENT
+    runs = []
+    for config_path in sorted(experiment.glob("*/run/config.json")):
+        config = json.loads(config_path.read_text())
+        runs.append((config_path.parent, config["task"], trial_method(config["preset"], spec.overrides)))
+    return runs
+
+
+# ------------------------------------------------------------------------------ the driver
+
+
+def _read_evaluation(checkpoint: Any) -> list[EpisodeRow] | None:
+    with checkpoint.as_directory() as folder:
+        path = Path(folder) / EVALUATION_FILE
+        if not path.exists():
+            return None
+        rows = json.loads(path.read_text())
+    return [EpisodeRow(**(row | {"entries": tuple(row["entries"])})) for row in rows]
+
+
+def _record(store: BestKnownStore, rows: list[EpisodeRow]) -> EvaluationResult:
+    import numpy as np
+
+    first = rows[0]
+    result = EvaluationResult(
+        method=first.method,
+        task=first.task,
+        instance_seeds=tuple(dict.fromkeys(r.instance_seed for r in rows)),
+        returns=np.array([r.episode_return for r in rows]),
+        returns_099=np.array([r.return_099 for r in rows]),
+        lengths=np.array([r.length for r in rows]),
+        success=np.array([r.success for r in rows]),
+        new_best=0,
+        episodes=tuple(rows),
+    )
+    return record_evaluation(result, store, version=combrl_version())
+
+
+class _Recorder:
+    """The driver's only writer: records each trial's evaluation in the store, once per call."""
+
+    def __init__(self, store: Path, say: Callable[[str], object]) -> None:
+        self.store, self.say, self.recorded = store, say, 0
+        self._done: set[tuple[str, str, int]] = set()
+
+    def record(self, rows: list[EpisodeRow]) -> None:
+        key = (rows[0].method, rows[0].task, rows[0].train_seed)
+        if key in self._done:
+            return
+        with BestKnownStore(self.store) as store:
+            result = _record(store, rows)
+        self._done.add(key)
+        self.recorded += result.added + result.replaced
+        maps = len(result.instance_seeds)
+        self.say(
+            f"{rows[0].task} {rows[0].method} seed {rows[0].train_seed}: mean return {result.returns.mean():.3f} "
+            f"on {maps} maps × {len(rows) // maps} episodes, recorded"
+        )
+
+    def callback(self) -> Any:
+        """A Tune callback that records a trial as soon as it completes (so a driver stopped
+        later has lost nothing that finished)."""
+        from ray import tune
+
+        recorder = self
+
+        class RecordOnComplete(tune.Callback):
+            def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+                rows = _read_evaluation(trial.checkpoint) if trial.checkpoint is not None else None
+                if rows:
+                    recorder.record(rows)
+
+        return RecordOnComplete()
+
+
+def _init_ray(address: str | None) -> Callable[[], None]:
+    """Start Ray here (quiet, no dashboard) or join ``address``; returns how to let go of it."""
+    import ray
+
+    if ray.is_initialized():  # the caller's session (a notebook, a test): use it, leave it up
+        return lambda: None
+    if address is None:
+        ray.init(include_dashboard=False, logging_level="ERROR", log_to_driver=False, configure_logging=False)
+    else:
+        ray.init(address=address, logging_level="ERROR", log_to_driver=False, configure_logging=False)
+    return ray.shutdown
+
+
+def _cluster_check(spec: GridSpec, address: str | None) -> None:
+    import ray
+
+    nodes = [n["Resources"] for n in ray.nodes() if n.get("Alive")]
+    largest = {
+        "CPU": max((n.get("CPU", 0.0) for n in nodes), default=0.0),
+        "GPU": max((n.get("GPU", 0.0) for n in nodes), default=0.0),
+    }
+    _check_resources(spec, largest, "this machine" if address is None else "any node of the cluster")
+
+
+def run_grid(
+    spec: GridSpec,
+    out: str | Path,
+    *,
+    store: str | Path,
+    address: str | None = None,
+    storage: str | None = None,
+    progress: Callable[[str], object] | None = None,
+) -> GridResult:
+    """Run every trial of ``spec`` on Ray Tune into ``out`` (a new or empty folder) and record
+    the finished trials' evaluations in ``store``. ``address`` joins a running Ray cluster;
+    ``storage`` (a path or URI shared by the cluster's nodes) is where Tune keeps trials and
+    checkpoints, ``out`` by default."""
+    spec = validate(spec)
+    out = Path(out).resolve()
+    if (out / SPEC_FILE).exists():
+        raise GridError(f"{out} already holds a grid: continue it with --resume {out}, or pick another --out")
+    if address is None:
+        _check_resources(spec, {"CPU": float(os.cpu_count() or 1), "GPU": _local_gpus()}, "this machine")
+    else:
+        check_address(address)
+    out.mkdir(parents=True, exist_ok=True)
+    storage_path = storage or str(out)
+    atomic_write(out / SPEC_FILE, json.dumps({"spec": spec.to_json(), "storage": storage_path}, indent=1) + "\n")
+    return _fit(spec, out, storage_path, store=store, address=address, restore=False, progress=progress)
+
+
+def resume_grid(
+    out: str | Path, *, store: str | Path, address: str | None = None, progress: Callable[[str], object] | None = None
+) -> GridResult:
+    """Continue the grid in ``out`` whose driver stopped: finished trials stay finished,
+    unfinished ones resume from their last checkpoints, failed ones are tried again."""
+    out = Path(out).resolve()
+    if not (out / SPEC_FILE).exists():
+        raise GridError(f"{out} holds no grid ({SPEC_FILE} is missing): start one with --presets/--tasks/--seeds")
+    saved = json.loads((out / SPEC_FILE).read_text())
+    spec = validate(GridSpec.from_json(saved["spec"]))
+    if address is not None:
+        check_address(address)
+    return _fit(spec, out, saved["storage"], store=store, address=address, restore=True, progress=progress)
+
+
+def _local_gpus() -> float:
+    import torch
+
+    return float(torch.cuda.device_count())
+
+
+def _fit(
+    spec: GridSpec,
+    out: Path,
+    storage_path: str,
+    *,
+    store: str | Path,
+    address: str | None,
+    restore: bool,
+    progress: Callable[[str], object] | None,
+) -> GridResult:
+    from ray import tune
+
+    say = progress or (lambda text: None)
+    # Tune warns each time a checkpoint per update makes it snapshot the experiment: expected here.
+    os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
+    release = _init_ray(address)
+    try:
+        _cluster_check(spec, address)
+        recorder = _Recorder(Path(store), say)
+        trainable = tune.with_resources(_trial, {"cpu": spec.cpus_per_run, "gpu": spec.gpus_per_run})
+        experiment = f"{storage_path.rstrip('/')}/{EXPERIMENT}"
+        if restore and tune.Tuner.can_restore(experiment):
+            tuner = tune.Tuner.restore(experiment, trainable, resume_unfinished=True, resume_errored=True)
+        else:
+            tuner = tune.Tuner(
+                trainable,
+                param_space={
+                    "preset": tune.grid_search(list(spec.presets)),
+                    "task": tune.grid_search(list(spec.tasks)),
+                    "seed": tune.grid_search(list(spec.seeds)),
+                    "spec": spec.to_json(),
+                },
+                tune_config=tune.TuneConfig(trial_dirname_creator=_trial_name, trial_name_creator=_trial_name),
+                run_config=tune.RunConfig(
+                    name=EXPERIMENT,
+                    storage_path=storage_path,
+                    failure_config=tune.FailureConfig(max_failures=spec.max_failures),
+                    checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
+                    callbacks=[recorder.callback()],
+                    verbose=0,
+                ),
+            )
+        say(f"grid: {len(spec.trials())} trials ({len(spec.presets)} presets × {len(spec.tasks)} tasks × "
+            f"{len(spec.seeds)} seeds), {spec.frames:,} frames each; Tune experiment {experiment}")  # fmt: skip
+        results = tuner.fit()
+        outcomes = []
+        for result in results:
+            config = result.config or {}
+            rows = _read_evaluation(result.checkpoint) if result.checkpoint is not None else None
+            if rows:  # idempotent: a trial recorded by the callback is recorded again as itself
+                recorder.record(rows)
+            metrics = result.metrics or {}
+            outcomes.append(
+                TrialOutcome(
+                    preset=config.get("preset", "?"),
+                    task=config.get("task", "?"),
+                    seed=int(config.get("seed", -1)),
+                    method=trial_method(config.get("preset", "?"), spec.overrides),
+                    status="TERMINATED" if rows and result.error is None else "ERROR",
+                    frames=int(metrics.get("frames", 0)),
+                    eval_return_mean=metrics.get("eval_return_mean"),
+                    path=str(result.path),
+                    error=None if result.error is None else str(result.error).splitlines()[0],
+                )
+            )
+        outcomes.sort(key=lambda t: (t.preset, t.task, t.seed))
+        return GridResult(out=out, trials=tuple(outcomes), recorded_episodes=recorder.recorded)
+    finally:
+        release()

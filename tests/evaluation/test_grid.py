@@ -1,0 +1,160 @@
+"""`combrl grid` on local Ray: a tiny grid to the end, a worker killed mid-run, a driver stopped
+and resumed, and bad input refused before any trial starts.
+
+The trials are tiny (4 envs, 400 steps per update, 100-step episodes, the small network, 2
+evaluation maps × 1 episode) so that a grid of four runs in about a minute on 2 cores."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+import combrl_cli
+from evaluation import BestKnownStore
+from evaluation.grid import EXPERIMENT, GridError, GridSpec, parse_overrides, run_grid, trial_method
+
+ray = pytest.importorskip("ray")
+
+TINY = ["num_envs=4", "steps_per_update=400", "minibatch_size=200", "epochs=1", "time_limit=100", "network=small"]
+ROOT = Path(__file__).parents[2]
+
+
+def _tiny(presets=("ppo-0.99",), seeds=(0,), frames=800, cpus=1) -> GridSpec:
+    return GridSpec(
+        presets=presets, tasks=("PointTSP",), seeds=seeds, frames=frames, overrides=parse_overrides(TINY),
+        cpus_per_run=cpus, eval_episodes=1, eval_maps=2,
+    )  # fmt: skip
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-c", "import sys, combrl_cli; sys.exit(combrl_cli.main())", "grid", *args]
+
+
+def _results(out: Path, trial: str) -> list[dict]:
+    path = out / EXPERIMENT / trial / "result.json"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--presets", "ppo-0.99,nope"], "unknown preset 'nope'"),
+        (["--tasks", "mars"], "unknown task 'mars'"),
+        (["--seeds", ""], "no seeds"),
+        (["--cpus-per-run", "4096"], "more than this machine has"),
+        (["--address", "127.0.0.1:9"], "no Ray head answers at 127.0.0.1:9"),
+        (["--set", "hidden=3.5"], "hidden takes an integer"),
+    ],
+)
+def test_bad_input_is_one_line_before_any_trial_starts(tmp_path, capsys, args, message):
+    out = tmp_path / "grid"
+    code = combrl_cli.main(["grid", "--out", str(out), "--frames", "400", *args])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and message in err and len(err.splitlines()) == 1, err
+    assert not out.exists() and not ray.is_initialized()  # nothing written, Ray never started
+
+
+def test_a_stopped_driver_resumes_without_rerunning_finished_trials(tmp_path):
+    out, store = tmp_path / "grid", tmp_path / "store.sqlite"
+    # One trial at a time (2 CPUs each on a 2-core machine): seed 0 finishes before seed 1 starts.
+    args = ["--presets", "ppo-0.99", "--tasks", "pointtsp", "--seeds", "0,1", "--frames", "1600",
+            "--cpus-per-run", str(os.cpu_count()), "--eval-episodes", "1", "--eval-maps", "2",
+            "--out", str(out), "--store", str(store), "--set", *TINY]  # fmt: skip
+    driver = subprocess.Popen(_cli(*args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    first = f"PointTSP_{trial_method('ppo-0.99', parse_overrides(TINY))}_seed0"
+    deadline = time.monotonic() + 150
+    try:
+        while not any(r.get("evaluated") for r in _results(out, first)):
+            assert driver.poll() is None and time.monotonic() < deadline, "the first trial did not finish"
+            time.sleep(0.5)
+        time.sleep(1.0)  # let the driver record it
+        driver.send_signal(signal.SIGINT)  # Ctrl-C: Tune saves the experiment's state and stops
+        driver.communicate(timeout=60)
+    finally:
+        driver.kill()
+    finished = _results(out, first)
+    resumed = subprocess.run(
+        _cli("--resume", str(out), "--store", str(store)), cwd=ROOT, capture_output=True, text=True, timeout=240
+    )
+    assert resumed.returncode == 0, resumed.stdout + resumed.stderr
+    assert _results(out, first) == finished  # the finished trial was not run again
+    with BestKnownStore(store) as s:
+        seeds = {(row.train_seed, row.instance_seed) for row in s.episodes(task="PointTSP")}
+    assert seeds == {(t, m) for t in (0, 1) for m in (1_000_000, 1_000_001)}
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+def test_a_tiny_grid_runs_to_the_end_and_the_report_lists_its_seeds(local_ray, tmp_path):
+    store = tmp_path / "store.sqlite"
+    spec = _tiny(presets=("ppo-0.99", "ppo-vd-1"), seeds=(0, 1))
+    result = run_grid(spec, tmp_path / "grid", store=store)
+    assert [(t.preset, t.seed, t.status, t.frames) for t in result.trials] == [
+        (p, s, "TERMINATED", 800) for p in ("ppo-0.99", "ppo-vd-1") for s in (0, 1)
+    ]
+    methods = {p: trial_method(p, spec.overrides) for p in spec.presets}
+    with BestKnownStore(store) as s:
+        for method in methods.values():
+            rows = s.episodes(method=method, task="PointTSP")
+            assert sorted({r.train_seed for r in rows}) == [0, 1] and len(rows) == 2 * 2 * 1
+    for trial in result.trials:
+        run = Path(trial.path) / "run"
+        assert (run / "checkpoint.pt").exists() and (run / "config.json").exists()  # the trainer's own folder
+    report = tmp_path / "report"
+    runs = str(tmp_path / "grid")
+    assert combrl_cli.main(["report", "--store", str(store), "--out", str(report), "--runs", runs]) == 0
+    rows = json.loads((report / "results.json").read_text())
+    assert {r["method"]: r["seeds"] for r in rows if r["method"] in methods.values()} == {
+        m: 2 for m in methods.values()
+    }
+    assert (report / "figures" / "pointtsp_learning_curves.png").exists()
+    with pytest.raises(GridError, match="already holds a grid"):
+        run_grid(spec, tmp_path / "grid", store=store)  # nothing is overwritten
+
+
+def test_a_killed_worker_resumes_and_ends_bit_for_bit_where_an_uninterrupted_run_ends(local_ray, tmp_path):
+    import rl
+
+    spec = _tiny(frames=4000)  # 10 updates
+    out = tmp_path / "grid"
+    trial = f"PointTSP_{trial_method('ppo-0.99', spec.overrides)}_seed0"
+    killed: list[int] = []
+
+    def kill_after_two_updates() -> None:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            results = _results(out, trial)
+            if len(results) >= 2:
+                killed.append(results[-1]["pid"])
+                os.kill(results[-1]["pid"], signal.SIGKILL)
+                return
+            time.sleep(0.05)
+
+    watcher = threading.Thread(target=kill_after_two_updates, daemon=True)
+    watcher.start()
+    result = run_grid(spec, out, store=tmp_path / "store.sqlite")
+    watcher.join()
+    assert killed and result.trials[0].status == "TERMINATED", result.trials
+    pids = {r["pid"] for r in _results(out, trial)}
+    assert killed[0] in pids and len(pids) == 2  # a second worker took the trial over
+
+    reference = rl.train("PointTSP", spec.config("ppo-0.99", "PointTSP"), frames=4000, seed=0,
+                         out=tmp_path / "uninterrupted", preset_name="ppo-0.99")  # fmt: skip
+    ours = torch.load(Path(result.trials[0].path) / "run" / "checkpoint.pt", weights_only=False)["model"]
+    theirs = torch.load(reference.checkpoint, weights_only=False)["model"]
+    assert ours.keys() == theirs.keys()
+    assert all(torch.equal(ours[k], theirs[k]) for k in ours)
