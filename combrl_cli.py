@@ -472,7 +472,7 @@ class _Command(Protocol):
 
 def _command_union(argv: list[str]) -> Any:
     """The tyro type of the whole CLI: one subcommand per use."""
-    names = COMMAND_ORDER
+    names: tuple[str, ...] = COMMAND_ORDER
     commands: dict[str, Any] = dict(COMMANDS)
     if argv[:1] and argv[0] in COMMANDS:
         # Another command: train's type, built from rl's presets, would import torch and MuJoCo

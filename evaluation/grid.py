@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import os
 import re
 import shutil
@@ -386,9 +387,9 @@ def _init_ray(address: str | None) -> Callable[[], None]:
     if ray.is_initialized():  # the caller's session (a notebook, a test): use it, leave it up
         return lambda: None
     if address is None:
-        ray.init(include_dashboard=False, logging_level="ERROR", log_to_driver=False, configure_logging=False)
+        ray.init(include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False, configure_logging=False)
     else:
-        ray.init(address=address, logging_level="ERROR", log_to_driver=False, configure_logging=False)
+        ray.init(address=address, logging_level=logging.ERROR, log_to_driver=False, configure_logging=False)
     return ray.shutdown
 
 
@@ -497,7 +498,7 @@ def _fit(
             f"{len(spec.seeds)} seeds), {spec.frames:,} frames each; Tune experiment {experiment}")  # fmt: skip
         results = tuner.fit()
         outcomes = []
-        for result in results:
+        for result in (results[i] for i in range(len(results))):
             config = result.config or {}
             rows = _read_evaluation(result.checkpoint) if result.checkpoint is not None else None
             if rows:  # idempotent: a trial recorded by the callback is recorded again as itself

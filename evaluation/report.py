@@ -383,7 +383,6 @@ def write_report(
                 [],
             )
         )
-    curves = bool(curves_by_task)
 
     total_new = sum(t.new_best for t in tables)
     total_eps = sum(t.returns.size for t in tables)
@@ -416,7 +415,7 @@ def write_report(
             improvements,
             "",
         ]
-    if not curves:
+    if not curves_by_task:
         lines += ["No training runs were found, so there are no learning curves yet.", ""]
     if skipped_runs:
         lines += [

@@ -153,8 +153,9 @@ def test_report_draws_learning_curves_from_training_runs(tmp_path):
             folder = tmp_path / method / seed if seed else tmp_path / method
             folder.mkdir(parents=True)
             (folder / "progress.csv").write_text("frames,episode_return_mean\n100,1.0\n200,2.0\n300,\n400,4.0\n")
-    curves, skipped = _learning_curves(tmp_path)
-    assert skipped == []
+    by_task, skipped = _learning_curves(tmp_path)
+    assert skipped == [] and list(by_task) == [None]  # plain run folders do not say their task
+    curves = by_task[None]
     assert sorted(curves) == ["ppo", "vd"] and len(curves["ppo"]) == 2 and len(curves["vd"]) == 1
     frames, returns = curves["vd"][0]
     assert list(frames) == [100, 200, 400] and list(returns) == [1.0, 2.0, 4.0]  # blank rows skipped
