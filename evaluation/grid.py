@@ -265,11 +265,8 @@ def _trial(config: dict[str, Any]) -> None:
     if not (run / "checkpoint.pt").exists():
         restored = tune.get_checkpoint()  # another node, or a folder lost with its worker
         if restored is not None:
-            run.mkdir(parents=True, exist_ok=True)
             with restored.as_directory() as folder:
-                for name in _CHECKPOINT_FILES:
-                    if (Path(folder) / name).exists():
-                        shutil.copy2(Path(folder) / name, run / name)
+                restore_run_folder(Path(folder), run)
     if (run / "checkpoint.pt").exists():
         result = rl.resume(run, frames=spec.frames, on_update=report)
     else:
@@ -291,6 +288,15 @@ def _trial(config: dict[str, Any]) -> None:
             shutil.copy2(run / name, Path(tmp) / name)
         metrics = {"frames": result.frames, "eval_return_mean": float(evaluation.returns.mean()), "evaluated": 1}
         tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(tmp))
+
+
+def restore_run_folder(checkpoint: Path, run: Path) -> None:
+    """Put a Tune checkpoint's files (the trainer's checkpoint, configuration and log) into an
+    empty run folder, from which :func:`rl.resume` continues the run exactly."""
+    run.mkdir(parents=True, exist_ok=True)
+    for name in _CHECKPOINT_FILES:
+        if (checkpoint / name).exists():
+            shutil.copy2(checkpoint / name, run / name)
 
 
 def _trial_name(trial: Any) -> str:

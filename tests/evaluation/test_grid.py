@@ -158,3 +158,32 @@ def test_a_killed_worker_resumes_and_ends_bit_for_bit_where_an_uninterrupted_run
     theirs = torch.load(reference.checkpoint, weights_only=False)["model"]
     assert ours.keys() == theirs.keys()
     assert all(torch.equal(ours[k], theirs[k]) for k in ours)
+
+
+def test_a_trial_moved_to_another_node_resumes_from_its_tune_checkpoint_alone(tmp_path):
+    # What a trial restarted where its run folder is gone has: the files it last reported.
+    import shutil
+
+    import rl
+    from evaluation.grid import restore_run_folder
+
+    config = _tiny().config("ppo-0.99", "PointTSP")
+    first = rl.train("PointTSP", config, frames=800, seed=0, out=tmp_path / "first", preset_name="ppo-0.99")
+    reported = tmp_path / "reported"
+    reported.mkdir()
+    for name in ("checkpoint.pt", "config.json", "progress.csv"):
+        shutil.copy2(first.out / name, reported / name)
+    restore_run_folder(reported, tmp_path / "elsewhere" / "run")
+    moved = rl.resume(tmp_path / "elsewhere" / "run", frames=1600)
+    whole = rl.train("PointTSP", config, frames=1600, seed=0, out=tmp_path / "whole", preset_name="ppo-0.99")
+    ours = torch.load(moved.checkpoint, weights_only=False)["model"]
+    theirs = torch.load(whole.checkpoint, weights_only=False)["model"]
+    assert all(torch.equal(ours[k], theirs[k]) for k in theirs)
+    assert [row["frames"] for row in _csv(moved.out / "progress.csv")] == ["400", "800", "1200", "1600"]
+
+
+def _csv(path: Path) -> list[dict]:
+    import csv
+
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
