@@ -452,6 +452,10 @@ def resume_grid(
     return _fit(spec, out, saved["storage"], store=store, address=address, restore=True, progress=progress)
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def _local_gpus() -> float:
     import torch
 
@@ -500,8 +504,11 @@ def _fit(
                     verbose=0,
                 ),
             )
-        say(f"grid: {len(spec.trials())} trials ({len(spec.presets)} presets × {len(spec.tasks)} tasks × "
-            f"{len(spec.seeds)} seeds), {spec.frames:,} frames each; Tune experiment {experiment}")  # fmt: skip
+        counts = " × ".join(
+            _count(len(x), name) for x, name in ((spec.presets, "preset"), (spec.tasks, "task"), (spec.seeds, "seed"))
+        )
+        say(f"grid: {_count(len(spec.trials()), 'trial')} ({counts}), {spec.frames:,} frames each; "
+            f"Tune experiment {experiment}")  # fmt: skip
         results = tuner.fit()
         outcomes = []
         for result in (results[i] for i in range(len(results))):
