@@ -46,6 +46,8 @@ METHODS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "ppo-0.99-paper-advnorm": ("ppo-0.99", "flat", {"normalize_advantages": True}),
     "ppo-0.99-paper-16x4000": ("ppo-0.99", "flat", {"num_envs": 16}),  # the reference's rollout shape
     "ppo-0.99-paper-freeheads": ("ppo-0.99", "flat", {"heads": "free"}),  # the small network's heads
+    # The policy's std climbs to its cap in every run above: is the entropy bonus pushing it?
+    "ppo-0.99-paper-noentropy": ("ppo-0.99", "flat", {"entropy_coef": 0.0}),
 }
 
 
