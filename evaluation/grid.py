@@ -85,6 +85,8 @@ class GridSpec:
     def config(self, preset: str, task: str) -> rl.PPOConfig:
         """The trial's configuration: the preset on the task, the overrides, its threads and device."""
         values = dict(self.overrides)
+        if "device" in values:
+            raise GridError("--set device is the grid's to choose: a trial trains on CUDA with --gpus-per-run > 0")
         values.setdefault("threads", self.cpus_per_run)
         values["device"] = "cuda" if self.gpus_per_run > 0 else "cpu"  # auto would take a GPU Tune did not give
         return rl.preset(preset, task, **values)
@@ -163,7 +165,7 @@ class TrialOutcome:
     seed: int
     method: str
     status: str
-    """TERMINATED (trained and evaluated) or ERROR."""
+    """TERMINATED (trained and evaluated), ERROR, or UNFINISHED (the driver stopped first)."""
     frames: int
     eval_return_mean: float | None
     path: str
@@ -216,6 +218,11 @@ def validate(spec: GridSpec) -> GridSpec:
 def check_address(address: str, timeout_s: float = 3.0) -> None:
     """A ``host:port`` (or ``ray://host:port``) that nothing answers on is an error now, not a
     hang inside ``ray.init``. ``auto`` (a cluster this machine belongs to) is left to Ray."""
+    if address.startswith("ray://"):
+        raise GridError(
+            f"--address {address}: Ray Client is not supported (the driver must run on a cluster node, "
+            "which writes the store); run combrl grid on the head node with --address auto or host:port"
+        )
     if address == "auto":
         return
     match = re.fullmatch(r"(?:ray://)?\[?([^\]]+?)\]?:(\d+)", address)
@@ -252,7 +259,9 @@ def _trial(config: dict[str, Any]) -> None:
     spec = GridSpec.from_json(config["spec"])
     preset, task, seed = config["preset"], config["task"], int(config["seed"])
     method = trial_method(preset, spec.overrides)
-    run = Path(tune.get_context().get_trial_dir()) / "run"
+    # Tune runs a trial in its working directory and, with sync_artifacts, copies that to the
+    # storage on every checkpoint, from whichever node ran it.
+    run = Path.cwd() / "run"
 
     def report(row: Mapping[str, Any]) -> None:
         metrics = {k: v for k, v in row.items() if isinstance(v, (int, float))}
@@ -272,7 +281,7 @@ def _trial(config: dict[str, Any]) -> None:
     else:
         result = rl.train(
             task, spec.config(preset, task), frames=spec.frames, seed=seed, out=run, preset_name=preset,
-            on_update=report,
+            on_update=report, overwrite=True,  # a worker that died before its first checkpoint left a folder
         )  # fmt: skip
     evaluation = evaluate(
         str(result.checkpoint),
@@ -281,6 +290,10 @@ def _trial(config: dict[str, Any]) -> None:
         episodes=spec.eval_episodes,
         method=method,
         train_seed=seed,
+    )
+    policy_id = f"{config['experiment']}/{_trial_name_of(preset, task, seed, spec)}/run/checkpoint.pt"
+    evaluation = dataclasses.replace(
+        evaluation, episodes=tuple(dataclasses.replace(r, policy_id=policy_id) for r in evaluation.episodes)
     )
     atomic_write(run / EVALUATION_FILE, json.dumps([dataclasses.asdict(r) for r in evaluation.episodes]) + "\n")
     with tempfile.TemporaryDirectory() as tmp:
@@ -301,8 +314,11 @@ def restore_run_folder(checkpoint: Path, run: Path) -> None:
 
 def _trial_name(trial: Any) -> str:
     c = trial.config
-    name = f"{c['task']}_{trial_method(c['preset'], GridSpec.from_json(c['spec']).overrides)}_seed{c['seed']}"
-    return re.sub(r"[^A-Za-z0-9_.+=,-]", "_", name)
+    return _trial_name_of(c["preset"], c["task"], int(c["seed"]), GridSpec.from_json(c["spec"]))
+
+
+def _trial_name_of(preset: str, task: str, seed: int, spec: GridSpec) -> str:
+    return re.sub(r"[^A-Za-z0-9_.+=,-]", "_", f"{task}_{trial_method(preset, spec.overrides)}_seed{seed}")
 
 
 def grid_runs(out: str | Path) -> list[tuple[Path, str, str]]:
@@ -349,6 +365,15 @@ def _record(store: BestKnownStore, rows: list[EpisodeRow]) -> EvaluationResult:
     return record_evaluation(result, store, version=combrl_version())
 
 
+def _in_store(store: BestKnownStore, rows: list[EpisodeRow]) -> bool:
+    """Whether every one of these episodes is already recorded (same key, same return)."""
+    held = {
+        (r.train_seed, r.instance_seed, r.eval_seed, r.episode): r.episode_return
+        for r in store.episodes(method=rows[0].method, task=rows[0].task)
+    }
+    return all(held.get((r.train_seed, r.instance_seed, r.eval_seed, r.episode)) == r.episode_return for r in rows)
+
+
 class _Recorder:
     """The driver's only writer: records each trial's evaluation in the store, once per call."""
 
@@ -361,6 +386,9 @@ class _Recorder:
         if key in self._done:
             return
         with BestKnownStore(self.store) as store:
+            if _in_store(store, rows):  # a resumed grid's finished trial: its rows keep their set_best
+                self._done.add(key)
+                return
             result = _record(store, rows)
         self._done.add(key)
         self.recorded += result.added + result.replaced
@@ -370,20 +398,35 @@ class _Recorder:
             f"on {maps} maps × {len(rows) // maps} episodes, recorded"
         )
 
-    def callback(self) -> Any:
+    def record_safely(self, rows: list[EpisodeRow]) -> None:
+        """As :meth:`record`, but a store error (a locked file) is reported, not raised: raised
+        inside Tune's loop it would stop every trial. The sweep after the grid tries again."""
+        try:
+            self.record(rows)
+        except (OSError, RuntimeError, ValueError) as error:
+            self.say(f"could not record {rows[0].method} seed {rows[0].train_seed} yet: {error}")
+
+    def callback(self, key: str) -> Any:
         """A Tune callback that records a trial as soon as it completes (so a driver stopped
-        later has lost nothing that finished)."""
+        later has lost nothing that finished). Tune pickles callbacks with the experiment and a
+        resumed grid gets them back, so it holds only ``key`` and finds the live recorder."""
         from ray import tune
 
-        recorder = self
-
         class RecordOnComplete(tune.Callback):
-            def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-                rows = _read_evaluation(trial.checkpoint) if trial.checkpoint is not None else None
-                if rows:
-                    recorder.record(rows)
+            def __init__(self, key: str) -> None:
+                self.key = key
 
-        return RecordOnComplete()
+            def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+                recorder = _RECORDERS.get(self.key)
+                rows = _read_evaluation(trial.checkpoint) if trial.checkpoint is not None else None
+                if recorder is not None and rows:
+                    recorder.record_safely(rows)
+
+        return RecordOnComplete(key)
+
+
+_RECORDERS: dict[str, _Recorder] = {}
+"""The driver's live recorder of each grid being fitted, by the grid's folder."""
 
 
 def _init_ray(address: str | None) -> Callable[[], None]:
@@ -431,10 +474,19 @@ def run_grid(
         _check_resources(spec, {"CPU": float(os.cpu_count() or 1), "GPU": _local_gpus()}, "this machine")
     else:
         check_address(address)
-    out.mkdir(parents=True, exist_ok=True)
+        if storage is None:
+            raise GridError(
+                "--address needs --storage: a path or URI every node of the cluster can reach (trials "
+                "on other nodes write their checkpoints there)"
+            )
     storage_path = storage or str(out)
-    atomic_write(out / SPEC_FILE, json.dumps({"spec": spec.to_json(), "storage": storage_path}, indent=1) + "\n")
-    return _fit(spec, out, storage_path, store=store, address=address, restore=False, progress=progress)
+
+    def claim() -> None:  # only once Ray is up and the resources are known to fit
+        out.mkdir(parents=True, exist_ok=True)
+        record = {"spec": spec.to_json(), "storage": storage_path}
+        atomic_write(out / SPEC_FILE, json.dumps(record, indent=1) + "\n")
+
+    return _fit(spec, out, storage_path, store=store, address=address, restore=False, progress=progress, ready=claim)
 
 
 def resume_grid(
@@ -449,7 +501,9 @@ def resume_grid(
     spec = validate(GridSpec.from_json(saved["spec"]))
     if address is not None:
         check_address(address)
-    return _fit(spec, out, saved["storage"], store=store, address=address, restore=True, progress=progress)
+    return _fit(
+        spec, out, saved["storage"], store=store, address=address, restore=True, progress=progress, ready=lambda: None
+    )
 
 
 def _count(n: int, noun: str) -> str:
@@ -471,6 +525,7 @@ def _fit(
     address: str | None,
     restore: bool,
     progress: Callable[[str], object] | None,
+    ready: Callable[[], None],
 ) -> GridResult:
     from ray import tune
 
@@ -480,7 +535,9 @@ def _fit(
     release = _init_ray(address)
     try:
         _cluster_check(spec, address)
+        ready()
         recorder = _Recorder(Path(store), say)
+        _RECORDERS[str(out)] = recorder
         trainable = tune.with_resources(_trial, {"cpu": spec.cpus_per_run, "gpu": spec.gpus_per_run})
         experiment = f"{storage_path.rstrip('/')}/{EXPERIMENT}"
         if restore and tune.Tuner.can_restore(experiment):
@@ -493,6 +550,7 @@ def _fit(
                     "task": tune.grid_search(list(spec.tasks)),
                     "seed": tune.grid_search(list(spec.seeds)),
                     "spec": spec.to_json(),
+                    "experiment": experiment,
                 },
                 tune_config=tune.TuneConfig(trial_dirname_creator=_trial_name, trial_name_creator=_trial_name),
                 run_config=tune.RunConfig(
@@ -500,7 +558,8 @@ def _fit(
                     storage_path=storage_path,
                     failure_config=tune.FailureConfig(max_failures=spec.max_failures),
                     checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
-                    callbacks=[recorder.callback()],
+                    sync_config=tune.SyncConfig(sync_artifacts=True),
+                    callbacks=[recorder.callback(str(out))],
                     verbose=0,
                 ),
             )
@@ -514,7 +573,7 @@ def _fit(
         for result in (results[i] for i in range(len(results))):
             config = result.config or {}
             rows = _read_evaluation(result.checkpoint) if result.checkpoint is not None else None
-            if rows:  # idempotent: a trial recorded by the callback is recorded again as itself
+            if rows:  # a trial the callback recorded is skipped
                 recorder.record(rows)
             metrics = result.metrics or {}
             outcomes.append(
@@ -523,7 +582,7 @@ def _fit(
                     task=config.get("task", "?"),
                     seed=int(config.get("seed", -1)),
                     method=trial_method(config.get("preset", "?"), spec.overrides),
-                    status="TERMINATED" if rows and result.error is None else "ERROR",
+                    status="TERMINATED" if rows else "ERROR" if result.error is not None else "UNFINISHED",
                     frames=int(metrics.get("frames", 0)),
                     eval_return_mean=metrics.get("eval_return_mean"),
                     path=str(result.path),
@@ -533,4 +592,5 @@ def _fit(
         outcomes.sort(key=lambda t: (t.preset, t.task, t.seed))
         return GridResult(out=out, trials=tuple(outcomes), recorded_episodes=recorder.recorded)
     finally:
+        _RECORDERS.pop(str(out), None)
         release()

@@ -40,8 +40,22 @@ def _cli(*args: str) -> list[str]:
 
 
 def _results(out: Path, trial: str) -> list[dict]:
+    """The trial's reported results so far (a line still being written is left out)."""
     path = out / EXPERIMENT / trial / "result.json"
-    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+    results = []
+    for line in path.read_text().splitlines() if path.exists() else []:
+        try:
+            results.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    return results
+
+
+def _stored_seeds(store: Path) -> set[int]:
+    if not store.exists():
+        return set()
+    with BestKnownStore(store) as s:
+        return {row.train_seed for row in s.episodes(task="PointTSP")}
 
 
 @pytest.mark.parametrize(
@@ -53,6 +67,8 @@ def _results(out: Path, trial: str) -> list[dict]:
         (["--cpus-per-run", "4096"], "more than this machine has"),
         (["--address", "127.0.0.1:9"], "no Ray head answers at 127.0.0.1:9"),
         (["--set", "hidden=3.5"], "hidden takes an integer"),
+        (["--set", "device=cuda"], "--set device is the grid's to choose"),
+        (["--address", "ray://10.0.0.1:10001"], "Ray Client is not supported"),
     ],
 )
 def test_bad_input_is_one_line_before_any_trial_starts(tmp_path, capsys, args, message):
@@ -73,10 +89,10 @@ def test_a_stopped_driver_resumes_without_rerunning_finished_trials(tmp_path):
     first = f"PointTSP_{trial_method('ppo-0.99', parse_overrides(TINY))}_seed0"
     deadline = time.monotonic() + 150
     try:
-        while not any(r.get("evaluated") for r in _results(out, first)):
+        # The driver records a trial once Tune has marked it finished.
+        while 0 not in _stored_seeds(store):
             assert driver.poll() is None and time.monotonic() < deadline, "the first trial did not finish"
             time.sleep(0.5)
-        time.sleep(1.0)  # let the driver record it
         driver.send_signal(signal.SIGINT)  # Ctrl-C: Tune saves the experiment's state and stops
         driver.communicate(timeout=60)
     finally:
@@ -138,7 +154,7 @@ def test_a_killed_worker_resumes_and_ends_bit_for_bit_where_an_uninterrupted_run
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             results = _results(out, trial)
-            if len(results) >= 2:
+            if len(results) >= 2 and not results[-1].get("evaluated"):
                 killed.append(results[-1]["pid"])
                 os.kill(results[-1]["pid"], signal.SIGKILL)
                 return
