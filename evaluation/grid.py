@@ -263,12 +263,11 @@ def _trial(config: dict[str, Any]) -> None:
     # storage on every checkpoint, from whichever node ran it.
     run = Path.cwd() / "run"
 
-    def report(row: Mapping[str, Any]) -> None:
+    def report(row: Mapping[str, Any], names: Sequence[str] = _CHECKPOINT_FILES) -> None:
+        """Metrics and a Tune checkpoint of the run folder's ``names``."""
         metrics = {k: v for k, v in row.items() if isinstance(v, (int, float))}
         with tempfile.TemporaryDirectory() as tmp:
-            for name in _CHECKPOINT_FILES:
-                if (run / name).exists():
-                    shutil.copy2(run / name, Path(tmp) / name)
+            _copy_files(run, Path(tmp), names)
             tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(tmp))
 
     if not (run / "checkpoint.pt").exists():
@@ -296,20 +295,22 @@ def _trial(config: dict[str, Any]) -> None:
         evaluation, episodes=tuple(dataclasses.replace(r, policy_id=policy_id) for r in evaluation.episodes)
     )
     atomic_write(run / EVALUATION_FILE, json.dumps([dataclasses.asdict(r) for r in evaluation.episodes]) + "\n")
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in (*_CHECKPOINT_FILES, EVALUATION_FILE):
-            shutil.copy2(run / name, Path(tmp) / name)
-        metrics = {"frames": result.frames, "eval_return_mean": float(evaluation.returns.mean()), "evaluated": 1}
-        tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(tmp))
+    metrics = {"frames": result.frames, "eval_return_mean": float(evaluation.returns.mean()), "evaluated": 1}
+    report(metrics, (*_CHECKPOINT_FILES, EVALUATION_FILE))
 
 
 def restore_run_folder(checkpoint: Path, run: Path) -> None:
     """Put a Tune checkpoint's files (the trainer's checkpoint, configuration and log) into an
     empty run folder, from which :func:`rl.resume` continues the run exactly."""
     run.mkdir(parents=True, exist_ok=True)
-    for name in _CHECKPOINT_FILES:
-        if (checkpoint / name).exists():
-            shutil.copy2(checkpoint / name, run / name)
+    _copy_files(checkpoint, run, _CHECKPOINT_FILES)
+
+
+def _copy_files(source: Path, target: Path, names: Sequence[str]) -> None:
+    """Copy the files ``names`` that exist in ``source`` into ``target``."""
+    for name in names:
+        if (source / name).exists():
+            shutil.copy2(source / name, target / name)
 
 
 def _trial_name(trial: Any) -> str:
