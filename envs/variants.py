@@ -672,6 +672,12 @@ class GoalVectorEnv(_GuidedVectorEnv):
         """[B] current goal zones (-1: none)."""
         return self._batch.target.copy()
 
+    @property
+    def needs_goal(self) -> np.ndarray:
+        """[B] bool: where a goal must be set before the next step (no goal, episode going on);
+        ``info["needs_goal"]`` of the last step or reset."""
+        return self._batch.needs_goal()
+
     def set_goals(self, goals: npt.ArrayLike, mask: npt.ArrayLike | None = None) -> dict[str, np.ndarray]:
         """Set the goal zone of every env (``mask`` [B] bool: only where True).
 

@@ -10,11 +10,44 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Literal
 
-__all__ = ["LEGACY_FIELDS", "PRESETS", "ConfigError", "PPOConfig", "config_from_dict", "preset", "resolve_device"]
+__all__ = [
+    "HRL_CONTROLLERS",
+    "LEGACY_FIELDS",
+    "PRESETS",
+    "PRESET_CONTROLLERS",
+    "ConfigError",
+    "HighLevelConfig",
+    "PPOConfig",
+    "config_from_dict",
+    "preset",
+    "resolve_device",
+]
+
+HRL_CONTROLLERS = ("fixed-skills", "diayn", "options", "xy-goals", "zone-goals")
+"""The hierarchical agents of SPEC §9: a high-level policy decides a skill or goal, a low-level
+policy acts on it; both trained by PPO on the same rollout."""
 
 
 class ConfigError(ValueError):
     """An impossible configuration value: the message names it and the fix."""
+
+
+@dataclasses.dataclass(frozen=True)
+class HighLevelConfig:
+    """A hierarchical agent's high level as its PPO update reads it (``PPOConfig.high``, made of
+    the configuration's ``high_*`` fields; its learning rate, gradient clipping and width are the
+    run's)."""
+
+    epochs: int
+    minibatch_size: int
+    gamma: float
+    gae_lambda: float
+    entropy_coef: float
+    value_coef: float
+    clip_epsilon: float
+    max_grad_norm: float
+    normalize_advantages: bool = False
+    clip_value: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +108,29 @@ class PPOConfig:
     (SPEC section 1)."""
     time_limit: int = 2000
     """Episodes truncate after this many steps (rewards and observations keep H = 2000)."""
+    skills: int = 5
+    """Hierarchical agents with discrete skills (fixed-skills, diayn, options): how many."""
+    skill_length: int = 200
+    """fixed-skills, diayn, xy-goals: env steps per skill or goal; a new decision follows (and
+    one at every episode start)."""
+    diayn_alpha: float = 0.01
+    """diayn: weight α of the diversity reward log q(z | s') − log p(z) added to the task reward."""
+    # Hierarchical agents: the high level's PPO over decision points (Table 3). The fields above
+    # are then the low level's.
+    high_epochs: int = 5
+    """Hierarchical agents: the high level's passes over its batch of decisions per update."""
+    high_minibatch_size: int = 80
+    """Hierarchical agents: decisions per high-level gradient step."""
+    high_gamma: float = 1.0
+    """Hierarchical agents: the high level's discount per decision (1: segment rewards summed)."""
+    high_gae_lambda: float = 0.95
+    """Hierarchical agents: λ of the high level's GAE over decision points."""
+    high_entropy_coef: float = 0.01
+    """Hierarchical agents: weight of the high-level policy's entropy bonus."""
+    high_value_coef: float = 0.5
+    """Hierarchical agents: weight of the high-level critic's loss."""
+    high_clip_epsilon: float = 0.1
+    """Hierarchical agents: the high level's PPO clipping range (and value clipping)."""
 
     def __post_init__(self) -> None:
         if not 0 < self.gamma <= 1:
@@ -108,6 +164,41 @@ class PPOConfig:
         for name in ("entropy_coef", "value_coef"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.skills < 1:
+            raise ConfigError(f"skills must be >= 1 (a skill to choose), got {self.skills}; the paper uses 5")
+        if not 1 <= self.skill_length <= 2000:
+            raise ConfigError(
+                f"skill_length ({self.skill_length}) must be in [1, 2000], the horizon H: a skill longer than "
+                "an episode is never replaced; the paper uses 200"
+            )
+        if self.diayn_alpha < 0:
+            raise ConfigError(f"diayn_alpha must be >= 0, got {self.diayn_alpha}")
+        if not 0 < self.high_gamma <= 1:
+            raise ConfigError(f"high_gamma must be in (0, 1], got {self.high_gamma}")
+        if not 0 <= self.high_gae_lambda <= 1:
+            raise ConfigError(f"high_gae_lambda must be in [0, 1], got {self.high_gae_lambda}")
+        for name in ("high_epochs", "high_minibatch_size"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.high_clip_epsilon > 0:
+            raise ConfigError(f"high_clip_epsilon must be > 0, got {self.high_clip_epsilon}")
+        for name in ("high_entropy_coef", "high_value_coef"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+    @property
+    def high(self) -> HighLevelConfig:
+        """The high level's update settings (hierarchical agents)."""
+        return HighLevelConfig(
+            epochs=self.high_epochs,
+            minibatch_size=self.high_minibatch_size,
+            gamma=self.high_gamma,
+            gae_lambda=self.high_gae_lambda,
+            entropy_coef=self.high_entropy_coef,
+            value_coef=self.high_value_coef,
+            clip_epsilon=self.high_clip_epsilon,
+            max_grad_norm=self.max_grad_norm,
+        )
 
     @property
     def width(self) -> int:
@@ -150,7 +241,19 @@ PRESETS: dict[str, PPOConfig] = {
     "ppo-vd-0.99": PPOConfig(gamma=0.99, value_distribution=True, value_coef=0.005),
     "ppo-vd-1": PPOConfig(gamma=1.0, value_distribution=True, value_coef=0.005),
 }
-"""The paper's flat baselines (Table 2)."""
+"""The paper's flat baselines (Table 2) and its hierarchical ones (Table 3; SPEC §9)."""
+
+# Table 3's low level (clip 0.1), each level h = 128 (SPEC §8). 16 envs × 4 000 steps, the
+# reference's rollout shape: a 200-step segment is then rarely cut by the rollout's end.
+_HRL = PPOConfig(gamma=0.99, clip_epsilon=0.1, hidden=128, num_envs=16)
+PRESETS.update({name: _HRL for name in HRL_CONTROLLERS})
+# The paper's TSP-solver: flat PPO (h = 185, one network) on the Ordered env's shaped reward,
+# with Table 3's clip range.
+PRESETS["tsp-solver"] = PPOConfig(gamma=0.99, clip_epsilon=0.1)
+
+PRESET_CONTROLLERS: dict[str, str] = {name: name for name in HRL_CONTROLLERS} | {"tsp-solver": "ordered"}
+"""What a preset trains when no controller is named: a hierarchical preset its agent, the
+TSP-solver the Ordered env's flat policy, every other preset a flat policy on the task env."""
 
 
 def preset(name: str, task: str | None = None, **overrides: Any) -> PPOConfig:

@@ -28,6 +28,7 @@ __all__ = [
     "OrderInvariantEncoder",
     "Outputs",
     "PaperActorCritic",
+    "PaperEncoder",
     "SmallActorCritic",
     "build_network",
     "default_width",
@@ -111,23 +112,51 @@ ActorCritic = SmallActorCritic
 """The name checkpoints of the small network were written under."""
 
 
-class PaperActorCritic(nn.Module):
+class PaperEncoder(nn.Module):
+    """SPEC §8's order-invariant encoder: per zone f(concat(x, z_i)) = Linear-ReLU-Linear-ReLU-
+    Linear, the mean over zones, then g = one Linear on concat(x, mean) (no activation).
+
+    On its own it is the DIAYN discriminator's encoder; :class:`PaperActorCritic` extends it.
+    f's first layer on concat(x, z_i) splits into W_x x (once per observation) + W_z z_i, and f's
+    last layer, being linear, is applied after the (linear) mean: mean_i(W h_i + b) =
+    W mean_i(h_i) + b, once per observation instead of N times (about 40 % of the FLOPs at N = 15).
+    """
+
+    def __init__(self, agent_dim: int, zone_dim: int, hidden: int) -> None:
+        super().__init__()
+        self.f_agent = nn.Linear(agent_dim, hidden)
+        self.f_zone = nn.Linear(zone_dim, hidden, bias=False)
+        self.f_hidden = nn.Linear(hidden, hidden)
+        self.f_out = nn.Linear(hidden, hidden)
+        self.g = nn.Linear(agent_dim + hidden, hidden)
+
+    def pool(self, agent: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
+        """[B, 8], [B, N, d] -> [B, h]: the mean over zones of f's second hidden layer (f's last,
+        linear, layer comes after the mean)."""
+        h = F.relu(self.f_zone(zones) + self.f_agent(agent).unsqueeze(1))  # [B, N, h]
+        return F.relu(self.f_hidden(h)).mean(dim=1)
+
+    def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
+        """[B, 8], [B, N, d] -> [B, h]: the embedding g(concat(x, mean_i f(x, z_i)))."""
+        return self.g(torch.cat([agent, self.f_out(self.pool(agent, zones))], dim=-1))
+
+
+class PaperActorCritic(PaperEncoder):
     """The paper's reference network (SPEC §8), computed with fewer FLOPs but the same function.
 
-    Two rewrites, each exact in real arithmetic (a test checks outputs and gradients against a
-    literal layer-by-layer implementation):
+    Besides the encoder's two rewrites (:class:`PaperEncoder`), one more, exact in real arithmetic
+    (a test checks outputs and gradients against a literal layer-by-layer implementation):
+    from the pooled features to the actor's and critic's hidden layers, three linear maps follow
+    each other with no activation between them: f's last layer, g, and the hidden layers' own
+    Linear (actor and critic side by side). Their product is one Linear on concat(x, pooled), of
+    width 2h, formed from the weights on every call (a few h³ FLOPs, independent of the batch):
+    one batch matrix product instead of four, about half the FLOPs of this part, forward and
+    backward. Gradients reach every original weight through the product, so the parameters, the
+    optimiser and the checkpoints are those of the reference.
 
-    * f's first layer on concat(x, z_i) splits into W_x x (once per observation) + W_z z_i.
-    * f's last layer is linear and the mean over zones is linear, so they commute:
-      mean_i(W h_i + b) = W mean_i(h_i) + b. It runs once per observation instead of N times,
-      which removes about 40 % of the network's FLOPs at N = 15.
-    * From the pooled features to the actor's and critic's hidden layers, three linear maps
-      follow each other with no activation between them: f's last layer, g, and the hidden
-      layers' own Linear (actor and critic side by side). Their product is one Linear on
-      concat(x, pooled), of width 2h, formed from the weights on every call (a few h³ FLOPs,
-      independent of the batch): one batch matrix product instead of four, about half the FLOPs
-      of this part, forward and backward. Gradients reach every original weight through the
-      product, so the parameters, the optimiser and the checkpoints are those of the reference.
+    ``heads``: ``reference`` (mean = 2·(sigmoid − 0.5), std = sigmoid + 1e-3), ``free`` (a linear
+    mean, a state-independent log std) or ``none`` (no policy heads: a hierarchical level puts
+    its own decision head on :meth:`features`).
     """
 
     def __init__(
@@ -140,30 +169,20 @@ class PaperActorCritic(nn.Module):
         heads: str = "reference",
         init_log_std: float = -0.5,
     ) -> None:
-        super().__init__()
-        if heads not in HEADS:
+        super().__init__(agent_dim, zone_dim, hidden)
+        if heads not in (*HEADS, "none"):
             raise ValueError(f"unknown heads {heads!r}; choose one of {', '.join(HEADS)}")
-        self.f_agent = nn.Linear(agent_dim, hidden)
-        self.f_zone = nn.Linear(zone_dim, hidden, bias=False)
-        self.f_hidden = nn.Linear(hidden, hidden)
-        self.f_out = nn.Linear(hidden, hidden)
-        self.g = nn.Linear(agent_dim + hidden, hidden)
         self.actor_hidden = nn.Linear(hidden, hidden)
-        self.actor_mean = nn.Linear(hidden, action_dim)
         self.heads = heads
+        if heads != "none":
+            self.actor_mean = nn.Linear(hidden, action_dim)
         if heads == "reference":
             self.actor_std = nn.Linear(hidden, action_dim)
-        else:  # free: a linear mean and a state-independent log std, as the small network's
+        elif heads == "free":  # a linear mean and a state-independent log std, as the small network's
             self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
         self.critic_hidden = nn.Linear(hidden, hidden)
         self.critic_out = nn.Linear(hidden, 2 if value_distribution else 1)
         self.value_distribution = value_distribution
-
-    def pool(self, agent: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
-        """[B, 8], [B, N, d] -> [B, h]: the mean over zones of f's second hidden layer (f's last,
-        linear, layer is applied after the mean, inside :meth:`hidden_input`)."""
-        h = F.relu(self.f_zone(zones) + self.f_agent(agent).unsqueeze(1))  # [B, N, h]
-        return F.relu(self.f_hidden(h)).mean(dim=1)
 
     def hidden_input(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(K, k) with concat(actor_hidden(w), critic_hidden(w)) = concat(x, pooled) Kᵀ + k for
@@ -177,15 +196,24 @@ class PaperActorCritic(nn.Module):
         )
         return weight, bias
 
-    def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> Outputs:
+    def features(self, agent: torch.Tensor, zones: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """[B, 8], [B, N, d] -> (actor's hidden layer, critic's hidden layer), each [B, h]."""
         hidden = F.relu(F.linear(torch.cat([agent, self.pool(agent, zones)], dim=-1), *self.hidden_input()))
         a, c = hidden.split(self.actor_hidden.out_features, dim=-1)
+        return a, c
+
+    def gaussian(self, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The policy's (mean, std) [B, A] from the actor's hidden layer."""
         if self.heads == "reference":
-            mean = 2.0 * (torch.sigmoid(self.actor_mean(a)) - 0.5)
-            std = torch.sigmoid(self.actor_std(a)) + 1e-3
-        else:
+            return 2.0 * (torch.sigmoid(self.actor_mean(a)) - 0.5), torch.sigmoid(self.actor_std(a)) + 1e-3
+        if self.heads == "free":
             mean = self.actor_mean(a)
-            std = self.log_std.exp().expand_as(mean)
+            return mean, self.log_std.exp().expand_as(mean)
+        raise RuntimeError("a network built with heads='none' has no Gaussian policy")
+
+    def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> Outputs:
+        a, c = self.features(agent, zones)
+        mean, std = self.gaussian(a)
         return _outputs(mean, std, self.critic_out(c))
 
     distribution = staticmethod(_gaussian)

@@ -5,9 +5,82 @@ Shapes: T = steps per env in the rollout, B = envs.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
+from typing import Protocol
+
+import numpy as np
 import torch
 
-__all__ = ["gae", "gaussian_nll", "policy_loss", "value_loss"]
+__all__ = ["LevelSettings", "gae", "gaussian_nll", "policy_loss", "ppo_epochs", "value_loss"]
+
+
+class LevelSettings(Protocol):
+    """What one PPO learner's update reads (a :class:`~rl.config.PPOConfig`, or a hierarchical
+    agent's :class:`~rl.config.HighLevelConfig`)."""
+
+    epochs: int
+    minibatch_size: int
+    clip_epsilon: float
+    value_coef: float
+    entropy_coef: float
+    max_grad_norm: float
+    normalize_advantages: bool
+    clip_value: bool
+
+
+Evaluate = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]]
+"""``evaluate(idx) -> (log-probabilities, entropies, values, value stds or None)`` [M] of the
+minibatch of samples ``idx`` under the current parameters."""
+
+
+def ppo_epochs(
+    evaluate: Evaluate,
+    old_logp: torch.Tensor,
+    old_values: torch.Tensor,
+    advantages: torch.Tensor,
+    returns: torch.Tensor,
+    settings: LevelSettings,
+    optimizer: torch.optim.Optimizer,
+    parameters: Iterable[torch.nn.Parameter],
+    generator: torch.Generator,
+) -> dict[str, float]:
+    """PPO's update on a batch of n samples ([n] tensors): ``settings.epochs`` passes, each
+    shuffled and cut into minibatches of ``settings.minibatch_size`` (a remainder smaller than
+    that is left out of the pass; a batch smaller than one minibatch is one minibatch). Returns
+    the means of the losses, entropy, approximate KL and clip fraction over the gradient steps."""
+    n, size = old_logp.shape[0], settings.minibatch_size
+    parameters = list(parameters)
+    starts = range(0, n - size + 1, size) if n >= size else range(1 if n else 0)
+    size = min(size, n)
+    stats: dict[str, list[float]] = {
+        k: [] for k in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "value_std_mean")
+    }
+    for _ in range(settings.epochs):
+        order = torch.randperm(n, generator=generator, device=old_logp.device)
+        for lo in starts:
+            idx = order[lo : lo + size]
+            new_logp, entropies, value, value_std = evaluate(idx)
+            adv = advantages[idx]
+            if settings.normalize_advantages:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            p_loss, clip_fraction = policy_loss(new_logp, old_logp[idx], adv, settings.clip_epsilon)
+            old_value = old_values[idx] if settings.clip_value else None
+            v_loss = value_loss(value, value_std, returns[idx], old_value, settings.clip_epsilon)
+            entropy = entropies.mean()
+            loss = p_loss + settings.value_coef * v_loss - settings.entropy_coef * entropy
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(parameters, settings.max_grad_norm)
+            optimizer.step()
+            with torch.no_grad():
+                stats["policy_loss"].append(p_loss.item())
+                stats["value_loss"].append(v_loss.item())
+                stats["entropy"].append(entropy.item())
+                stats["approx_kl"].append((old_logp[idx] - new_logp).mean().item())
+                stats["clip_fraction"].append(clip_fraction.item())
+                if value_std is not None:
+                    stats["value_std_mean"].append(value_std.mean().item())
+    return {k: float(np.mean(v)) for k, v in stats.items() if v}
 
 
 def gae(

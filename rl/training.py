@@ -29,8 +29,8 @@ from envs._io import atomic_write
 from envs._version import combrl_version
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .config import ConfigError, PPOConfig, config_from_dict, preset, resolve_device
-from .ppo import gae, policy_loss, value_loss
+from .config import HRL_CONTROLLERS, ConfigError, PPOConfig, config_from_dict, preset, resolve_device
+from .ppo import gae, ppo_epochs
 
 if TYPE_CHECKING:  # tensorboard loads slowly: imported when a run first logs
     from torch.utils.tensorboard import SummaryWriter
@@ -55,10 +55,12 @@ SCALARS = [
 ]
 
 
-CONTROLLERS = ("flat", "plan-following")
+CONTROLLERS = ("flat", "plan-following", "ordered", *HRL_CONTROLLERS)
 """What a run trains. ``flat``: a policy on the task env (the paper's PPO baselines).
 ``plan-following``: a goal-conditioned low-level policy on the goal env (SPEC §5), trained on the
-shaped reward while the exact planner picks each next goal."""
+shaped reward while the exact planner picks each next goal. ``ordered``: a flat policy on the
+Ordered env's shaped reward (the paper's TSP-solver). The rest: the hierarchical agents of SPEC §9
+(:mod:`rl.hierarchy`)."""
 
 RUN_FILES = ("checkpoint.pt", "progress.csv", "config.json", "tensorboard")
 """What a run writes in its folder; a folder holding any of them holds a run."""
@@ -75,15 +77,28 @@ def controller_of(data: dict) -> str:
     return "plan-following" if data.get("env_kind") == "goal" else "flat"
 
 
-def make_env(task: str, num_envs: int, controller: str, **kwargs: Any) -> envs.TaskVectorEnv:
-    """The batched env a policy of ``controller`` acts in."""
-    if controller == "flat":
+def make_env(
+    task: str, num_envs: int, controller: str, *, evaluation: bool = False, **kwargs: Any
+) -> envs.TaskVectorEnv:
+    """The batched env a policy of ``controller`` acts in. ``evaluation``: the env returns the
+    task's reward (what evaluation counts) where training learns from a shaped one."""
+    if controller in ("flat", *HRL_CONTROLLERS[:-1]):  # the hierarchies but Zone-goals act on the task env
         return envs.TaskVectorEnv(task, num_envs, **kwargs)
+    reward = "task" if evaluation else "shaped"
     if controller == "plan-following":
         from envs.variants import GoalVectorEnv
         from planners import zone_order
 
-        return GoalVectorEnv(task, num_envs, planner=zone_order, **kwargs)
+        return GoalVectorEnv(task, num_envs, reward=reward, planner=zone_order, **kwargs)
+    if controller == "ordered":
+        from envs.variants import OrderedVectorEnv
+        from planners import zone_order
+
+        return OrderedVectorEnv(task, num_envs, reward=reward, planner=zone_order, **kwargs)
+    if controller == "zone-goals":  # the high level sets the goals
+        from envs.variants import GoalVectorEnv
+
+        return GoalVectorEnv(task, num_envs, reward=reward, auto_goals=False, **kwargs)
     raise ConfigError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLERS)}")
 
 
@@ -132,20 +147,27 @@ class Trainer:
         agent_dim = obs_tensors(self.obs)[0].shape[1]
         zone_dim = int(self.obs["zones"].shape[-1])  # d of the [B, N, d] zone rows
         self.agent_dim, self.zone_dim = agent_dim, zone_dim
-        self.model = config.build_network(agent_dim, zone_dim).to(self.device)
+        self.frames = 0
+        self.updates = 0
+        self.episode_return = np.zeros(config.num_envs)
+        self.scalars = SCALARS
+        self._build(spec.n_zones)
+        self.log = log
+        self._writer: SummaryWriter | None = None
+        self._start_frames = 0
+
+    def _build(self, n_zones: int) -> None:
+        """The network, its optimiser and the rollout storage (allocated once, where the update runs)."""
+        config, dev = self.config, self.device
+        self.model = config.build_network(self.agent_dim, self.zone_dim).to(dev)
         # fused: one kernel for all parameters instead of one per tensor and step (the same update;
         # a few per cent of the update's time at the paper's size).
         self.optimizer = torch.optim.Adam(
             self.model.parameters(), lr=config.learning_rate, eps=config.adam_eps, fused=True
         )
-        self.frames = 0
-        self.updates = 0
-        self.episode_return = np.zeros(config.num_envs)
-        t, b, n, d = config.rollout_length, config.num_envs, spec.n_zones, zone_dim
-        # Rollout storage, allocated once, where the update runs.
-        dev = self.device
+        t, b, n, d = config.rollout_length, config.num_envs, n_zones, self.zone_dim
         self.buf = {
-            "agent": torch.zeros(t, b, agent_dim, device=dev),
+            "agent": torch.zeros(t, b, self.agent_dim, device=dev),
             "zones": torch.zeros(t, b, n, d, device=dev),
             "actions": torch.zeros(t, b, 2, device=dev),
             "logp": torch.zeros(t, b, device=dev),
@@ -155,9 +177,6 @@ class Trainer:
             "terminated": torch.zeros(t, b, dtype=torch.bool, device=dev),
             "truncated": torch.zeros(t, b, dtype=torch.bool, device=dev),
         }
-        self.log = log
-        self._writer: SummaryWriter | None = None
-        self._start_frames = 0
 
     # ---------------------------------------------------------------- collection
     def collect(self) -> dict:
@@ -218,38 +237,25 @@ class Trainer:
         )
         n = cfg.steps_per_update
         flat = {k: buf[k].reshape(n, *buf[k].shape[2:]) for k in ("agent", "zones", "actions", "logp", "values")}
-        advantages, returns = advantages.reshape(n), returns.reshape(n)
-        keys = ["policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"]
-        stats: dict[str, list[float]] = {k: [] for k in keys + (["value_std_mean"] if cfg.value_distribution else [])}
-        for _ in range(cfg.epochs):
-            order = torch.randperm(n, generator=self.generator, device=self.device)
-            for lo in range(0, n - cfg.minibatch_size + 1, cfg.minibatch_size):
-                idx = order[lo : lo + cfg.minibatch_size]
-                mean, std, value, value_std = model(flat["agent"][idx], flat["zones"][idx])
-                dist = model.distribution(mean, std)
-                new_logp = dist.log_prob(flat["actions"][idx]).sum(-1)
-                adv = advantages[idx]
-                if cfg.normalize_advantages:
-                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                p_loss, clip_fraction = policy_loss(new_logp, flat["logp"][idx], adv, cfg.clip_epsilon)
-                old_value = flat["values"][idx] if cfg.clip_value else None
-                v_loss = value_loss(value, value_std, returns[idx], old_value, cfg.clip_epsilon)
-                entropy = dist.entropy().sum(-1).mean()
-                loss = p_loss + cfg.value_coef * v_loss - cfg.entropy_coef * entropy
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
-                self.optimizer.step()
-                with torch.no_grad():
-                    stats["policy_loss"].append(p_loss.item())
-                    stats["value_loss"].append(v_loss.item())
-                    stats["entropy"].append(entropy.item())
-                    stats["approx_kl"].append((flat["logp"][idx] - new_logp).mean().item())
-                    stats["clip_fraction"].append(clip_fraction.item())
-                    if value_std is not None:
-                        stats["value_std_mean"].append(value_std.mean().item())
+
+        def evaluate(idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+            mean, std, value, value_std = model(flat["agent"][idx], flat["zones"][idx])
+            dist = model.distribution(mean, std)
+            return dist.log_prob(flat["actions"][idx]).sum(-1), dist.entropy().sum(-1), value, value_std
+
+        stats = ppo_epochs(
+            evaluate,
+            flat["logp"],
+            flat["values"],
+            advantages.reshape(n),
+            returns.reshape(n),
+            cfg,
+            self.optimizer,
+            model.parameters(),
+            self.generator,
+        )
         self.updates += 1
-        return {k: float(np.mean(v)) for k, v in stats.items()}
+        return stats
 
     # ------------------------------------------------------------------- running
     @property
@@ -334,7 +340,7 @@ class Trainer:
         if len(kept) == len(rows):
             return
         text = io.StringIO(newline="")
-        writer = csv.DictWriter(text, fieldnames=SCALARS, extrasaction="ignore")
+        writer = csv.DictWriter(text, fieldnames=self.scalars, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(kept)
         atomic_write(path, text.getvalue(), newline="")
@@ -344,12 +350,12 @@ class Trainer:
         path = self.out / "progress.csv"
         new = not path.exists()
         with open(path, "a", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=SCALARS)
+            writer = csv.DictWriter(handle, fieldnames=self.scalars)
             if new:
                 writer.writeheader()
-            writer.writerow({k: row.get(k, "") for k in SCALARS})
+            writer.writerow({k: row.get(k, "") for k in self.scalars})
         board = self._tensorboard()
-        for key in SCALARS:
+        for key in self.scalars:
             if key != "frames" and isinstance(row.get(key), (int, float)) and math.isfinite(row[key]):
                 board.add_scalar(key, row[key], self.frames)
         board.flush()
@@ -375,28 +381,40 @@ class Trainer:
         return self.out / "checkpoint.pt"
 
     def save(self) -> Path:
-        return save_checkpoint(
-            self.checkpoint_path,
-            {
-                "task": self.task,
-                "preset": self.preset,
-                "seed": self.seed,
-                "controller": self.controller,
-                "agent_dim": self.agent_dim,
-                "zone_dim": self.zone_dim,
-                "config": dataclasses.asdict(self.config),
-                "frames": self.frames,
-                "updates": self.updates,
-                "model": self.model.state_dict(),
-                "optimizer": self.optimizer.state_dict(),
-                "generator": self.generator.get_state(),
-                "device": self.device.type,
-                "torch_rng": torch.get_rng_state(),
-                "env": self.env.snapshot(),
-                "obs": self.obs,
-                "episode_return": self.episode_return,
-            },
-        )
+        return save_checkpoint(self.checkpoint_path, self.state())
+
+    def state(self) -> dict:
+        """Everything an exact resume needs, as plain data (the checkpoint's payload)."""
+        return {
+            "task": self.task,
+            "preset": self.preset,
+            "seed": self.seed,
+            "controller": self.controller,
+            "agent_dim": self.agent_dim,
+            "zone_dim": self.zone_dim,
+            "config": dataclasses.asdict(self.config),
+            "frames": self.frames,
+            "updates": self.updates,
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "device": self.device.type,
+            "torch_rng": torch.get_rng_state(),
+            "env": self.env.snapshot(),
+            "obs": self.obs,
+            "episode_return": self.episode_return,
+        }
+
+    def load_state(self, data: dict) -> None:
+        """Take up the state that :meth:`state` returned."""
+        self.model.load_state_dict(data["model"])
+        self.optimizer.load_state_dict(data["optimizer"])
+        self.generator.set_state(data["generator"])
+        torch.set_rng_state(data["torch_rng"])
+        self.env.restore(data["env"])
+        self.obs = data["obs"]
+        self.episode_return = np.array(data["episode_return"], dtype=np.float64)
+        self.frames, self.updates = int(data["frames"]), int(data["updates"])
 
     @classmethod
     def resume(cls, out: str | Path, *, log: bool = True) -> Trainer:
@@ -413,23 +431,17 @@ class Trainer:
                 f"needs the same device (its sampling generator is a {saved} one); resume it where a "
                 f"{saved} device is available. Evaluating the checkpoint works on either."
             )
-        trainer = cls(
+        controller = controller_of(data)
+        trainer = trainer_class(controller)(
             data["task"],
             config,
             seed=data["seed"],
             out=out,
             preset=data["preset"],
             log=log,
-            controller=controller_of(data),
+            controller=controller,
         )
-        trainer.model.load_state_dict(data["model"])
-        trainer.optimizer.load_state_dict(data["optimizer"])
-        trainer.generator.set_state(data["generator"])
-        torch.set_rng_state(data["torch_rng"])
-        trainer.env.restore(data["env"])
-        trainer.obs = data["obs"]
-        trainer.episode_return = np.array(data["episode_return"], dtype=np.float64)
-        trainer.frames, trainer.updates = int(data["frames"]), int(data["updates"])
+        trainer.load_state(data)
         trainer._start_frames = trainer.frames
         if log:
             trainer.truncate_logs()
@@ -439,6 +451,15 @@ class Trainer:
         self.env.close()
         if self._writer is not None:
             self._writer.close()
+
+
+def trainer_class(controller: str) -> type[Trainer]:
+    """The trainer of ``controller``: hierarchical agents have their own (:mod:`rl.hierarchy`)."""
+    if controller in HRL_CONTROLLERS:
+        from .hierarchy import HierarchicalTrainer
+
+        return HierarchicalTrainer
+    return Trainer
 
 
 def _int_or_none(text: str | None) -> int | None:
@@ -510,7 +531,9 @@ def train(
         preset_name, config = config, preset(config, task)
     out = Path(out)
     _claim_run_folder(out, overwrite)
-    trainer = Trainer(task, config, seed=seed, out=out, preset=preset_name or "custom", controller=controller)
+    trainer = trainer_class(controller)(
+        task, config, seed=seed, out=out, preset=preset_name or "custom", controller=controller
+    )
     try:
         resolved = trainer.resolved_config()
         out.mkdir(parents=True, exist_ok=True)
