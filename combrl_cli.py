@@ -367,12 +367,14 @@ def _train_command(default_preset: str, default_task: str) -> type[Any]:
 
     @dataclasses.dataclass
     class Train:
-        """Train flat PPO / PPO-VD (the paper's presets) or the plan-following controller.
+        """Train flat PPO / PPO-VD, the hierarchical agents or the TSP-solver (the paper's
+        presets), or the plan-following controller.
         Every hyperparameter is a flag on top of the preset; the run folder records the
         resolved configuration in config.json and TensorBoard."""
 
         preset: str = default_preset
-        """The paper's hyperparameters (Table 2): ppo-0.99, ppo-0.9975, ppo-1, ppo-vd-0.99 or ppo-vd-1."""
+        """The paper's hyperparameters: Table 2's ppo-0.99, ppo-0.9975, ppo-1, ppo-vd-0.99,
+        ppo-vd-1; Table 3's fixed-skills, diayn, options, xy-goals, zone-goals, tsp-solver."""
         task: str = default_task
         """pointtsp, timedtsp or colourmatch."""
         frames: int = 1_000_000
@@ -386,9 +388,16 @@ def _train_command(default_preset: str, default_task: str) -> type[Any]:
         every other flag but --frames is then the run's own."""
         overwrite: bool = False
         """Start afresh in an --out folder that already holds a run, deleting that run."""
-        controller: Literal["flat", "plan-following"] = "flat"
-        """flat: a policy on the task env (the paper's PPO baselines); plan-following: a
-        goal-conditioned low level trained on the shaped reward while the exact planner picks goals."""
+        controller: (
+            Literal[
+                "flat", "plan-following", "ordered", "fixed-skills", "diayn", "options", "xy-goals", "zone-goals"
+            ]
+            | None
+        ) = None
+        """What to train; default: the preset's. flat: a policy on the task env (the PPO
+        presets); plan-following: a goal-conditioned low level on the shaped reward while the
+        exact planner picks goals; ordered: a flat policy on the Ordered env's shaped reward
+        (tsp-solver); the hierarchical agents of SPEC §9 (their presets)."""
         config: tyro.conf.OmitArgPrefixes[rl.PPOConfig] = dataclasses.field(
             default_factory=lambda: rl.preset(default_preset, default_task)
         )

@@ -82,7 +82,7 @@ def _scripted_factory(env: TaskVectorEnv, seed: int) -> PlanFollower:
 
 
 class _CheckpointFactory:
-    """``factory(env, seed)`` of a checkpoint's policy; ``controller`` says which env it drives."""
+    """``factory(env, seed)`` of a flat checkpoint's policy; ``controller`` says which env it drives."""
 
     def __init__(self, model: Network, controller: str) -> None:
         self.model = model
@@ -94,11 +94,29 @@ class _CheckpointFactory:
         return CheckpointPolicy(self.model, seed)
 
 
+class _HierarchyFactory:
+    """``factory(env, seed)`` of a hierarchical checkpoint's policy (both levels sampled)."""
+
+    def __init__(self, loaded: tuple) -> None:
+        self.controller, self.high, self.low, self.config, _ = loaded
+
+    def __call__(self, env: TaskVectorEnv, seed: int) -> Policy:
+        from rl.hierarchy import HierarchicalPolicy
+
+        return HierarchicalPolicy(self.controller, self.high, self.low, self.config, env, seed)
+
+
 def _checkpoint_factory(path: Path, task: str) -> tuple[PolicyFactory, str]:
-    from rl.checkpoint import CheckpointError
+    from rl import HRL_CONTROLLERS
+    from rl.checkpoint import CheckpointError, load_checkpoint
+    from rl.hierarchy import load_hierarchy
     from rl.policy import load_policy
+    from rl.training import controller_of
 
     try:
+        if controller_of(load_checkpoint(path, task=task)) in HRL_CONTROLLERS:
+            loaded = load_hierarchy(path, task)
+            return _HierarchyFactory(loaded), f"{loaded[4]['preset']}@{loaded[4]['frames']}"
         model, meta = load_policy(path, task)
     except CheckpointError as error:
         raise PolicyError(str(error)) from None
@@ -189,15 +207,16 @@ def distinct_maps(seeds: Sequence[int], hint: str = "") -> None:
 
 def policy_env(factory: PolicyFactory, task: str, num_envs: int, **env_kwargs: Any) -> TaskVectorEnv:
     """The batched env that a factory of :func:`policy_factory` drives, ``num_envs`` wide
-    (``env_kwargs``, e.g. ``render_mode``, go to the env): the goal env for a plan-following
-    checkpoint, the task env for every other policy. The evaluation and the videos both use it."""
-    if getattr(factory, "controller", "flat") == "plan-following":
-        from envs.variants import GoalVectorEnv
-        from planners import zone_order
+    (``env_kwargs``, e.g. ``render_mode``, go to the env): a checkpoint's training env in its
+    evaluation form (the goal env of a plan-following or Zone-goals agent, the Ordered env of
+    the TSP-solver, each returning the task's reward, which is what counts), the task env for
+    every other policy. The evaluation and the videos both use it."""
+    controller = getattr(factory, "controller", "flat")
+    if controller == "flat":
+        return TaskVectorEnv(task, num_envs, **env_kwargs)
+    from rl.training import make_env
 
-        # The planner picks the goals; the env returns the task's reward, which is what counts.
-        return GoalVectorEnv(task, num_envs, reward="task", planner=zone_order, **env_kwargs)
-    return TaskVectorEnv(task, num_envs, **env_kwargs)
+    return make_env(task, num_envs, controller, evaluation=True, **env_kwargs)
 
 
 @dataclasses.dataclass(frozen=True)

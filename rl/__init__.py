@@ -1,4 +1,5 @@
-"""combrl learning: the order-invariant actor-critic, PPO and PPO-VD, the training loop.
+"""combrl learning: the order-invariant actor-critic, PPO and PPO-VD, the hierarchical agents
+(:mod:`rl.hierarchy`), the training loop.
 
 From Python, the ``combrl train`` command is::
 
@@ -10,7 +11,7 @@ From Python, the ``combrl train`` command is::
 """
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .config import PRESETS, ConfigError, PPOConfig, config_from_dict, preset
+from .config import HRL_CONTROLLERS, PRESET_CONTROLLERS, PRESETS, ConfigError, PPOConfig, config_from_dict, preset
 from .networks import (
     HEADS,
     NETWORKS,
@@ -27,6 +28,8 @@ from .training import CONTROLLERS, RunFolderError, Trainer, TrainResult, resume,
 
 __all__ = [
     "CONTROLLERS",
+    "HRL_CONTROLLERS",
+    "PRESET_CONTROLLERS",
     "HEADS",
     "NETWORKS",
     "PRESETS",

@@ -91,14 +91,14 @@ def _check_controller(controller: str) -> None:
 
 # ------------------------------------------------------------------------------------ networks
 class HighLevelNetwork(nn.Module):
-    """The high level: SPEC §8's network (order-invariant encoder, actor and critic hidden
+    """The high level: SPEC §8's network (order-invariant encoder, then actor and critic hidden
     layers) with the head of its decision:
 
     * ``skill``: logits of K skills from the actor's hidden layer (Categorical);
     * ``xy``: the reference Gaussian heads, a goal (x/3, y/3) with mean 2·(sigmoid − 0.5);
     * ``zone``: a score per zone, Linear–ReLU–Linear(1) on concat(embedding, zone_i), where the
-      embedding is the actor's hidden layer; a softmax over the valid zones (a masked zone's
-      probability is exactly 0 and its log-probability −inf).
+      embedding is g's output, in place of the actor's hidden layer; a softmax over the valid
+      zones (a masked zone's probability is exactly 0 and its log-probability −inf).
     """
 
     def __init__(self, decision: str, agent_dim: int, zone_dim: int, hidden: int, skills: int = 5) -> None:
@@ -106,15 +106,20 @@ class HighLevelNetwork(nn.Module):
         if decision not in ("skill", "xy", "zone"):
             raise ValueError(f"unknown decision {decision!r}; choose skill, xy or zone")
         self.decision = decision
-        self.body = PaperActorCritic(agent_dim, zone_dim, 2, hidden, heads="reference" if decision == "xy" else "none")
-        if decision == "skill":
-            self.logits = nn.Linear(hidden, skills)
-        elif decision == "zone":
-            # The score's first layer on concat(embedding, zone_i) splits as for f: the embedding's
-            # half once per observation, the zone's half per zone (the same function).
+        if decision == "zone":
+            self.encoder = PaperEncoder(agent_dim, zone_dim, hidden)
+            self.critic_hidden = nn.Linear(hidden, hidden)
+            self.critic_out = nn.Linear(hidden, 1)
+            # The score's first layer on concat(embedding, zone_i) splits as f's does: the
+            # embedding's half once per observation, the zone's half per zone (the same function).
             self.score_embedding = nn.Linear(hidden, hidden)
             self.score_zone = nn.Linear(zone_dim, hidden, bias=False)
             self.score_out = nn.Linear(hidden, 1)
+            return
+        heads = "reference" if decision == "xy" else "none"
+        self.body = PaperActorCritic(agent_dim, zone_dim, 2, hidden, heads=heads)
+        if decision == "skill":
+            self.logits = nn.Linear(hidden, skills)
 
     @property
     def action_dim(self) -> int:
@@ -126,18 +131,20 @@ class HighLevelNetwork(nn.Module):
     ) -> tuple[torch.distributions.Distribution, torch.Tensor]:
         """(the decision's distribution, the high critic's value [B]); ``mask`` [B, N] bool: the
         valid goals (zone decisions only)."""
+        if self.decision == "zone":
+            if mask is None:
+                raise ValueError("a zone decision needs the mask of valid goals")
+            w = self.encoder(agent, zones)
+            value = self.critic_out(F.relu(self.critic_hidden(w)))[:, 0]
+            hidden = F.relu(self.score_zone(zones) + self.score_embedding(w).unsqueeze(1))
+            scores = self.score_out(hidden).squeeze(-1).masked_fill(~mask, -math.inf)
+            return torch.distributions.Categorical(logits=scores), value
         a, c = self.body.features(agent, zones)
         value = self.body.critic_out(c)[:, 0]
         if self.decision == "skill":
             return torch.distributions.Categorical(logits=self.logits(a)), value
-        if self.decision == "xy":
-            mean, std = self.body.gaussian(a)
-            return torch.distributions.Independent(torch.distributions.Normal(mean, std), 1), value
-        if mask is None:
-            raise ValueError("a zone decision needs the mask of valid goals")
-        hidden = F.relu(self.score_zone(zones) + self.score_embedding(a).unsqueeze(1))
-        scores = self.score_out(hidden).squeeze(-1).masked_fill(~mask, -math.inf)
-        return torch.distributions.Categorical(logits=scores), value
+        mean, std = self.body.gaussian(a)
+        return torch.distributions.Independent(torch.distributions.Normal(mean, std), 1), value
 
 
 def _sample(dist: torch.distributions.Distribution, generator: torch.Generator) -> torch.Tensor:
@@ -507,21 +514,7 @@ class HierarchicalTrainer(Trainer):
     def update(self) -> dict:
         cfg, buf = self.config, self.buf
         row = {f"high_{k}": v for k, v in self._update_high().items()}
-        if self.discriminator is not None:
-            bonus, prior = self._diayn_rewards()
-            low_rewards = buf["rewards"] + bonus
-        else:
-            low_rewards = buf["rewards"]
-        # The low level's GAE: cut at episode ends only (a skill or goal boundary is not terminal).
-        advantages, returns = gae(
-            low_rewards,
-            buf["values"],
-            buf["next_values"],
-            buf["terminated"],
-            buf["truncated"],
-            cfg.gamma,
-            cfg.gae_lambda,
-        )
+        advantages, returns = self.low_level_targets()
         n = cfg.steps_per_update
         flat = {
             k: buf[k].reshape(n, *buf[k].shape[2:]) for k in ("agent", "zones", "context", "actions", "logp", "values")
@@ -552,6 +545,17 @@ class HierarchicalTrainer(Trainer):
             row.update(self._train_discriminator())
         self.updates += 1
         return row
+
+    def low_level_targets(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The low level's (advantages, returns) [T, B]: GAE on its rewards (DIAYN: plus the
+        diversity reward), cut at episode ends only: a skill or goal boundary is not terminal."""
+        buf, cfg = self.buf, self.config
+        rewards = buf["rewards"]
+        if self.discriminator is not None:
+            rewards = rewards + self._diayn_rewards()[0]
+        return gae(
+            rewards, buf["values"], buf["next_values"], buf["terminated"], buf["truncated"], cfg.gamma, cfg.gae_lambda
+        )
 
     def _update_high(self) -> dict:
         """PPO on the rollout's decisions (updated before the low level, SPEC §9)."""

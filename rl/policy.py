@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from .checkpoint import load_checkpoint
-from .config import config_from_dict, resolve_device
+from .checkpoint import CheckpointError, load_checkpoint
+from .config import HRL_CONTROLLERS, config_from_dict, resolve_device
 from .networks import PaperActorCritic, SmallActorCritic
 
 Network = PaperActorCritic | SmallActorCritic
@@ -46,11 +46,17 @@ def load_policy(path: str | Path, task: str, device: str = "auto") -> tuple[Netw
 
     The model is placed on ``device`` (auto: a CUDA GPU if there is one), whatever device trained it."""
     data = load_checkpoint(path, task=task)
+    from .training import controller_of
+
+    if (controller := controller_of(data)) in HRL_CONTROLLERS:
+        raise CheckpointError(
+            f"{path} is a hierarchical ({controller}) agent, not one flat policy: load it with "
+            "rl.hierarchy.load_hierarchy (combrl evaluate takes either)"
+        )
     config = config_from_dict(data["config"])
     model = config.build_network(data["agent_dim"], data["zone_dim"])
     model.load_state_dict(data["model"])  # the checkpoint is read onto the CPU
     model = model.to(resolve_device(device))
-    from .training import controller_of
 
     meta = {k: data[k] for k in ("task", "preset", "seed", "frames")}
     meta["network"] = config.network

@@ -29,7 +29,15 @@ from envs._io import atomic_write
 from envs._version import combrl_version
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .config import HRL_CONTROLLERS, ConfigError, PPOConfig, config_from_dict, preset, resolve_device
+from .config import (
+    HRL_CONTROLLERS,
+    PRESET_CONTROLLERS,
+    ConfigError,
+    PPOConfig,
+    config_from_dict,
+    preset,
+    resolve_device,
+)
 from .ppo import gae, ppo_epochs
 
 if TYPE_CHECKING:  # tensorboard loads slowly: imported when a run first logs
@@ -507,7 +515,7 @@ def train(
     frames: int,
     seed: int = 0,
     out: str | Path = "runs/run",
-    controller: str = "flat",
+    controller: str | None = None,
     preset_name: str | None = None,
     overwrite: bool = False,
     progress: bool = False,
@@ -520,15 +528,19 @@ def train(
     The folder receives ``config.json`` (the full resolved configuration, also in TensorBoard's
     text tab), ``progress.csv``, TensorBoard events and ``checkpoint.pt`` after every update.
     ``announce(text)``, if given, is called once with the run's set-up line (network size);
-    ``on_update(row)`` after every update, once its checkpoint is written.
+    ``on_update(row)`` after every update, once its checkpoint is written. ``controller``
+    (see :data:`CONTROLLERS`): what is trained; None: the preset's (a hierarchical preset its
+    agent, ``tsp-solver`` the Ordered env's policy, the others a flat policy).
     """
     task = envs.canonical_task_name(task)
+    if isinstance(config, str):
+        preset_name, config = config, preset(config, task)
+    if controller is None:  # the preset's own: a hierarchical preset trains its agent
+        controller = PRESET_CONTROLLERS.get(preset_name or "", "flat")
     if controller not in CONTROLLERS:
         raise ConfigError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLERS)}")
     if frames < 1:
         raise ConfigError(f"frames must be >= 1, got {frames}")
-    if isinstance(config, str):
-        preset_name, config = config, preset(config, task)
     out = Path(out)
     _claim_run_folder(out, overwrite)
     trainer = trainer_class(controller)(

@@ -1,0 +1,323 @@
+"""The hierarchical agents (SPEC §9) against independent answers: the high level's GAE over
+decision points and the low level's GAE against hand loops, DIAYN's reward against hand-computed
+log-probabilities, the Zone-goals mask, options' termination rate; training, exact resume,
+evaluation and bad input."""
+
+from __future__ import annotations
+
+import csv
+import math
+import typing
+
+import numpy as np
+import pytest
+import torch
+
+import rl
+from evaluation.runner import evaluate
+from rl import ConfigError, preset
+from rl.checkpoint import CheckpointError
+from rl.hierarchy import (
+    HierarchicalTrainer,
+    Hierarchy,
+    HighLevelNetwork,
+    _sample,
+    build_levels,
+    decision_gae,
+    diayn_bonus,
+    load_hierarchy,
+    termination_probability,
+)
+
+TASKS = ("PointTSP", "TimedTSP", "ColourMatch")
+HRL_PRESETS = (*rl.HRL_CONTROLLERS, "tsp-solver")
+# Small enough for the default suite: 4 envs × 100 steps per update, 20-step skills.
+TINY = dict(
+    num_envs=4,
+    steps_per_update=400,
+    minibatch_size=100,
+    epochs=2,
+    high_minibatch_size=4,
+    high_epochs=2,
+    hidden=16,
+    skill_length=20,
+    time_limit=60,
+    threads=1,
+)
+
+
+# ----------------------------------------------------------------------------- high-level GAE
+def hand_decision_gae(rewards, decide, values, final, last, terminated, truncated, gamma, lam):
+    """Per env: list its decisions, find each segment's end, then GAE backward over the list."""
+    t_steps, b = rewards.shape
+    adv = np.zeros((t_steps, b))
+    for env in range(b):
+        points = [t for t in range(t_steps) if decide[t, env]]
+        segments = []  # (start, reward sum, next value, continues into the next decision)
+        for start in points:
+            total, s = 0.0, start
+            while True:
+                total += rewards[s, env]
+                if terminated[s, env]:
+                    segments.append((start, total, 0.0, False))
+                    break
+                if truncated[s, env]:
+                    segments.append((start, total, final[s, env], False))
+                    break
+                if s == t_steps - 1:
+                    segments.append((start, total, last[env], False))
+                    break
+                if decide[s + 1, env]:
+                    segments.append((start, total, values[s + 1, env], True))
+                    break
+                s += 1
+        running = 0.0
+        for start, total, next_value, continues in reversed(segments):
+            running = total + gamma * next_value - values[start, env] + (gamma * lam * running if continues else 0.0)
+            adv[start, env] = running
+    return adv
+
+
+def test_decision_gae_matches_a_hand_loop_over_decision_points():
+    rng = np.random.default_rng(0)
+    for trial in range(20):
+        t_steps, b = 17, 3
+        decide = rng.random((t_steps, b)) < 0.3
+        terminated = rng.random((t_steps, b)) < 0.08
+        truncated = (rng.random((t_steps, b)) < 0.08) & ~terminated
+        # After an episode end the next step opens a new episode, which starts with a decision.
+        decide[1:] |= terminated[:-1] | truncated[:-1]
+        decide[0, trial % b] = False  # a segment running from before the rollout: its rewards are no one's
+        rewards, values, final = (rng.normal(size=(t_steps, b)) for _ in range(3))
+        last = rng.normal(size=b)
+        gamma, lam = (1.0, 0.95) if trial % 2 else (0.9, 0.7)
+        expected = hand_decision_gae(rewards, decide, values, final, last, terminated, truncated, gamma, lam)
+        t = {
+            k: torch.as_tensor(v)
+            for k, v in dict(r=rewards, d=decide, v=values, f=final, x=terminated, u=truncated).items()
+        }
+        adv, ret = decision_gae(t["r"], t["d"], t["v"], t["f"], torch.as_tensor(last), t["x"], t["u"], gamma, lam)
+        np.testing.assert_allclose(adv.numpy(), expected, atol=1e-12)
+        np.testing.assert_allclose(ret.numpy()[decide], (expected + values)[decide], atol=1e-12)
+
+
+def test_decision_gae_sums_the_segment_undiscounted_with_gamma_one():
+    """One env, decisions at 0 and 3, a termination at step 4: by hand."""
+    r = torch.tensor([[1.0], [2.0], [4.0], [8.0], [16.0]])
+    decide = torch.tensor([[True], [False], [False], [True], [False]])
+    v = torch.tensor([[0.5], [0.0], [0.0], [3.0], [0.0]])
+    term = torch.tensor([[False], [False], [False], [False], [True]])
+    zeros = torch.zeros(5, 1)
+    adv, _ = decision_gae(r, decide, v, zeros, torch.zeros(1), term, torch.zeros(5, 1, dtype=torch.bool), 1.0, 0.5)
+    second = 8 + 16 - 3.0  # terminal: nothing after it
+    first = (1 + 2 + 4) + 3.0 - 0.5 + 0.5 * second
+    assert adv[3, 0].item() == pytest.approx(second) and adv[0, 0].item() == pytest.approx(first)
+
+
+# ----------------------------------------------------------------------------- low-level GAE
+def test_low_level_gae_runs_through_skill_boundaries(tmp_path):
+    """The low level's advantages (as the update computes them) equal a hand GAE that cuts at
+    episode ends only, on a real rollout holding many skill boundaries."""
+    config = preset("fixed-skills", "PointTSP", **(TINY | {"skill_length": 7}))
+    trainer = HierarchicalTrainer("PointTSP", config, seed=0, out=tmp_path, controller="fixed-skills", log=False)
+    trainer.collect()
+    buf = trainer.buf
+    assert buf["decide"][1:].sum() > 2 * config.num_envs  # boundaries inside the rollout
+    advantages, _ = trainer.low_level_targets()
+    r, v, nv = (buf[k].double().numpy() for k in ("rewards", "values", "next_values"))
+    term, trunc = buf["terminated"].numpy(), buf["truncated"].numpy()
+    expected = np.zeros_like(r)
+    running = np.zeros(r.shape[1])
+    for t in range(r.shape[0] - 1, -1, -1):
+        delta = r[t] + config.gamma * nv[t] * (1 - term[t]) - v[t]
+        running = delta + config.gamma * config.gae_lambda * (1 - (term[t] | trunc[t])) * running
+        expected[t] = running
+    np.testing.assert_allclose(advantages.numpy(), expected, rtol=1e-4, atol=1e-5)
+    trainer.close()
+
+
+# ----------------------------------------------------------------------------- DIAYN
+def test_diayn_bonus_against_hand_computed_log_probabilities():
+    logits = torch.tensor([[2.0, 0.0, -1.0], [0.5, 0.5, 3.0]], dtype=torch.float64)
+    skills = torch.tensor([0, 2])
+    prior = torch.tensor([0.5, 0.3, 0.2], dtype=torch.float64)
+    expected = []
+    for row, z in zip(logits.tolist(), skills.tolist(), strict=True):
+        log_q = row[z] - math.log(sum(math.exp(x) for x in row))
+        expected.append(0.01 * (log_q - math.log(prior[z].item())))
+    assert diayn_bonus(logits, skills, prior, 0.01).tolist() == pytest.approx(expected, abs=1e-12)
+
+
+def test_diayn_reward_uses_the_rollouts_skill_distribution(tmp_path):
+    config = preset("diayn", "PointTSP", **TINY)
+    trainer = HierarchicalTrainer("PointTSP", config, seed=2, out=tmp_path, controller="diayn", log=False)
+    trainer.collect()
+    bonus, prior = trainer._diayn_rewards()
+    assert prior.sum().item() == pytest.approx(1.0) and bonus.shape == trainer.buf["rewards"].shape
+    row = trainer.update()
+    assert 0.0 <= row["discriminator_accuracy"] <= 1.0 and math.isfinite(row["discriminator_loss"])
+    trainer.close()
+
+
+# ----------------------------------------------------------------------------- Zone-goals mask
+def test_a_masked_zone_is_never_chosen_and_only_it_has_log_probability_minus_inf():
+    torch.manual_seed(0)
+    net = HighLevelNetwork("zone", 8, 3, 16)
+    n = 6
+    agent, zones = torch.randn(4, 8), torch.randn(4, n, 3)
+    mask = torch.tensor(
+        [[1, 0, 1, 0, 0, 0], [0, 0, 0, 0, 0, 1], [1, 1, 1, 1, 1, 1], [0, 1, 1, 1, 0, 1]], dtype=torch.bool
+    )
+    reps = 2500  # 4 × 2 500 = 10 000 samples
+    dist, _ = net(agent.repeat(reps, 1), zones.repeat(reps, 1, 1), mask.repeat(reps, 1))
+    picks = _sample(dist, torch.Generator().manual_seed(1))[:, 0].long()
+    assert mask.repeat(reps, 1)[torch.arange(4 * reps), picks].all()
+    dist, _ = net(agent, zones, mask)
+    logp = torch.stack([dist.log_prob(torch.full((4,), z)) for z in range(n)], dim=1)
+    assert torch.isneginf(logp[~mask]).all() and torch.isfinite(logp[mask]).all()
+
+
+# ----------------------------------------------------------------------------- options
+def test_options_terminate_at_the_rate_sigmoid_4a2_minus_3_and_at_every_episode_end():
+    config = preset("options", "PointTSP", **TINY)
+    high, low, _ = build_levels("options", config, 8, 3)
+    b = 20_000
+    hierarchy = Hierarchy("options", high, low, config, b)
+    gen = torch.Generator().manual_seed(0)
+    for a2 in (-1.0, 0.5, 1.2):
+        action = torch.zeros(b, 3)
+        action[:, 2] = a2
+        hierarchy.active[:] = True
+        ended = hierarchy.advance(action, torch.zeros(b, dtype=torch.bool), None, gen)
+        p = termination_probability(torch.tensor(a2)).item()
+        assert p == pytest.approx(1 / (1 + math.exp(-(4 * a2 - 3))))
+        assert abs(ended.float().mean().item() - p) < 4 * math.sqrt(p * (1 - p) / b)
+        assert (hierarchy.active == ~ended).all()
+    action = torch.full((b, 3), -10.0)  # would (almost) never end by itself
+    hierarchy.active[:] = True
+    done = torch.arange(b) % 3 == 0
+    ended = hierarchy.advance(action, done, None, gen)
+    assert ended[done].all() and not hierarchy.active[done].any()
+
+
+# ----------------------------------------------------------------------------- training
+@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("name", HRL_PRESETS)
+def test_every_hierarchical_preset_trains_two_updates_with_finite_logged_scalars(name, task, tmp_path):
+    result = rl.train(task, preset(name, task, **TINY), frames=800, out=tmp_path, preset_name=name)
+    assert result.updates == 2
+    rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
+    assert len(rows) == 2
+    optional = {"value_std_mean", "episode_return_mean", "success_rate"}  # no PPO-VD; no episode ended yet
+    for row in rows:
+        for key, value in row.items():
+            if value == "" and key in optional:
+                continue
+            assert math.isfinite(float(value)), (name, key, value)
+    header = rows[0].keys()
+    if name != "tsp-solver":
+        assert {"high_policy_loss", "high_entropy", "high_approx_kl", "segment_length"} <= header
+    if name == "diayn":
+        assert "discriminator_accuracy" in header
+
+
+def parameters(trainer) -> list[torch.Tensor]:
+    modules = [trainer.model, trainer.high] + ([trainer.discriminator] if trainer.discriminator else [])
+    return [p.detach().clone() for m in modules for p in m.parameters()]
+
+
+@pytest.mark.parametrize("name", ["diayn", "zone-goals"])
+def test_four_updates_equal_two_then_resume_then_two_bit_for_bit(name, tmp_path):
+    task = "TimedTSP" if name == "zone-goals" else "PointTSP"
+    config = preset(name, task, **TINY)
+    straight = rl.train(task, config, frames=1600, out=tmp_path / "a", preset_name=name)
+    rl.train(task, config, frames=800, out=tmp_path / "b", preset_name=name)
+    resumed = rl.resume(tmp_path / "b", frames=1600)
+    assert straight.frames == resumed.frames == 1600
+    a = HierarchicalTrainer.resume(tmp_path / "a", log=False)
+    b = HierarchicalTrainer.resume(tmp_path / "b", log=False)
+    for x, y in zip(parameters(a), parameters(b), strict=True):
+        assert torch.equal(x, y)
+    for key in ("skill", "goal", "clock", "active"):
+        assert torch.equal(getattr(a.hierarchy, key), getattr(b.hierarchy, key))
+    timing = {"frames_per_s", "collect_s", "update_s"}
+
+    def logged(folder):
+        return [{k: v for k, v in r.items() if k not in timing} for r in csv.DictReader(open(folder / "progress.csv"))]
+
+    assert logged(tmp_path / "a") == logged(tmp_path / "b")
+    a.close()
+    b.close()
+
+
+# ----------------------------------------------------------------------------- evaluation
+@pytest.mark.parametrize("name", ["options", "zone-goals", "tsp-solver"])
+def test_a_checkpoint_of_any_method_is_a_policy_recorded_under_its_method_name(name, tmp_path):
+    from evaluation.store import BestKnownStore
+
+    task = "ColourMatch" if name == "zone-goals" else "PointTSP"
+    rl.train(task, preset(name, task, **TINY), frames=400, out=tmp_path / "run", preset_name=name)
+    store = BestKnownStore(tmp_path / "store.sqlite")
+    result = evaluate(str(tmp_path / "run"), task, seeds=[1, 2], episodes=2, store=store)
+    assert result.method == f"{name}@400" and result.added == 4
+    assert np.isfinite(result.returns).all()
+    again = evaluate(str(tmp_path / "run"), task, seeds=[1, 2], episodes=2)
+    np.testing.assert_array_equal(result.returns, again.returns)  # seeded: the same episodes
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_a_hierarchical_checkpoint_for_another_task_or_as_a_flat_policy_is_refused(tmp_path):
+    rl.train(
+        "PointTSP", preset("fixed-skills", "PointTSP", **TINY), frames=400, out=tmp_path, preset_name="fixed-skills"
+    )
+    with pytest.raises(CheckpointError, match="hierarchical .fixed-skills. agent.*load_hierarchy"):
+        rl.load_policy(tmp_path / "checkpoint.pt", "PointTSP")
+    with pytest.raises(CheckpointError, match="trained on PointTSP, not TimedTSP"):
+        load_hierarchy(tmp_path / "checkpoint.pt", "TimedTSP")
+    flat = tmp_path / "flat"
+    rl.train("PointTSP", preset("ppo-0.99", "PointTSP", **TINY | {"num_envs": 4}), frames=400, out=flat)
+    with pytest.raises(CheckpointError, match="not a hierarchical agent"):
+        load_hierarchy(flat / "checkpoint.pt", "PointTSP")
+
+
+def test_impossible_skills_are_refused_with_the_fix_named(tmp_path):
+    with pytest.raises(ConfigError, match="skills must be >= 1"):
+        preset("fixed-skills", "PointTSP", skills=0)
+    with pytest.raises(ConfigError, match="skill_length .* must be in \\[1, 2000\\]"):
+        preset("fixed-skills", "PointTSP", skill_length=2001)
+    with pytest.raises(ConfigError, match="longer than the episode .*--skill-length"):
+        HierarchicalTrainer(
+            "PointTSP",
+            preset("xy-goals", "PointTSP", **TINY | {"skill_length": 61}),
+            out=tmp_path,
+            controller="xy-goals",
+        )
+
+
+def test_a_zone_goals_agent_on_an_env_without_goals_is_refused():
+    import envs
+
+    config = preset("zone-goals", "PointTSP", **TINY)
+    high, low, _ = build_levels("zone-goals", config, 8, 3)
+    env = envs.TaskVectorEnv("PointTSP", 2)
+    with pytest.raises(ConfigError, match="GoalVectorEnv"):
+        Hierarchy("zone-goals", high, low, config, 2).check_env(env)
+    env.close()
+
+
+def test_the_cli_offers_every_controller():
+    import combrl_cli
+
+    hints = typing.get_type_hints(combrl_cli._train_command("ppo-0.99", "PointTSP"))
+    (literal,) = [a for a in typing.get_args(hints["controller"]) if a is not type(None)]
+    assert set(typing.get_args(literal)) == set(rl.CONTROLLERS)
+
+
+def test_parameter_counts_per_level_near_spec_8():
+    """SPEC §8: each HRL level h = 128, ≈ 86–88 k parameters on PointTSP."""
+    config = preset("fixed-skills", "PointTSP")
+    for controller in rl.HRL_CONTROLLERS:
+        high, low, _ = build_levels(controller, config, 8, 3)
+        for level in (high, low):
+            count = sum(p.numel() for p in level.parameters())
+            assert 84_000 <= count <= 106_000, (controller, count)
