@@ -389,9 +389,7 @@ def _train_command(default_preset: str, default_task: str) -> type[Any]:
         overwrite: bool = False
         """Start afresh in an --out folder that already holds a run, deleting that run."""
         controller: (
-            Literal[
-                "flat", "plan-following", "ordered", "fixed-skills", "diayn", "options", "xy-goals", "zone-goals"
-            ]
+            Literal["flat", "plan-following", "ordered", "fixed-skills", "diayn", "options", "xy-goals", "zone-goals"]
             | None
         ) = None
         """What to train; default: the preset's. flat: a policy on the task env (the PPO

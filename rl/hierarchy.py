@@ -134,7 +134,7 @@ class HighLevelNetwork(nn.Module):
         if self.decision == "zone":
             if mask is None:
                 raise ValueError("a zone decision needs the mask of valid goals")
-            w = self.encoder(agent, zones)
+            w = self.encoder.embed(agent, zones)
             value = self.critic_out(F.relu(self.critic_hidden(w)))[:, 0]
             hidden = F.relu(self.score_zone(zones) + self.score_embedding(w).unsqueeze(1))
             scores = self.score_out(hidden).squeeze(-1).masked_fill(~mask, -math.inf)
@@ -172,7 +172,7 @@ class Discriminator(nn.Module):
         self.head = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, skills))
 
     def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
-        return self.head(self.encoder(agent, zones))
+        return self.head(self.encoder.embed(agent, zones))
 
 
 def diayn_bonus(logits: torch.Tensor, skills: torch.Tensor, prior: torch.Tensor, alpha: float) -> torch.Tensor:

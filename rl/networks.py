@@ -136,7 +136,7 @@ class PaperEncoder(nn.Module):
         h = F.relu(self.f_zone(zones) + self.f_agent(agent).unsqueeze(1))  # [B, N, h]
         return F.relu(self.f_hidden(h)).mean(dim=1)
 
-    def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
+    def embed(self, agent: torch.Tensor, zones: torch.Tensor) -> torch.Tensor:
         """[B, 8], [B, N, d] -> [B, h]: the embedding g(concat(x, mean_i f(x, z_i)))."""
         return self.g(torch.cat([agent, self.f_out(self.pool(agent, zones))], dim=-1))
 

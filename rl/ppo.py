@@ -18,14 +18,22 @@ class LevelSettings(Protocol):
     """What one PPO learner's update reads (a :class:`~rl.config.PPOConfig`, or a hierarchical
     agent's :class:`~rl.config.HighLevelConfig`)."""
 
-    epochs: int
-    minibatch_size: int
-    clip_epsilon: float
-    value_coef: float
-    entropy_coef: float
-    max_grad_norm: float
-    normalize_advantages: bool
-    clip_value: bool
+    @property
+    def epochs(self) -> int: ...
+    @property
+    def minibatch_size(self) -> int: ...
+    @property
+    def clip_epsilon(self) -> float: ...
+    @property
+    def value_coef(self) -> float: ...
+    @property
+    def entropy_coef(self) -> float: ...
+    @property
+    def max_grad_norm(self) -> float: ...
+    @property
+    def normalize_advantages(self) -> bool: ...
+    @property
+    def clip_value(self) -> bool: ...
 
 
 Evaluate = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]]
