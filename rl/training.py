@@ -552,9 +552,11 @@ def train(
         atomic_write(out / "config.json", json.dumps(resolved, indent=1) + "\n")
         trainer.write_config_text(resolved)
         if announce is not None:
+            levels = resolved["network"].get("parameters_per_level")
+            per_level = f" ({', '.join(f'{k} {v:,}' for k, v in levels.items())})" if levels else ""
             announce(
                 f"{task}, {trainer.preset}, {controller}: {config.network} network, width {config.width}, "
-                f"{trainer.parameter_count:,} parameters; run folder {out}"
+                f"{trainer.parameter_count:,} parameters{per_level}; run folder {out}"
             )
         trainer.train(frames, progress=progress, on_update=on_update)
         return _result(trainer)
