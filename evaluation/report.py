@@ -463,6 +463,9 @@ def _learning_curves(runs: Path) -> tuple[dict[str | None, Curves], list[str]]:
         except (ValueError, OSError, UnicodeDecodeError) as error:
             skipped.append(f"{csv_path.parent}: {str(error).splitlines()[0]}")
             continue
+        if frames.size == 0:  # a run too young to have finished an episode has no curve yet
+            skipped.append(f"{csv_path.parent}: no episode has ended yet (no return logged)")
+            continue
         if frames.size > 1 and not np.all(np.diff(frames) > 0):
             at = int(np.flatnonzero(np.diff(frames) <= 0)[0]) + 1
             skipped.append(

@@ -159,3 +159,17 @@ def test_report_draws_learning_curves_from_training_runs(tmp_path):
     assert sorted(curves) == ["ppo", "vd"] and len(curves["ppo"]) == 2 and len(curves["vd"]) == 1
     frames, returns = curves["vd"][0]
     assert list(frames) == [100, 200, 400] and list(returns) == [1.0, 2.0, 4.0]  # blank rows skipped
+
+
+def test_a_run_that_has_not_ended_an_episode_is_skipped_not_fatal(tmp_path):
+    from evaluation.report import _learning_curves
+
+    for method, log in (
+        ("young", "frames,episode_return_mean\n100,\n200,nan\n"),
+        ("old", "frames,episode_return_mean\n100,1.0\n"),
+    ):
+        (tmp_path / method).mkdir()
+        (tmp_path / method / "progress.csv").write_text(log)
+    by_task, skipped = _learning_curves(tmp_path)
+    assert list(by_task[None]) == ["old"]
+    assert len(skipped) == 1 and "young: no episode has ended yet" in skipped[0]
