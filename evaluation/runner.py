@@ -109,13 +109,14 @@ class _HierarchyFactory:
 def _checkpoint_factory(path: Path, task: str) -> tuple[PolicyFactory, str]:
     from rl import HRL_CONTROLLERS
     from rl.checkpoint import CheckpointError, load_checkpoint
-    from rl.hierarchy import load_hierarchy
+    from rl.hierarchy import hierarchy_from_checkpoint
     from rl.policy import load_policy
     from rl.training import controller_of
 
     try:
-        if controller_of(load_checkpoint(path, task=task)) in HRL_CONTROLLERS:
-            loaded = load_hierarchy(path, task)
+        data = load_checkpoint(path, task=task)
+        if controller_of(data) in HRL_CONTROLLERS:
+            loaded = hierarchy_from_checkpoint(data, path)
             return _HierarchyFactory(loaded), f"{loaded[4]['preset']}@{loaded[4]['frames']}"
         model, meta = load_policy(path, task)
     except CheckpointError as error:

@@ -31,7 +31,9 @@ clock, option flag, skill or goal) is a [B] tensor, not a Python loop over envs.
 A segment still running when the rollout ends is bootstrapped from the high critic's value of the
 state there (as a time limit is); the rest of that segment, in the next rollout, is rewarded to no
 high-level transition. With the presets' 16 envs × 4 000 steps, that is about one segment per env
-and rollout, against the 20 or more that it holds.
+and rollout, against the 20 or more that it holds. Likewise the low level's value after the
+rollout's last step is taken under the skill or goal in force then, even where that segment has
+just ended (mid-rollout it is the value under the next decision): one sample in 4 000 per env.
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ __all__ = [
     "build_levels",
     "decision_gae",
     "diayn_bonus",
+    "hierarchy_from_checkpoint",
     "load_hierarchy",
     "termination_probability",
 ]
@@ -723,7 +726,13 @@ def load_hierarchy(
 ) -> tuple[str, HighLevelNetwork, nn.Module, PPOConfig, dict]:
     """(controller, high level, low level, configuration, metadata) of a hierarchical checkpoint
     trained on ``task``; another task's, or a flat one, is refused."""
-    data = load_checkpoint(path, task=task)
+    return hierarchy_from_checkpoint(load_checkpoint(path, task=task), path, device)
+
+
+def hierarchy_from_checkpoint(
+    data: dict, path: str | Path, device: str = "auto"
+) -> tuple[str, HighLevelNetwork, nn.Module, PPOConfig, dict]:
+    """:func:`load_hierarchy` of a checkpoint already read (``path`` names it in errors)."""
     controller = data.get("controller", "flat")
     if controller not in HRL_CONTROLLERS:
         raise CheckpointError(
@@ -734,8 +743,6 @@ def load_hierarchy(
     high.load_state_dict(data["high_model"])
     low.load_state_dict(data["model"])
     dev = resolve_device(device)
-    meta = {k: data[k] for k in ("task", "preset", "seed", "frames")} | {
-        "network": config.network,
-        "controller": controller,
-    }
+    meta = {k: data[k] for k in ("task", "preset", "seed", "frames")}
+    meta |= {"network": config.network, "controller": controller}
     return controller, high.to(dev), low.to(dev), config, meta

@@ -90,7 +90,7 @@ def make_env(
 ) -> envs.TaskVectorEnv:
     """The batched env a policy of ``controller`` acts in. ``evaluation``: the env returns the
     task's reward (what evaluation counts) where training learns from a shaped one."""
-    if controller in ("flat", *HRL_CONTROLLERS[:-1]):  # the hierarchies but Zone-goals act on the task env
+    if controller == "flat" or (controller in HRL_CONTROLLERS and controller != "zone-goals"):
         return envs.TaskVectorEnv(task, num_envs, **kwargs)
     reward = "task" if evaluation else "shaped"
     if controller == "plan-following":

@@ -115,24 +115,91 @@ def test_decision_gae_sums_the_segment_undiscounted_with_gamma_one():
 
 
 # ----------------------------------------------------------------------------- low-level GAE
-def test_low_level_gae_runs_through_skill_boundaries(tmp_path):
-    """The low level's advantages (as the update computes them) equal a hand GAE that cuts at
-    episode ends only, on a real rollout holding many skill boundaries."""
+def recorded_collect(trainer) -> list[tuple]:
+    """``trainer.collect()``, returning what every env step returned (obs, reward, terminated,
+    truncated, info), so that a test can recompute from the env's own outputs."""
+    steps, step = [], trainer.env.step
+
+    def recording(actions):
+        steps.append(step(actions))
+        return steps[-1]
+
+    trainer.env.step = recording
+    try:
+        trainer.collect()
+    finally:
+        trainer.env.step = step
+    return steps
+
+
+def test_low_level_values_run_through_skill_boundaries_and_bootstrap_at_the_time_limit(tmp_path):
+    """The low level's next value is the next step's value (under the next skill) also at skill
+    boundaries; at a time-limit end both levels bootstrap from the final observation (under the
+    skill in force); and the advantages are GAE cut at episode ends only."""
     config = preset("fixed-skills", "PointTSP", **(TINY | {"skill_length": 7}))
     trainer = HierarchicalTrainer("PointTSP", config, seed=0, out=tmp_path, controller="fixed-skills", log=False)
-    trainer.collect()
+    steps = recorded_collect(trainer)
     buf = trainer.buf
-    assert buf["decide"][1:].sum() > 2 * config.num_envs  # boundaries inside the rollout
+    decide, trunc, term = buf["decide"], buf["truncated"], buf["terminated"]
+    assert decide[1:].sum() > 2 * config.num_envs and trunc.any()  # boundaries and time limits inside
+    t_steps = decide.shape[0]
+    inside = ~(trunc | term)[:-1]
+    boundary = inside & decide[1:]
+    assert boundary.any()
+    torch.testing.assert_close(buf["next_values"][:-1][inside], buf["values"][1:][inside], rtol=0, atol=0)
+    with torch.no_grad():
+        for t, r in trunc.nonzero().tolist():
+            final = steps[t][4]["final_obs"][r]
+            agent, zones = torch.from_numpy(final["agent"])[None], torch.from_numpy(final["zones"])[None]
+            low_in = torch.cat([agent, buf["context"][t, r][None]], dim=-1)
+            assert buf["next_values"][t, r].item() == pytest.approx(trainer.model(low_in, zones).value.item(), abs=1e-5)
+            high = trainer.high(agent, zones)[1].item()
+            assert buf["high_final_values"][t, r].item() == pytest.approx(high, abs=1e-5)
     advantages, _ = trainer.low_level_targets()
     r, v, nv = (buf[k].double().numpy() for k in ("rewards", "values", "next_values"))
-    term, trunc = buf["terminated"].numpy(), buf["truncated"].numpy()
+    term_np, trunc_np = term.numpy(), trunc.numpy()
     expected = np.zeros_like(r)
     running = np.zeros(r.shape[1])
-    for t in range(r.shape[0] - 1, -1, -1):
-        delta = r[t] + config.gamma * nv[t] * (1 - term[t]) - v[t]
-        running = delta + config.gamma * config.gae_lambda * (1 - (term[t] | trunc[t])) * running
+    for t in range(t_steps - 1, -1, -1):
+        delta = r[t] + config.gamma * nv[t] * (1 - term_np[t]) - v[t]
+        running = delta + config.gamma * config.gae_lambda * (1 - (term_np[t] | trunc_np[t])) * running
         expected[t] = running
     np.testing.assert_allclose(advantages.numpy(), expected, rtol=1e-4, atol=1e-5)
+    trainer.close()
+
+
+def test_xy_goal_reward_is_the_distance_decrease_and_zero_on_the_segments_last_step(tmp_path):
+    config = preset("xy-goals", "PointTSP", **(TINY | {"skill_length": 9}))
+    trainer = HierarchicalTrainer("PointTSP", config, seed=1, out=tmp_path, controller="xy-goals", log=False)
+    steps = recorded_collect(trainer)
+    buf = trainer.buf
+    checked = 0
+    for t in range(buf["decide"].shape[0] - 1):
+        for r in range(config.num_envs):
+            _, _, terminated, truncated, info = steps[t]
+            done = terminated[r] or truncated[r]
+            after = info["final_obs"][r]["agent"] if done else steps[t][0]["agent"][r]
+            goal = buf["context"][t, r].numpy()
+            before = buf["agent"][t, r, 1:3].numpy()
+            hand = 3.0 * (np.linalg.norm(before - goal) - np.linalg.norm(after[1:3] - goal))
+            last = done or bool(buf["decide"][t + 1, r])
+            assert buf["rewards"][t, r].item() == pytest.approx(0.0 if last else hand, abs=1e-5)
+            checked += last
+    assert checked > config.num_envs  # segment ends were among the steps checked
+    trainer.close()
+
+
+def test_zone_goals_decide_at_reset_and_exactly_where_the_goal_was_reached(tmp_path):
+    config = preset("zone-goals", "PointTSP", **(TINY | {"time_limit": 2000}))
+    trainer = HierarchicalTrainer("PointTSP", config, seed=3, out=tmp_path, controller="zone-goals", log=False)
+    steps = recorded_collect(trainer)
+    decide = trainer.buf["decide"]
+    assert decide[0].all()  # at reset
+    needs = torch.from_numpy(np.stack([info["needs_goal"] for *_, info in steps[:-1]]))
+    assert torch.equal(decide[1:], needs)
+    # every decision picked a valid goal
+    picked = trainer.buf["high_actions"][decide][:, 0].long()
+    assert trainer.buf["goal_mask"][decide][torch.arange(len(picked)), picked].all()
     trainer.close()
 
 
@@ -148,12 +215,30 @@ def test_diayn_bonus_against_hand_computed_log_probabilities():
     assert diayn_bonus(logits, skills, prior, 0.01).tolist() == pytest.approx(expected, abs=1e-12)
 
 
-def test_diayn_reward_uses_the_rollouts_skill_distribution(tmp_path):
-    config = preset("diayn", "PointTSP", **TINY)
+def test_diayn_reward_uses_the_rollouts_skill_distribution_and_the_final_observation(tmp_path):
+    config = preset("diayn", "PointTSP", **(TINY | {"skill_length": 7}))
     trainer = HierarchicalTrainer("PointTSP", config, seed=2, out=tmp_path, controller="diayn", log=False)
-    trainer.collect()
+    trainer.collect()  # a first rollout, so that the second begins mid-segment
+    steps = recorded_collect(trainer)
+    buf = trainer.buf
+    assert not buf["decide"][0].all()
+    skills = buf["context"].argmax(-1)
+    counts = np.zeros(config.skills)
+    for r in range(config.num_envs):
+        for t in range(buf["decide"].shape[0]):
+            if buf["decide"][t, r] or t == 0:  # a decision, or the skill running when the rollout began
+                counts[skills[t, r]] += 1
     bonus, prior = trainer._diayn_rewards()
-    assert prior.sum().item() == pytest.approx(1.0) and bonus.shape == trainer.buf["rewards"].shape
+    np.testing.assert_allclose(prior.numpy(), counts / counts.sum(), rtol=1e-6)
+    ended = 0
+    for t, (_, _, terminated, truncated, info) in enumerate(steps):
+        for r in np.flatnonzero(terminated | truncated):
+            np.testing.assert_array_equal(buf["next_agent"][t, r].numpy(), info["final_obs"][r]["agent"])
+            ended += 1
+    assert ended > 0
+    with torch.no_grad():
+        logits = trainer.discriminator(buf["next_agent"][5], buf["next_zones"][5])
+    torch.testing.assert_close(bonus[5], diayn_bonus(logits, skills[5], prior, config.diayn_alpha))
     row = trainer.update()
     assert 0.0 <= row["discriminator_accuracy"] <= 1.0 and math.isfinite(row["discriminator_loss"])
     trainer.close()
@@ -226,12 +311,17 @@ def parameters(trainer) -> list[torch.Tensor]:
     return [p.detach().clone() for m in modules for p in m.parameters()]
 
 
-@pytest.mark.parametrize("name", ["diayn", "zone-goals"])
+@pytest.mark.parametrize("name", ["diayn", "options", "zone-goals"])
 def test_four_updates_equal_two_then_resume_then_two_bit_for_bit(name, tmp_path):
     task = "TimedTSP" if name == "zone-goals" else "PointTSP"
-    config = preset(name, task, **TINY)
+    # 7-step skills in 60-step episodes and 100-step rollouts: segments run across the checkpoint.
+    config = preset(name, task, **(TINY | {"skill_length": 7}))
     straight = rl.train(task, config, frames=1600, out=tmp_path / "a", preset_name=name)
     rl.train(task, config, frames=800, out=tmp_path / "b", preset_name=name)
+    halfway = HierarchicalTrainer.resume(tmp_path / "b", log=False)
+    if name != "zone-goals":  # (Zone-goals' segment state is the env's goal, in the env's snapshot)
+        assert halfway.hierarchy.active.any() and (halfway.hierarchy.clock > 0).any()
+    halfway.close()
     resumed = rl.resume(tmp_path / "b", frames=1600)
     assert straight.frames == resumed.frames == 1600
     a = HierarchicalTrainer.resume(tmp_path / "a", log=False)
@@ -251,7 +341,7 @@ def test_four_updates_equal_two_then_resume_then_two_bit_for_bit(name, tmp_path)
 
 
 # ----------------------------------------------------------------------------- evaluation
-@pytest.mark.parametrize("name", ["options", "zone-goals", "tsp-solver"])
+@pytest.mark.parametrize("name", HRL_PRESETS)
 def test_a_checkpoint_of_any_method_is_a_policy_recorded_under_its_method_name(name, tmp_path):
     from evaluation.store import BestKnownStore
 
@@ -320,4 +410,4 @@ def test_parameter_counts_per_level_near_spec_8():
         high, low, _ = build_levels(controller, config, 8, 3)
         for level in (high, low):
             count = sum(p.numel() for p in level.parameters())
-            assert 84_000 <= count <= 106_000, (controller, count)
+            assert 85_000 <= count <= 89_000, (controller, count)
