@@ -16,7 +16,7 @@ import torch
 
 from envs._io import atomic_write
 
-__all__ = ["FORMAT", "CheckpointError", "load_checkpoint", "save_checkpoint"]
+__all__ = ["FORMAT", "CheckpointError", "load_checkpoint", "load_weights", "save_checkpoint"]
 
 FORMAT = "combrl-checkpoint"
 VERSION = 1
@@ -74,3 +74,17 @@ def load_checkpoint(path: str | Path, *, task: str | None = None, preset: str | 
     if preset is not None and data.get("preset") != preset:
         raise CheckpointError(f"{path} was trained with preset {data.get('preset')!r}, not {preset!r}")
     return from_plain(data)
+
+
+def load_weights(module: torch.nn.Module, weights: dict, path: str | Path, what: str = "policy") -> None:
+    """``module.load_state_dict(weights)``, a mismatch reported as a one-line CheckpointError."""
+    try:
+        module.load_state_dict(weights)
+    except RuntimeError as error:
+        lines = str(error).splitlines()
+        detail = (lines[1] if len(lines) > 1 else lines[0]).strip()
+        detail = detail if len(detail) <= 160 else detail[:157] + "..."
+        raise CheckpointError(
+            f"{path}: its {what} weights do not fit the {what} network that combrl builds from its "
+            f"configuration ({detail}); it was written by another version of combrl"
+        ) from None

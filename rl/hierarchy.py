@@ -47,7 +47,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .checkpoint import CheckpointError, load_checkpoint
+from .checkpoint import CheckpointError, load_checkpoint, load_weights
 from .config import HRL_CONTROLLERS, ConfigError, PPOConfig, config_from_dict, resolve_device
 from .networks import PaperActorCritic, PaperEncoder
 from .ppo import gae, ppo_epochs
@@ -740,8 +740,8 @@ def hierarchy_from_checkpoint(
         )
     config = config_from_dict(data["config"])
     high, low, _ = build_levels(controller, config, data["agent_dim"], data["zone_dim"])
-    high.load_state_dict(data["high_model"])
-    low.load_state_dict(data["model"])
+    load_weights(high, data["high_model"], path, "high-level")
+    load_weights(low, data["model"], path, "low-level")
     dev = resolve_device(device)
     meta = {k: data[k] for k in ("task", "preset", "seed", "frames")}
     meta |= {"network": config.network, "controller": controller}

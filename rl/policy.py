@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from .checkpoint import CheckpointError, load_checkpoint
+from .checkpoint import CheckpointError, load_checkpoint, load_weights
 from .config import HRL_CONTROLLERS, config_from_dict, resolve_device
 from .networks import PaperActorCritic, SmallActorCritic
 
@@ -55,7 +55,7 @@ def load_policy(path: str | Path, task: str, device: str = "auto") -> tuple[Netw
         )
     config = config_from_dict(data["config"])
     model = config.build_network(data["agent_dim"], data["zone_dim"])
-    model.load_state_dict(data["model"])  # the checkpoint is read onto the CPU
+    load_weights(model, data["model"], path)  # the checkpoint is read onto the CPU
     model = model.to(resolve_device(device))
 
     meta = {k: data[k] for k in ("task", "preset", "seed", "frames")}

@@ -364,6 +364,13 @@ def test_a_hierarchical_checkpoint_for_another_task_or_as_a_flat_policy_is_refus
         rl.load_policy(tmp_path / "checkpoint.pt", "PointTSP")
     with pytest.raises(CheckpointError, match="trained on PointTSP, not TimedTSP"):
         load_hierarchy(tmp_path / "checkpoint.pt", "TimedTSP")
+    from rl.checkpoint import load_checkpoint, save_checkpoint
+
+    data = load_checkpoint(tmp_path / "checkpoint.pt")
+    data["high_model"].pop("logits.weight")
+    save_checkpoint(tmp_path / "old.pt", {k: v for k, v in data.items() if k not in ("format", "version")})
+    with pytest.raises(CheckpointError, match="high-level weights do not fit .*another version of combrl"):
+        load_hierarchy(tmp_path / "old.pt", "PointTSP")
     flat = tmp_path / "flat"
     rl.train("PointTSP", preset("ppo-0.99", "PointTSP", **TINY | {"num_envs": 4}), frames=400, out=flat)
     with pytest.raises(CheckpointError, match="not a hierarchical agent"):
