@@ -515,39 +515,17 @@ class HierarchicalTrainer(Trainer):
 
     # -------------------------------------------------------------------- update
     def update(self) -> dict:
-        cfg, buf = self.config, self.buf
         row = {f"high_{k}": v for k, v in self._update_high().items()}
         advantages, returns = self.low_level_targets()
-        n = cfg.steps_per_update
-        flat = {
-            k: buf[k].reshape(n, *buf[k].shape[2:]) for k in ("agent", "zones", "context", "actions", "logp", "values")
-        }
-        low = self.model
-
-        def evaluate(idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
-            mean, std, value, value_std = low(
-                torch.cat([flat["agent"][idx], flat["context"][idx]], dim=-1), flat["zones"][idx]
-            )
-            dist = low.distribution(mean, std)
-            return dist.log_prob(flat["actions"][idx]).sum(-1), dist.entropy().sum(-1), value, value_std
-
-        row.update(
-            ppo_epochs(
-                evaluate,
-                flat["logp"],
-                flat["values"],
-                advantages.reshape(n),
-                returns.reshape(n),
-                cfg,
-                self.optimizer,
-                low.parameters(),
-                self.generator,
-            )
-        )
+        row.update(self._policy_update(advantages, returns))
         if self.discriminator is not None:
             row.update(self._train_discriminator())
         self.updates += 1
         return row
+
+    def _policy_inputs(self, flat: dict[str, torch.Tensor], idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The low level sees the task observation and its skill or goal."""
+        return torch.cat([flat["agent"][idx], flat["context"][idx]], dim=-1), flat["zones"][idx]
 
     def low_level_targets(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The low level's (advantages, returns) [T, B]: GAE on its rewards (DIAYN: plus the

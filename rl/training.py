@@ -233,7 +233,7 @@ class Trainer:
 
     # -------------------------------------------------------------------- update
     def update(self) -> dict:
-        cfg, buf, model = self.config, self.buf, self.model
+        cfg, buf = self.config, self.buf
         advantages, returns = gae(
             buf["rewards"],
             buf["values"],
@@ -243,15 +243,27 @@ class Trainer:
             cfg.gamma,
             cfg.gae_lambda,
         )
+        stats = self._policy_update(advantages, returns)
+        self.updates += 1
+        return stats
+
+    def _policy_inputs(self, flat: dict[str, torch.Tensor], idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network's inputs for the samples ``idx`` of the flattened rollout."""
+        return flat["agent"][idx], flat["zones"][idx]
+
+    def _policy_update(self, advantages: torch.Tensor, returns: torch.Tensor) -> dict:
+        """PPO's epochs for the policy network on the rollout, given its [T, B] targets."""
+        cfg, buf, model = self.config, self.buf, self.model
         n = cfg.steps_per_update
-        flat = {k: buf[k].reshape(n, *buf[k].shape[2:]) for k in ("agent", "zones", "actions", "logp", "values")}
+        keys = ("agent", "zones", "actions", "logp", "values", *(k for k in ("context",) if k in buf))
+        flat = {k: buf[k].reshape(n, *buf[k].shape[2:]) for k in keys}
 
         def evaluate(idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
-            mean, std, value, value_std = model(flat["agent"][idx], flat["zones"][idx])
+            mean, std, value, value_std = model(*self._policy_inputs(flat, idx))
             dist = model.distribution(mean, std)
             return dist.log_prob(flat["actions"][idx]).sum(-1), dist.entropy().sum(-1), value, value_std
 
-        stats = ppo_epochs(
+        return ppo_epochs(
             evaluate,
             flat["logp"],
             flat["values"],
@@ -262,8 +274,6 @@ class Trainer:
             model.parameters(),
             self.generator,
         )
-        self.updates += 1
-        return stats
 
     # ------------------------------------------------------------------- running
     @property
