@@ -117,10 +117,10 @@ def local_ray():
 
 def test_a_tiny_grid_runs_to_the_end_and_the_report_lists_its_seeds(local_ray, tmp_path):
     store = tmp_path / "store.sqlite"
-    spec = _tiny(presets=("ppo-0.99", "ppo-vd-1"), seeds=(0, 1))
+    spec = _tiny(presets=("ppo-0.99", "zone-goals"), seeds=(0, 1))  # a flat and a hierarchical agent
     result = run_grid(spec, tmp_path / "grid", store=store)
     assert [(t.preset, t.seed, t.status, t.frames) for t in result.trials] == [
-        (p, s, "TERMINATED", 800) for p in ("ppo-0.99", "ppo-vd-1") for s in (0, 1)
+        (p, s, "TERMINATED", 800) for p in ("ppo-0.99", "zone-goals") for s in (0, 1)
     ]
     methods = {p: trial_method(p, spec.overrides) for p in spec.presets}
     with BestKnownStore(store) as s:
