@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import heapq
+import math
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
@@ -213,7 +214,7 @@ def arrival_times(travel: np.ndarray, ready: np.ndarray, start: int, order: Iter
 def solve_tsptw(problem: TSPTWProblem, options: SolverOptions | None = None) -> Plan:
     """Exact TSPTW. ``makespan``: the vectorised earliest-time programme; ``travel``: Pareto labels."""
     options = options or SolverOptions()
-    if problem.objective == "travel":
+    if problem.objective == "travel" or problem.n > options.max_exact_nodes:
         return solve_tsptw_labels(problem, options)
     _check_size(problem.n, options)
     began = time.perf_counter()
@@ -259,38 +260,98 @@ _Label: TypeAlias = tuple[float, float, _Key | None, int]
 _Layer: TypeAlias = dict[_Key, list[_Label]]
 
 
+def shortest_paths(travel: np.ndarray) -> np.ndarray:
+    """All-pairs shortest travel times (Floyd–Warshall): the fastest way from i to j through any
+    nodes, which is at most ``travel[i, j]`` and equal to it where the triangle inequality holds."""
+    sp = np.array(travel, dtype=np.float64)
+    for k in range(len(sp)):
+        np.minimum(sp, sp[:, k : k + 1] + sp[k : k + 1, :], out=sp)
+    return sp
+
+
 def solve_tsptw_labels(problem: TSPTWProblem, options: SolverOptions | None = None) -> Plan:
-    """Exact TSPTW by label setting with (cost, time) Pareto dominance, any objective.
+    """Exact TSPTW by label setting with (cost, time) Pareto dominance, any objective, as in
+    Dumas, Desrosiers, Gélinas and Solomon (1995): states are pruned by tests that no feasible
+    tour can fail, so the result is still the proven optimum.
 
     A label at (S, j) is (objective so far, service start time at j). It is dominated when another
-    label at the same (S, j) is no worse in both; only non-dominated labels are extended.
+    label at the same (S, j) is no worse in both (waiting is allowed, so an earlier time can do
+    whatever a later one can); only non-dominated labels are extended. The pruning uses the
+    shortest travel times ``sp`` (through any nodes), so it stays sound without the triangle
+    inequality:
+
+    * window tightening: node k cannot be served before ``ready[start] + sp[start, k]``;
+    * precedence: if serving k at its earliest leaves node i unreachable before ``due[i]``
+      (``earliest[k] + sp[k, i] > due[i]``), i must be visited before k; k is only appended to
+      sets that already hold all of those;
+    * reachability: a label that reaches k at time t is dropped when some node l not yet visited
+      can no longer be reached in time (``t + sp[k, l] > due[l]``), or, for a closed tour, the
+      start cannot be.
+
+    Time windows, not n, bound the states; ``options.max_labels`` stops a search that would
+    exhaust memory, with an error naming OR-Tools.
     """
     options = options or SolverOptions()
-    _check_size(problem.n, options)
     began = time.perf_counter()
     travel, ready, due, start = problem.travel, problem.ready, problem.due, problem.start
     n = problem.n
     by_travel = problem.objective == "travel"
-    # labels[(mask, j)] = list of (cost, time, parent key, parent index)
+    sp = shortest_paths(travel)
+    earliest = np.maximum(ready, ready[start] + sp[start])
+    earliest[start] = ready[start]
+    customers = [k for k in range(n) if k != start]
+    if any(earliest[k] > due[k] for k in customers):
+        raise PlanError("no tour meets every time window")
+    must_precede = [0] * n  # bit mask of the nodes that must be visited before each node
+    for k in customers:
+        for i in customers:
+            if i != k and earliest[k] + sp[k, i] > due[i]:
+                must_precede[k] |= 1 << i
+    # The latest time node k may be served given the set ``mask`` (k included) visited so far:
+    # every other node must still be reachable in time. Cached per (mask, k), not per label.
+    deadline_cache: dict[_Key, float] = {}
+    return_due = float(due[start]) if problem.closed else math.inf
+
+    def latest(mask: int, k: int) -> float:
+        key = (mask, k)
+        if key not in deadline_cache:
+            bound = min(float(due[k]), return_due - float(sp[k, start]))
+            for other in customers:
+                if not mask >> other & 1:
+                    bound = min(bound, float(due[other]) - float(sp[k, other]))
+            deadline_cache[key] = bound
+        return deadline_cache[key]
+
     root = (0, start)
     layer: _Layer = {root: [(0.0, float(ready[start]), None, -1)]}
     history: list[_Layer] = []  # every finished layer, for the walk back
-    everyone = sum(1 << i for i in range(n) if i != start)
+    everyone = sum(1 << i for i in customers)
+    held = 1
     for _ in range(n - 1):
         nxt: _Layer = {}
         for key, labels in layer.items():
             mask, j = key
-            for index, (c, t, _, _) in enumerate(labels):
-                for k in range(n):
-                    if k == start or mask >> k & 1:
+            for k in customers:
+                if mask >> k & 1 or must_precede[k] & ~mask:
+                    continue
+                new_mask = mask | 1 << k
+                limit = latest(new_mask, k)
+                step = float(travel[j, k])
+                for index, (c, t, _, _) in enumerate(labels):
+                    arrive = max(float(ready[k]), t + step)
+                    if arrive > limit:
                         continue
-                    arrive = max(float(ready[k]), t + float(travel[j, k]))
-                    if arrive > due[k]:
-                        continue
-                    new_cost = c + float(travel[j, k]) if by_travel else arrive
-                    _insert_pareto(nxt.setdefault((mask | 1 << k, k), []), (new_cost, arrive, key, index))
+                    new_cost = c + step if by_travel else arrive
+                    _insert_pareto(nxt.setdefault((new_mask, k), []), (new_cost, arrive, key, index))
+        held += sum(len(labels) for labels in nxt.values())
+        if held > options.max_labels:
+            raise PlanError(
+                f"the label-setting programme passed {options.max_labels:,} labels on this {n}-node problem "
+                "(its time windows leave too many states): use method='ortools', or raise max_labels"
+            )
         history.append(layer)
         layer = nxt
+        deadline_cache.clear()  # the next layer's sets are all new
         if not layer:
             break
     best: tuple[float, _Key, int] | None = None  # (objective, key, index) of the best full label

@@ -22,6 +22,7 @@ __all__ = [
     "SolverOptions",
     "TSPProblem",
     "TSPTWProblem",
+    "random_tsptw",
 ]
 
 
@@ -242,7 +243,11 @@ class SolverOptions:
     """Wall-clock limit for OR-Tools and the heuristics (the exact DP always finishes); finite, in
     (0, 24 h]."""
     max_exact_nodes: int = 18
-    """The exact DP refuses larger problems (memory grows as 2^n · n)."""
+    """The exact DP refuses larger problems (memory grows as 2^n · n). The TSPTW label-setting
+    programme is bounded by ``max_labels`` instead: time windows, not n, limit its states."""
+    max_labels: int = 3_000_000
+    """The TSPTW label-setting programme stops with an error (naming OR-Tools) once it holds this
+    many labels (about 150 bytes each) rather than exhaust memory."""
     seed: int = 0
     """Seed for randomised heuristics."""
     cost_scale: float = 1000.0
@@ -297,3 +302,29 @@ class SolverOptions:
         object.__setattr__(self, "cost_scale", scale)
         if not isinstance(self.auto_scale, bool):
             raise PlanError(f"auto_scale must be True or False, got {self.auto_scale!r}")
+
+
+def random_tsptw(customers: int, width: float, seed: int = 0) -> TSPTWProblem:
+    """A TSPTW instance built the way Dumas et al. (1995) built their benchmark: a depot and
+    ``customers`` points uniform in a 50 × 50 square (travel = Euclidean distance), a random tour
+    through them, and around each customer's arrival time on that tour a window of width uniform
+    in [0, ``width``]; the depot's window is the whole horizon. That tour meets every window, so
+    the instance is feasible. A closed tour from node 0, objective ``"travel"``."""
+    if customers < 1 or not width >= 0:
+        raise PlanError(f"need customers >= 1 and width >= 0, got {customers} and {width}")
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(0.0, 50.0, size=(customers + 1, 2))
+    travel = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    tour = 1 + rng.permutation(customers)
+    arrival = np.zeros(customers + 1)
+    t, here = 0.0, 0
+    for node in tour:
+        t += travel[here, node]
+        arrival[node], here = t, node
+    half = rng.uniform(0.0, width, size=customers + 1) / 2
+    ready = np.maximum(arrival - half, 0.0)
+    due = arrival + half
+    ready[0], due[0] = 0.0, t + travel[here, 0] + 10.0 * max(width, 1.0)
+    return TSPTWProblem(
+        travel, ready, due, closed=True, objective="travel", name=f"random-n{customers}w{width:g}-s{seed}"
+    )

@@ -208,3 +208,55 @@ def test_deadline_tie_entry_counts_then_ends_the_episode():
     travel = np.array([[0, 5, 10], [5, 0, 5], [10, 5, 0]], dtype=float)
     plan = solve(DeadlineTSPProblem(travel, [0, 50, 5]))
     assert plan.visits == 1 and plan.order == (1,) and plan.cost == 5
+
+
+@pytest.mark.parametrize("objective", ["makespan", "travel"])
+def test_tsptw_pruning_keeps_the_optimum_on_non_metric_tight_instances(objective):
+    """Window tightening, precedence and reachability pruning against brute force, on travel
+    matrices that break the triangle inequality and windows tight enough that the tests fire."""
+    rng = np.random.default_rng(41)
+    feasible = 0
+    for trial in range(60):
+        n = int(rng.integers(5, 10 if trial < 6 else 9))  # up to 8 customers
+        travel = random_matrix(rng, n, symmetric=bool(trial % 2))
+        order = 1 + rng.permutation(n - 1)  # windows around a random tour's arrivals, as Dumas et al.
+        t, here, arrival = 0.0, 0, np.zeros(n)
+        for node in order:
+            t += travel[here, node]
+            arrival[node], here = t, node
+        half = rng.uniform(0.0, float(rng.choice([2.0, 8.0, 30.0])), n)
+        ready, due = np.maximum(arrival - half, 0.0), arrival + half
+        ready[0], due[0] = 0.0, 1e6
+        problem = TSPTWProblem(travel, ready, due, closed=bool(trial % 3), objective=objective)
+        expected = brute_tsptw(problem)
+        assert np.isfinite(expected)  # the tour the windows were built around is feasible
+        plan = solve_tsptw_labels(problem)
+        assert plan.cost == pytest.approx(expected, abs=1e-9)
+        feasible += 1
+    assert feasible == 60
+
+
+def test_tsptw_pruning_uses_shortest_paths_not_direct_travel():
+    """The only feasible tour reaches node 3 through node 2: direct travel 1 -> 3 is 100, too late
+    for node 3's window, but 1 -> 2 -> 3 takes 2. Pruning on direct travel would lose it."""
+    travel = np.full((4, 4), 100.0)
+    np.fill_diagonal(travel, 0.0)
+    travel[0, 1] = travel[1, 2] = travel[2, 3] = travel[3, 0] = 1.0
+    problem = TSPTWProblem(travel, np.zeros(4), np.array([1e6, 10.0, 10.0, 10.0]), closed=True, objective="travel")
+    plan = solve_tsptw_labels(problem)
+    assert plan.order == (1, 2, 3) and plan.cost == pytest.approx(4.0)
+
+
+def test_tsptw_beyond_the_dp_limit_is_solved_exactly_and_a_state_explosion_is_refused():
+    from planners.problems import random_tsptw
+
+    problem = random_tsptw(40, 60, seed=3)  # 41 nodes: past max_exact_nodes (18)
+    plan = solve(problem)
+    assert plan.optimal and plan.method == "exact" and sorted(plan.order) == list(range(1, 41))
+    for node, arrival in zip(plan.order, plan.arrivals, strict=True):
+        assert problem.ready[node] <= arrival <= problem.due[node] + 1e-9
+    ortools = solve(problem, SolverOptions(method="ortools", time_limit_s=2.0))
+    assert plan.cost <= ortools.cost + 1e-6  # a heuristic never beats the proven optimum
+    wide = TSPTWProblem(random_matrix(np.random.default_rng(0), 25, True), np.zeros(25), np.full(25, 1e9))
+    with pytest.raises(PlanError, match="passed 10,000 labels.*method='ortools'"):
+        solve(wide, SolverOptions(max_labels=10_000))
