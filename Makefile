@@ -46,7 +46,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/tsptw_exact.py --out benchmarks/results/tsptw_exact.json
 	$(BIN)/python benchmarks/evaluation_speed.py --out benchmarks/results/evaluation.json
 	$(BIN)/python benchmarks/training.py --updates 2 --out benchmarks/results/training.json
-	$(BIN)/python benchmarks/training.py --tasks PointTSP --updates 2 --methods ppo-0.99 fixed-skills diayn options \
+	$(BIN)/python benchmarks/training.py --updates 2 --methods ppo-0.99 fixed-skills diayn options \
 		xy-goals zone-goals tsp-solver --out benchmarks/results/training_hrl.json
 
 clean:
