@@ -15,7 +15,7 @@ the rate of the update alone (frames of the batch / seconds of its epochs).
 controller: the hierarchical agents' two levels of h = 128 on 16 envs × 4 000 steps), beside
 ``ppo-0.99``'s flat PPO in the same run; ``over_flat`` is a method's frames/s over flat PPO's:
 
-    python benchmarks/training.py --tasks PointTSP --updates 2 --methods ppo-0.99 fixed-skills \
+    python benchmarks/training.py --updates 2 --methods ppo-0.99 fixed-skills \
         diayn options xy-goals zone-goals tsp-solver --out benchmarks/results/training_hrl.json
 """
 
