@@ -104,6 +104,8 @@ def main() -> None:
                 controller=kind,
             )
         for frames in sorted(args.frames):
+            if any(r["method"] == method and r["frames"] >= frames for r in rows):
+                continue  # a resumed run: this point was measured before it stopped
             start = time.perf_counter()
             trainer.train(frames)
             policy = str(trainer.checkpoint_path)
