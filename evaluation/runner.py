@@ -110,15 +110,15 @@ def _checkpoint_factory(path: Path, task: str) -> tuple[PolicyFactory, str]:
     from rl import HRL_CONTROLLERS
     from rl.checkpoint import CheckpointError, load_checkpoint
     from rl.hierarchy import hierarchy_from_checkpoint
-    from rl.policy import load_policy
+    from rl.policy import policy_from_checkpoint
     from rl.training import controller_of
 
     try:
-        data = load_checkpoint(path, task=task)
+        data = load_checkpoint(path, task=task)  # read once, then built as what it holds
         if controller_of(data) in HRL_CONTROLLERS:
             loaded = hierarchy_from_checkpoint(data, path)
             return _HierarchyFactory(loaded), f"{loaded[4]['preset']}@{loaded[4]['frames']}"
-        model, meta = load_policy(path, task)
+        model, meta = policy_from_checkpoint(data, path)
     except CheckpointError as error:
         raise PolicyError(str(error)) from None
     factory = _CheckpointFactory(model, meta["controller"])

@@ -133,10 +133,13 @@ class PPOConfig:
     """Hierarchical agents: the high level's PPO clipping range (and value clipping)."""
 
     def __post_init__(self) -> None:
-        if not 0 < self.gamma <= 1:
-            raise ConfigError(f"gamma must be in (0, 1], got {self.gamma}")
-        if not 0 <= self.gae_lambda <= 1:
-            raise ConfigError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
+        # Each rule once, for the low level's (or flat PPO's) field and the high level's.
+        for name in ("gamma", "high_gamma"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ConfigError(f"{name} must be in (0, 1], got {getattr(self, name)}")
+        for name in ("gae_lambda", "high_gae_lambda"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 1 <= self.time_limit <= 2000:
             raise ConfigError(f"time_limit must be in [1, 2000] steps, got {self.time_limit}")
         if self.hidden is not None and self.hidden < 1:
@@ -145,7 +148,15 @@ class PPOConfig:
             raise ConfigError("the small network has free heads only; reference heads need network paper")
         if not self.adam_eps > 0:
             raise ConfigError(f"adam_eps must be > 0, got {self.adam_eps}")
-        for name in ("steps_per_update", "num_envs", "epochs", "minibatch_size", "threads"):
+        for name in (
+            "steps_per_update",
+            "num_envs",
+            "epochs",
+            "minibatch_size",
+            "threads",
+            "high_epochs",
+            "high_minibatch_size",
+        ):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.steps_per_update % self.num_envs:
@@ -158,10 +169,10 @@ class PPOConfig:
                 f"minibatch_size ({self.minibatch_size}) is larger than the batch "
                 f"(steps_per_update = {self.steps_per_update}); lower it or collect more"
             )
-        for name in ("learning_rate", "clip_epsilon", "max_grad_norm"):
+        for name in ("learning_rate", "clip_epsilon", "max_grad_norm", "high_clip_epsilon"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("entropy_coef", "value_coef"):
+        for name in ("entropy_coef", "value_coef", "high_entropy_coef", "high_value_coef", "diayn_alpha"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.skills < 1:
@@ -171,20 +182,6 @@ class PPOConfig:
                 f"skill_length ({self.skill_length}) must be in [1, 2000], the horizon H: a skill longer than "
                 "an episode is never replaced; the paper uses 200"
             )
-        if self.diayn_alpha < 0:
-            raise ConfigError(f"diayn_alpha must be >= 0, got {self.diayn_alpha}")
-        if not 0 < self.high_gamma <= 1:
-            raise ConfigError(f"high_gamma must be in (0, 1], got {self.high_gamma}")
-        if not 0 <= self.high_gae_lambda <= 1:
-            raise ConfigError(f"high_gae_lambda must be in [0, 1], got {self.high_gae_lambda}")
-        for name in ("high_epochs", "high_minibatch_size"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not self.high_clip_epsilon > 0:
-            raise ConfigError(f"high_clip_epsilon must be > 0, got {self.high_clip_epsilon}")
-        for name in ("high_entropy_coef", "high_value_coef"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
 
     @property
     def high(self) -> HighLevelConfig:

@@ -51,7 +51,7 @@ from .checkpoint import CheckpointError, load_checkpoint, load_weights
 from .config import HRL_CONTROLLERS, ConfigError, PPOConfig, config_from_dict, resolve_device
 from .networks import PaperActorCritic, PaperEncoder
 from .ppo import gae, ppo_epochs
-from .training import SCALARS, Trainer
+from .training import SCALARS, Trainer, episode_summary, final_observations
 
 if TYPE_CHECKING:
     from envs import TaskVectorEnv
@@ -225,7 +225,7 @@ class Hierarchy:
         self.clock = torch.zeros(num_envs, dtype=torch.long, device=device)
         """Steps since the segment's decision."""
         self.active = torch.zeros(num_envs, dtype=torch.bool, device=device)
-        """Options: an option is running (the others: a segment is, after the first decision)."""
+        """A segment (skill, option or goal) is running: set by a decision, cleared by its end."""
 
     def check_env(self, env: TaskVectorEnv) -> None:
         """Refuse an env this agent cannot act in, naming the one it needs."""
@@ -238,13 +238,11 @@ class Hierarchy:
                 "'zone-goals') builds it)"
             )
 
-    def due(self, env: TaskVectorEnv) -> torch.Tensor:
-        """[B] bool: the envs that decide before this step."""
-        if self.controller == "zone-goals":
-            return torch.from_numpy(env.needs_goal).to(self.device)  # type: ignore[attr-defined]
-        if self.controller == "options":
-            return ~self.active
-        return self.clock == 0
+    def due(self) -> torch.Tensor:
+        """[B] bool: the envs that decide before this step: those with no segment running. (At
+        the start none is; :meth:`advance` ends a segment at its clock, an option's termination,
+        a reached goal zone or the episode's end.)"""
+        return ~self.active
 
     def decide(
         self,
@@ -423,15 +421,14 @@ class HierarchicalTrainer(Trainer):
 
     def collect(self) -> dict:
         cfg, buf, low, hierarchy, gen = self.config, self.buf, self.model, self.hierarchy, self.generator
-        finished_returns: list[float] = []
-        finished_success: list[bool] = []
+        finished: list[tuple[float, bool]] = []
         lengths: list[torch.Tensor] = []
         buf["decide"].zero_()
         buf["high_final_values"].zero_()
         with torch.inference_mode():
             agent, zones, mask = self._task_tensors(self.obs)
             for t in range(cfg.rollout_length):
-                due = hierarchy.due(self.env)
+                due = hierarchy.due()
                 if due.any():
                     rows = due.nonzero().squeeze(1)
                     h_action, h_logp, h_value, new_obs = hierarchy.decide(rows, agent, zones, mask, self.env, gen)
@@ -457,25 +454,21 @@ class HierarchicalTrainer(Trainer):
                 done_np = terminated | truncated
                 done = torch.from_numpy(done_np).to(self.device)
                 next_agent, next_zones, next_mask = self._task_tensors(obs)
-                final_agent, final_zones = next_agent, next_zones
+                final_agent, final_zones, final_mask = next_agent, next_zones, next_mask
                 if done_np.any():  # s′ of an ended episode is its final observation, not the reset one
                     rows_np = np.flatnonzero(done_np)
-                    final = {k: np.stack([info["final_obs"][r][k] for r in rows_np]) for k in ("agent", "zones")}
+                    fa, fz, fm = self._task_tensors(final_observations(info, rows_np))
                     idx = torch.from_numpy(rows_np).to(self.device)
                     final_agent, final_zones = next_agent.clone(), next_zones.clone()
-                    final_agent[idx] = torch.from_numpy(final["agent"]).to(self.device)
-                    final_zones[idx] = torch.from_numpy(final["zones"]).to(self.device)
+                    final_agent[idx], final_zones[idx] = fa, fz
+                    if fm is not None and final_mask is not None:
+                        final_mask = final_mask.clone()
+                        final_mask[idx] = fm
                     if truncated.any():  # bootstrap both levels from the episode's own final observation
                         cut = torch.from_numpy(np.flatnonzero(truncated)).to(self.device)
                         fa, fz = final_agent[cut], final_zones[cut]
                         buf["next_values"][t, cut] = low(torch.cat([fa, context[cut]], dim=-1), fz).value
-                        h_mask = None
-                        if mask is not None:  # the final observation's valid goals
-                            h_mask = torch.from_numpy(
-                                np.stack([info["final_obs"][r]["goal_mask"] for r in np.flatnonzero(truncated)]).astype(
-                                    bool
-                                )
-                            ).to(self.device)
+                        h_mask = None if final_mask is None else final_mask[cut]  # the final observation's goals
                         buf["high_final_values"][t, cut] = self.high(fa, fz, h_mask)[1]
                 if self.controller == "xy-goals":  # progress toward the goal, in world units
                     goal = hierarchy.goal
@@ -488,11 +481,7 @@ class HierarchicalTrainer(Trainer):
                 if self.controller == "xy-goals":
                     buf["rewards"][t] = torch.where(ended, torch.zeros_like(buf["rewards"][t]), buf["rewards"][t])
                 lengths.append(hierarchy.last_lengths)
-                self.episode_return += task_reward
-                for r in np.flatnonzero(done_np):
-                    finished_returns.append(self.episode_return[r])
-                    finished_success.append(bool(info["final_info"]["is_success"][r]))
-                self.episode_return[done_np] = 0.0
+                self._tally_episodes(task_reward, done_np, info, finished)
                 self.obs = obs
                 agent, zones, mask = next_agent, next_zones, next_mask
             # The low level's next value is the value at the next step (under the skill then in
@@ -505,10 +494,7 @@ class HierarchicalTrainer(Trainer):
             self.high_last_values = self.high(agent, zones, mask)[1]
         self.frames += cfg.steps_per_update
         ended_lengths = torch.cat(lengths) if lengths else torch.zeros(0)
-        return {
-            "episode_return_mean": float(np.mean(finished_returns)) if finished_returns else math.nan,
-            "success_rate": float(np.mean(finished_success)) if finished_success else math.nan,
-            "episodes": len(finished_returns),
+        return episode_summary(finished) | {
             "decisions": int(buf["decide"].sum()),
             "segment_length": float(ended_lengths.float().mean()) if len(ended_lengths) else math.nan,
         }
@@ -673,6 +659,8 @@ class HierarchicalPolicy:
         self.device = self.hierarchy.device
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed))
         self._action: torch.Tensor | None = None
+        # Only each env's first episode is recorded: no episode end needs a fresh segment here.
+        self._no_ends = torch.zeros(env.num_envs, dtype=torch.bool, device=self.device)
 
     def __call__(self, obs: dict[str, np.ndarray], env: TaskVectorEnv) -> np.ndarray:
         hierarchy, dev = self.hierarchy, self.device
@@ -680,7 +668,7 @@ class HierarchicalPolicy:
             agent = torch.from_numpy(np.ascontiguousarray(obs["agent"])).to(dev)
             zones = torch.from_numpy(np.ascontiguousarray(obs["zones"])).to(dev)
             mask = torch.from_numpy(obs["goal_mask"].astype(bool)).to(dev) if "goal_mask" in obs else None
-            due = hierarchy.due(env)
+            due = hierarchy.due()
             if due.any():
                 _, _, _, new_obs = hierarchy.decide(due.nonzero().squeeze(1), agent, zones, mask, env, self.generator)
                 if new_obs is not None:
@@ -695,8 +683,7 @@ class HierarchicalPolicy:
         env's first episode is recorded, so an ended one needs no fresh segment here.)"""
         if self._action is not None:
             with torch.inference_mode():
-                no_ends = torch.zeros(env.num_envs, dtype=torch.bool, device=self.device)
-                self.hierarchy.advance(self._action, no_ends, env, self.generator)
+                self.hierarchy.advance(self._action, self._no_ends, env, self.generator)
 
 
 def load_hierarchy(

@@ -17,7 +17,7 @@ Network = PaperActorCritic | SmallActorCritic
 if TYPE_CHECKING:
     from envs import TaskVectorEnv
 
-__all__ = ["CheckpointPolicy", "load_policy"]
+__all__ = ["CheckpointPolicy", "load_policy", "policy_from_checkpoint"]
 
 
 class CheckpointPolicy:
@@ -45,7 +45,11 @@ def load_policy(path: str | Path, task: str, device: str = "auto") -> tuple[Netw
     """(model, checkpoint metadata) of a checkpoint trained on ``task``; other tasks are refused.
 
     The model is placed on ``device`` (auto: a CUDA GPU if there is one), whatever device trained it."""
-    data = load_checkpoint(path, task=task)
+    return policy_from_checkpoint(load_checkpoint(path, task=task), path, device)
+
+
+def policy_from_checkpoint(data: dict, path: str | Path, device: str = "auto") -> tuple[Network, dict]:
+    """:func:`load_policy` of a checkpoint already read (``path`` names it in errors)."""
     from .training import controller_of
 
     if (controller := controller_of(data)) in HRL_CONTROLLERS:
@@ -60,5 +64,5 @@ def load_policy(path: str | Path, task: str, device: str = "auto") -> tuple[Netw
 
     meta = {k: data[k] for k in ("task", "preset", "seed", "frames")}
     meta["network"] = config.network
-    meta["controller"] = controller_of(data)
+    meta["controller"] = controller
     return model, meta

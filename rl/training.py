@@ -190,8 +190,7 @@ class Trainer:
     def collect(self) -> dict:
         """Fill the rollout storage with ``steps_per_update`` env steps."""
         cfg, buf, model = self.config, self.buf, self.model
-        finished_returns: list[float] = []
-        finished_success: list[bool] = []
+        finished: list[tuple[float, bool]] = []
         with torch.inference_mode():
             agent, zones = self._tensors(self.obs)
             for t in range(cfg.rollout_length):
@@ -206,25 +205,26 @@ class Trainer:
                 buf["truncated"][t] = torch.from_numpy(truncated)
                 agent, zones = self._tensors(obs)
                 next_value = model(agent, zones).value
-                done = terminated | truncated
                 if truncated.any():  # bootstrap from the episode's own final observation
                     rows = np.flatnonzero(truncated)
-                    final = {k: np.stack([info["final_obs"][r][k] for r in rows]) for k in info["final_obs"][rows[0]]}
+                    final = final_observations(info, rows)
                     next_value[torch.from_numpy(rows).to(self.device)] = model(*self._tensors(final)).value
                 buf["next_values"][t] = next_value
-                # Logged returns are the task's, whatever reward the policy learns from.
-                self.episode_return += info.get("task_reward", reward)
-                for r in np.flatnonzero(done):
-                    finished_returns.append(self.episode_return[r])
-                    finished_success.append(bool(info["final_info"]["is_success"][r]))
-                self.episode_return[done] = 0.0
+                self._tally_episodes(info.get("task_reward", reward), terminated | truncated, info, finished)
                 self.obs = obs
         self.frames += cfg.steps_per_update
-        return {
-            "episode_return_mean": float(np.mean(finished_returns)) if finished_returns else math.nan,
-            "success_rate": float(np.mean(finished_success)) if finished_success else math.nan,
-            "episodes": len(finished_returns),
-        }
+        return episode_summary(finished)
+
+    def _tally_episodes(
+        self, task_reward: np.ndarray, done: np.ndarray, info: dict, finished: list[tuple[float, bool]]
+    ) -> None:
+        """Add a step's task reward to each env's running return (logged returns are the task's,
+        whatever reward the policy learns from) and append (return, success) of the episodes that
+        ``done`` [B] ended to ``finished``."""
+        self.episode_return += task_reward
+        for r in np.flatnonzero(done):
+            finished.append((float(self.episode_return[r]), bool(info["final_info"]["is_success"][r])))
+        self.episode_return[done] = 0.0
 
     def _tensors(self, obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """:func:`obs_tensors` on the run's device (no copy on the CPU)."""
@@ -478,6 +478,21 @@ def trainer_class(controller: str) -> type[Trainer]:
 
         return HierarchicalTrainer
     return Trainer
+
+
+def final_observations(info: dict, rows: np.ndarray) -> dict[str, np.ndarray]:
+    """The final observations of the episodes that ended in the envs ``rows`` this step, stacked
+    per key (SAME_STEP autoreset returns the reset observation in their place)."""
+    return {k: np.stack([info["final_obs"][r][k] for r in rows]) for k in info["final_obs"][rows[0]]}
+
+
+def episode_summary(finished: list[tuple[float, bool]]) -> dict:
+    """The logged episode scalars of a rollout's (return, success) pairs."""
+    return {
+        "episode_return_mean": float(np.mean([r for r, _ in finished])) if finished else math.nan,
+        "success_rate": float(np.mean([ok for _, ok in finished])) if finished else math.nan,
+        "episodes": len(finished),
+    }
 
 
 def _int_or_none(text: str | None) -> int | None:
