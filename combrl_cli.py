@@ -74,11 +74,25 @@ class Solve:
     """TSP backend (ColourMatch always uses its exact search)."""
     store: str = DEFAULT_STORE
     """Best-known SQLite file (created if missing)."""
+    optimise: bool = False
+    """Also search for better episodes around the scripted one in the env (predictive sampling;
+    each is re-played before it is recorded, as method scripted+mpc)."""
+    budget: int = 200_000
+    """With --optimise: env steps per map, all samples counted (a scripted episode is about 1 000)."""
+    samples: int = 16
+    """With --optimise: sampled continuations per window."""
 
     def run(self) -> int:
         from envs._version import combrl_version
         from evaluation import best_known, format_summary
+        from planners import OptimiserOptions
 
+        optimiser = None
+        if self.optimise:
+            try:
+                optimiser = OptimiserOptions(budget=self.budget, samples=self.samples)
+            except ValueError as error:
+                raise UsageError(f"--budget / --samples: {error}") from None
         scores = best_known(
             parse_tasks(self.task),
             parse_seeds(self.instances),
@@ -86,10 +100,55 @@ class Solve:
             store=self.store,
             version=combrl_version(),
             progress=True,
+            optimiser=optimiser,
         )
         for task_scores in scores:
             print("\n" + format_summary(task_scores))
         print(f"\nbest-known scores: {self.store}")
+        return 0
+
+
+@dataclasses.dataclass
+class Replay:
+    """Play a best-known episode again in the env and print its return beside the recorded one."""
+
+    task: str = "pointtsp"
+    """pointtsp, timedtsp or colourmatch."""
+    instance: int = 1_000_000
+    """The map's instance seed (evaluation maps: 1000000-1000099)."""
+    store: str = DEFAULT_STORE
+    """Best-known SQLite file to read the record from; the shipped references where it has none."""
+    shipped: bool = False
+    """Replay the shipped reference, whatever the store holds."""
+
+    def run(self) -> int:
+        import envs
+        from evaluation import BestKnownStore, replay, shipped_references
+
+        task = envs.canonical_task_name(self.task)
+        record: Any = None
+        source = "shipped references"
+        if not self.shipped and Path(self.store).is_file():
+            with BestKnownStore(self.store, create=False) as store:
+                record = store.get(task, self.instance)
+            source = self.store
+        if record is None or record.best_return is None:
+            matches = [r for r in shipped_references() if r["task"] == task and r["instance_seed"] == self.instance]
+            if not matches:
+                raise UsageError(
+                    f"no best-known episode of {task} map {self.instance} in {source}"
+                    + ("" if source == "shipped references" else " or the shipped references")
+                    + ": run 'combrl solve' on it first"
+                )
+            record, source = matches[0], "shipped references"
+        result = replay(task, self.instance, record)
+        print(
+            f"{task} map {self.instance} ({source}, method {result.method}, replayed from its {result.how}): "
+            f"recorded {result.recorded:.6f}, replayed {result.replayed:.6f}, success {result.success}"
+        )
+        if not result.matches:
+            print("the replayed return differs from the recorded one", file=sys.stderr)
+            return 1
         return 0
 
 
@@ -457,6 +516,7 @@ def _train_defaults(argv: list[str]) -> tuple[str, str]:
 
 COMMANDS = {
     "solve": Solve,
+    "replay": Replay,
     "grid": Grid,
     "plan": Plan,
     "evaluate": Evaluate,
@@ -467,7 +527,7 @@ COMMANDS = {
 }
 
 
-COMMAND_ORDER = ("solve", "train", "evaluate", "report", "grid", "demo", "render", "plan", "instance")
+COMMAND_ORDER = ("solve", "train", "evaluate", "report", "replay", "grid", "demo", "render", "plan", "instance")
 """The commands as `combrl --help` lists them: the three uses first."""
 
 

@@ -228,18 +228,25 @@ class TaskBatch:
             info["zones_visited"] = state.visited.sum(axis=1)
         return info
 
-    def snapshot(self) -> dict[str, Any]:
-        """Everything that determines the future of this batch, as plain lists and arrays."""
+    def snapshot(self, rows: npt.ArrayLike | None = None) -> dict[str, Any]:
+        """Everything that determines the future of this batch, as plain lists and arrays.
+
+        ``rows``: the snapshot of a batch made of these rows, in this order (repeats allowed),
+        for :meth:`restore` into a batch of ``len(rows)``; default every row.
+        """
         current = self._require_state("taking a snapshot")
-        state = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in dataclasses.asdict(current).items()}
+        take = np.arange(self.batch_size) if rows is None else np.asarray(rows, dtype=np.intp)
+        # Every field but the task name is a per-row array (or None where the task has none).
+        state = {k: (v[take] if isinstance(v, np.ndarray) else v) for k, v in dataclasses.asdict(current).items()}
         instances: list[dict[str, Any]] = []
-        for inst in self.instances:
+        for row in take:
+            inst = self.instances[row]
             # Every row has an instance once there is a state: the first reset_rows must start
             # every row (it refuses fewer), and restore sets every row.
             assert inst is not None
             instances.append(inst.to_dict())
         return {
-            "physics": self.physics.copy(),
+            "physics": self.physics[take],
             "state": state,
             "instances": instances,
         }

@@ -330,13 +330,18 @@ class TaskVectorEnv(VectorEnv):
         """[B, nstate] MuJoCo full-physics states (a copy)."""
         return self._batch.physics.copy()
 
-    def snapshot(self) -> dict[str, Any]:
+    def snapshot(self, rows: npt.ArrayLike | None = None) -> dict[str, Any]:
         """The whole state of the batch (physics, rules, instances, every generator, pending
-        autoresets) as picklable data: :meth:`restore` continues exactly from it."""
+        autoresets) as picklable data: :meth:`restore` continues exactly from it.
+
+        ``rows``: the snapshot of a batch made of these sub-envs, in this order (repeats
+        allowed), to restore into an env of ``len(rows)`` sub-envs (e.g. many copies of one
+        state to try different actions from); default every sub-env."""
+        take = np.arange(self.num_envs) if rows is None else np.asarray(rows, dtype=np.intp)
         return {
-            "batch": self._batch.snapshot(),
-            "rngs": [g.bit_generator.state for g in self._rngs],
-            "needs_reset": self._needs_reset.copy(),
+            "batch": self._batch.snapshot(take),
+            "rngs": [self._rngs[r].bit_generator.state for r in take],
+            "needs_reset": self._needs_reset[take],
             "autoreset_mode": self.autoreset_mode.value,
         }
 

@@ -101,15 +101,17 @@ class _GuidedBatch(TaskBatch):
         assert state is not None
         return state
 
-    def snapshot(self) -> dict:
-        """The base snapshot plus the remaining plans, targets and shaped-reward state."""
-        snap = super().snapshot()
+    def snapshot(self, rows: npt.ArrayLike | None = None) -> dict:
+        """The base snapshot plus the remaining plans, targets and shaped-reward state (of
+        ``rows`` only, in that order, if given)."""
+        snap = super().snapshot(rows)
+        take = np.arange(self.batch_size) if rows is None else np.asarray(rows, dtype=np.intp)
         snap["guided"] = {
-            "plans": [list(p) for p in self.plans],
-            "target": self.target.copy(),
-            "shaped": self.shaped.copy(),
-            "ended": self.ended.copy(),
-            "distance": self._distance.copy(),
+            "plans": [list(self.plans[r]) for r in take],
+            "target": self.target[take],
+            "shaped": self.shaped[take],
+            "ended": self.ended[take],
+            "distance": self._distance[take],
         }
         return snap
 

@@ -11,8 +11,9 @@ exactly these)::
         write_report(store, "results/report")
 """
 
-from .best_known import BASELINE_METHOD, SoundnessError, TaskScores, best_known, format_summary
+from .best_known import BASELINE_METHOD, OPTIMISED_METHOD, SoundnessError, TaskScores, best_known, format_summary
 from .demo import DemoEpisode, demo_baseline
+from .references import Replayed, ensure_references, replay, shipped_references
 from .report import ReportError, write_report
 from .runner import EvaluationResult, PolicyError, RandomPolicy, evaluate, policy_factory, record_evaluation
 from .store import (
@@ -29,6 +30,7 @@ from .video import VideoResult, record_episode
 __all__ = [
     "APPLICATION_ID",
     "BASELINE_METHOD",
+    "OPTIMISED_METHOD",
     "DEFAULT_STORE_PATH",
     "SCHEMA_VERSION",
     "BestKnown",
@@ -38,6 +40,7 @@ __all__ = [
     "EvaluationResult",
     "PolicyError",
     "RandomPolicy",
+    "Replayed",
     "ReportError",
     "SoundnessError",
     "StoreError",
@@ -45,10 +48,13 @@ __all__ = [
     "VideoResult",
     "best_known",
     "demo_baseline",
+    "ensure_references",
     "evaluate",
     "format_summary",
     "policy_factory",
     "record_episode",
     "record_evaluation",
+    "replay",
+    "shipped_references",
     "write_report",
 ]

@@ -22,17 +22,32 @@ import numpy as np
 from tqdm import tqdm
 
 import envs
-from planners import SolverOptions, plan_instance, run_plans, upper_bound
+from planners import (
+    OptimiserOptions,
+    SolverOptions,
+    candidate_plans,
+    optimise_episodes,
+    plan_instance,
+    run_plans,
+    upper_bound,
+)
+from planners.optimise import encode_actions
+from planners.tasks import CANDIDATE_SCALES
 
+from .references import ensure_references
 from .runner import distinct_maps
 from .store import DEFAULT_STORE_PATH, BestKnownStore
 
-__all__ = ["BASELINE_METHOD", "SoundnessError", "TaskScores", "best_known", "format_summary"]
+__all__ = ["BASELINE_METHOD", "OPTIMISED_METHOD", "SoundnessError", "TaskScores", "best_known", "format_summary"]
 
 BASELINE_METHOD = "scripted"
 """The method name of the training-free baseline (planner + scripted controller), the same
 whether its scores come from ``combrl solve`` or ``combrl evaluate --policy scripted``; the plan's
 own method (e.g. ``exact+turns``) is kept in each score's provenance."""
+
+OPTIMISED_METHOD = BASELINE_METHOD + "+mpc"
+"""The method name of an episode found by the trajectory optimiser (``planners.optimise``)
+around the scripted controller; its provenance holds the episode's actions."""
 
 TSP_METHODS = ("exact", "ortools")
 """Backends for the TSP tasks; ColourMatch always uses its exact search."""
@@ -51,7 +66,9 @@ class TaskScores:
     """The backend that planned the TSP tasks (``exact`` for ColourMatch, always)."""
     seeds: tuple[int, ...]
     returns: np.ndarray
-    """The driven episode's undiscounted return."""
+    """The best undiscounted return this run drove (the optimiser's, where it ran)."""
+    scripted: np.ndarray
+    """The scripted controller's return (equal to ``returns`` without the optimiser)."""
     bounds: np.ndarray
     """The certified upper bound on any return of the instance."""
     success: np.ndarray
@@ -60,7 +77,8 @@ class TaskScores:
     new_best: int
     """Instances whose best-known score this run raised (0 without a store)."""
     seconds: float
-    """Wall time of the whole task: planning, bounds, driving and recording."""
+    """Wall time of the whole task: planning, bounds, driving, optimising and recording."""
+    optimiser: OptimiserOptions | None = None
 
     @property
     def fraction_of_bound(self) -> np.ndarray:
@@ -83,14 +101,18 @@ def best_known(
     store: BestKnownStore | str | Path | None = DEFAULT_STORE_PATH,
     version: str = "unknown",
     progress: bool = False,
+    optimiser: OptimiserOptions | None = None,
 ) -> list[TaskScores]:
     """Plan, bound and drive every instance of each task; record the scores in ``store``.
 
     ``tasks``: task names (any case, e.g. ``"pointtsp"``) or one name; ``seeds``: instance seeds
     (default: the 100 evaluation maps). ``method``: the TSP backend, ``exact`` or ``ortools``.
     ``store``: a :class:`BestKnownStore`, a path (opened and closed here) or None (record
-    nothing). ``progress`` shows a bar on a terminal. Raises ``SoundnessError`` if a return ever
-    exceeds its bound, before anything of that task is recorded.
+    nothing). ``progress`` shows a bar on a terminal. ``optimiser``: also search for better
+    episodes around the scripted one (``planners.optimise_episodes``, with this budget); each is
+    re-played from its actions before it is offered, as method ``scripted+mpc`` with its actions
+    in the provenance. Raises ``SoundnessError`` if a return ever exceeds its bound, before
+    anything of that task is recorded.
     """
     names = [tasks] if isinstance(tasks, str) else list(tasks)
     names = [envs.canonical_task_name(t) for t in names]
@@ -105,6 +127,8 @@ def best_known(
     options = SolverOptions(method=method)
     summaries = []
     with _open_store(store) as db:
+        if db is not None:
+            ensure_references(db)  # a first use: the shipped references come in before any new score
         for task in names:
             began = time.perf_counter()
             colour = task == "ColourMatch"
@@ -120,7 +144,26 @@ def best_known(
                 plans.append(plan_instance(inst, options=None if colour else options))
                 bounds.append(upper_bound(inst)[0])
             results = run_plans(instances, plans)
-            returns = np.array([r.episode_return for r in results])
+            scripted = np.array([r.episode_return for r in results])
+            optimised = (
+                optimise_episodes(
+                    instances,
+                    # The default plan, then the plans of faster models (planners.candidate_plans).
+                    [
+                        [p, *candidate_plans(inst, CANDIDATE_SCALES[1:])]
+                        for p, inst in zip(plans, instances, strict=True)
+                    ],
+                    optimiser,
+                    progress=f"{task}: optimising" if progress else None,
+                )
+                if optimiser is not None
+                else []
+            )
+            returns, success = scripted, np.array([r.success for r in results])
+            if optimised:  # the better of the two episodes of each map
+                better = np.array([e.episode_return for e in optimised]) > scripted
+                returns = np.where(better, [e.episode_return for e in optimised], scripted)
+                success = np.where(better, [e.success for e in optimised], success)
             bound_array = np.array(bounds)
             unsound = np.flatnonzero(returns > bound_array + 1e-9)
             if unsound.size:
@@ -131,39 +174,58 @@ def best_known(
                 )
             new_best = 0
             if db is not None:
-                # The instances were made from these seeds, in this order.
-                for seed, plan, result, bound in zip(seeds, plans, results, bound_array, strict=True):
+                # The instances were made from these seeds, in this order; a map counts once
+                # as raised, whether its scripted or its optimised episode raised it.
+                for i, (seed, plan, result, bound) in enumerate(zip(seeds, plans, results, bound_array, strict=True)):
                     db.set_upper_bound(task, seed, float(bound))
-                    new_best += db.offer(
+                    raised = db.offer(
                         task, seed, result.episode_return, method=BASELINE_METHOD, version=version, plan=plan.to_dict()
                     )
+                    if optimised:
+                        episode = optimised[i]
+                        provenance = {
+                            **episode.plan.to_dict(),
+                            "actions": encode_actions(episode.actions),
+                            "optimiser": optimiser.to_dict() if optimiser else None,
+                            "scripted_return": episode.scripted_return,
+                        }
+                        value = episode.episode_return
+                        raised |= db.offer(task, seed, value, method=OPTIMISED_METHOD, version=version, plan=provenance)
+                    new_best += raised
             summaries.append(
                 TaskScores(
                     task=task,
                     planner="exact" if colour else method,
                     seeds=seeds,
                     returns=returns,
+                    scripted=scripted,
                     bounds=bound_array,
-                    success=np.array([r.success for r in results]),
+                    success=success,
                     solver_s=np.array([p.runtime_s for p in plans]),
                     new_best=int(new_best),
                     seconds=time.perf_counter() - began,
+                    optimiser=optimiser,
                 )
             )
     return summaries
 
 
 def format_summary(scores: TaskScores) -> str:
-    """A Markdown table of one task's :class:`TaskScores` (what ``combrl solve`` prints)."""
+    """A Markdown table of one task's :class:`TaskScores` (what ``combrl solve`` prints); with the
+    optimiser, the scripted controller's own figures beside the optimised ones."""
     ms = 1e3 * scores.solver_s
-    return "\n".join(
-        [
-            f"{scores.task} ({len(scores.seeds)} maps, planner {scores.planner})",
-            "| mean return | mean upper bound | mean return / bound | success | solver ms (median, max) "
-            "| new best | total s |",
-            "|---|---|---|---|---|---|---|",
-            f"| {scores.returns.mean():.3f} | {scores.bounds.mean():.3f} | "
-            f"{scores.fraction_of_bound.mean():.3f} | {scores.success.mean():.2f} | "
-            f"{np.median(ms):.1f}, {ms.max():.1f} | {scores.new_best} | {scores.seconds:.1f} |",
-        ]
+    fraction = scores.fraction_of_bound
+    title = f"{scores.task} ({len(scores.seeds)} maps, planner {scores.planner}"
+    if scores.optimiser is not None:
+        title += f", optimiser budget {scores.optimiser.budget} steps per map"
+    head = "| mean return | mean upper bound | mean return / bound | worst map / bound | success "
+    cells = (
+        f"| {scores.returns.mean():.3f} | {scores.bounds.mean():.3f} | {fraction.mean():.3f} | "
+        f"{fraction.min():.3f} | {scores.success.mean():.2f} "
     )
+    if scores.optimiser is not None:
+        head += "| scripted return | scripted / bound "
+        cells += f"| {scores.scripted.mean():.3f} | {(scores.scripted / scores.bounds).mean():.3f} "
+    head += "| solver ms (median, max) | new best | total s |"
+    cells += f"| {np.median(ms):.1f}, {ms.max():.1f} | {scores.new_best} | {scores.seconds:.1f} |"
+    return "\n".join([title + ")", head, "|" + "---|" * (head.count("|") - 1), cells])

@@ -29,6 +29,7 @@ import envs
 from envs import Instance, TaskVectorEnv
 from envs.play import Policy, play_episodes
 
+from .references import ensure_references
 from .store import BestKnownStore, EpisodeRow
 
 if TYPE_CHECKING:  # planners and rl load only for the policies that need them
@@ -317,6 +318,7 @@ def record_evaluation(result: EvaluationResult, store: BestKnownStore, *, versio
     """Record an evaluation's episodes in ``store`` and offer each to its map's best-known score
     (one writer: a grid's workers evaluate, its driver records). Returns the result with what
     the store did (new best scores, rows added and replaced)."""
+    ensure_references(store)  # a first use: normalise by the shipped references from here on
     rows = []
     for row in result.episodes:
         improved = store.offer(

@@ -148,6 +148,14 @@ ON CONFLICT (task, instance_seed) DO UPDATE SET
 WHERE best_known.best_return IS NULL OR excluded.best_return > best_known.best_return
 """
 
+# The reference tables (evaluation.references) this store has loaded, by digest.
+_REFERENCES_SCHEMA = """
+CREATE TABLE IF NOT EXISTS loaded_references (
+    digest TEXT PRIMARY KEY,
+    date   TEXT NOT NULL
+)
+"""
+
 # Touches upper_bound only, so it never disturbs the score or its provenance.
 _BOUND_SQL = """
 INSERT INTO best_known (task, instance_seed, upper_bound)
@@ -329,6 +337,55 @@ class BestKnownStore:
             conn.execute("BEGIN IMMEDIATE")
             try:
                 improved = sum(conn.execute(_OFFER_SQL, row).rowcount for row in rows)
+            except BaseException:
+                _rollback(conn)
+                raise
+            conn.execute("COMMIT")
+        return improved
+
+    def load_references(self, records: Iterable[Mapping[str, Any]], digest: str) -> int:
+        """Offer a table of references (records as for :meth:`offer_many`, each with an optional
+        ``upper_bound``) once: a table whose ``digest`` this store has loaded before is skipped.
+
+        One transaction: scores only rise, bounds only tighten, and the digest is noted with
+        them, so two processes loading the same table at once load it once. Returns how many
+        scores became new bests (0 when skipped).
+        """
+        rows, bounds = [], []
+        for i, record in enumerate(records):
+            try:
+                rows.append(
+                    _offer_row(
+                        record["task"],
+                        record["instance_seed"],
+                        record["value"],
+                        record["method"],
+                        record["version"],
+                        record.get("plan"),
+                        record.get("date"),
+                    )
+                )
+                if record.get("upper_bound") is not None:
+                    bounds.append((rows[-1][0], rows[-1][1], _check_finite(record["upper_bound"], "upper_bound")))
+            except KeyError as missing:
+                raise ValueError(f"reference {i} lacks the key {missing}") from None
+            except (TypeError, ValueError) as err:
+                raise type(err)(f"reference {i}: {err}") from None
+        digest = _check_text(digest, "digest")
+        conn = self._conn
+        with _translate_errors(self.path):
+            conn.execute("BEGIN IMMEDIATE")
+            try:
+                # A table of its own, made on first use: files written before it existed
+                # stay valid stores (the layout check covers the two score tables only).
+                conn.execute(_REFERENCES_SCHEMA)
+                if conn.execute("SELECT 1 FROM loaded_references WHERE digest = ?", (digest,)).fetchone():
+                    _rollback(conn)
+                    return 0
+                improved = sum(conn.execute(_OFFER_SQL, row).rowcount for row in rows)
+                for bound in bounds:
+                    conn.execute(_BOUND_SQL, bound)
+                conn.execute("INSERT INTO loaded_references VALUES (?, ?)", (digest, _utc_iso(None)))
             except BaseException:
                 _rollback(conn)
                 raise

@@ -3,9 +3,10 @@
 ``solve(problem, options)`` covers open/closed TSPs, TSPs with time windows, TimedTSP's deadline
 problem and ColourMatch's colour problem, with the exact dynamic programmes, OR-Tools or
 python-tsp; the solvers see problem data only, never a simulator. ``plan_instance`` and
-``upper_bound`` work on env instances. Two modules combine plans with the env, one layer above
+``upper_bound`` work on env instances. Three modules combine plans with the env, one layer above
 it: ``controller`` (``run_plans``, ``PlanFollower``: the scripted controller drives plans through
-the MuJoCo env) and ``guided``, which registers the plan-guided ids ``combrl/<Task>-Ordered-v0``
+the MuJoCo env), ``optimise`` (``optimise_episodes``: predictive sampling around that controller
+in the env, for best-known scores) and ``guided``, which registers the plan-guided ids ``combrl/<Task>-Ordered-v0``
 and ``combrl/<Task>-Goal-v0`` with the exact planner (``zone_order``) as their default when this
 package is imported.
 """
@@ -13,6 +14,7 @@ package is imported.
 from .controller import ControllerParams, PlanFollower, run_plans, steer
 from .files import FormatError, read_problem, read_tsplib, read_tsptw
 from .guided import register_guided_envs, zone_order
+from .optimise import OptimisedEpisode, OptimiserOptions, ReplayMismatch, optimise_episodes, replay_actions
 from .problems import (
     ColourProblem,
     DeadlineTSPProblem,
@@ -23,7 +25,7 @@ from .problems import (
     TSPTWProblem,
 )
 from .solve import solve
-from .tasks import plan_instance, problem_for, upper_bound
+from .tasks import candidate_plans, plan_instance, problem_for, upper_bound
 from .travel import CalibratedModel, LowerBoundModel
 
 __all__ = [
@@ -34,8 +36,11 @@ __all__ = [
     "PlanFollower",
     "FormatError",
     "LowerBoundModel",
+    "OptimisedEpisode",
+    "OptimiserOptions",
     "Plan",
     "PlanError",
+    "ReplayMismatch",
     "SolverOptions",
     "TSPProblem",
     "TSPTWProblem",
@@ -43,8 +48,11 @@ __all__ = [
     "problem_for",
     "read_problem",
     "read_tsplib",
+    "candidate_plans",
+    "optimise_episodes",
     "read_tsptw",
     "register_guided_envs",
+    "replay_actions",
     "run_plans",
     "solve",
     "steer",

@@ -16,7 +16,10 @@ from .refine import refine_order
 from .solve import solve
 from .travel import CalibratedModel, LowerBoundModel, TravelModel, TurnAwareModel
 
-__all__ = ["plan_instance", "problem_for", "upper_bound"]
+__all__ = ["CANDIDATE_SCALES", "candidate_plans", "plan_instance", "problem_for", "upper_bound"]
+
+CANDIDATE_SCALES = (1.0, 0.85, 0.7)
+""":func:`candidate_plans`: factors on the calibrated model's per-leg and per-radian costs."""
 
 
 def problem_for(
@@ -77,6 +80,23 @@ def plan_instance(
         arrivals=tuple(float(t) for t in times[:visits]),
         visits=visits if instance.deadlines is not None else plan.visits,
     )
+
+
+def candidate_plans(instance: Instance, scales: tuple[float, ...] = CANDIDATE_SCALES) -> list[Plan]:
+    """Plans worth driving in the env, for a search that keeps the best episode: the default
+    plan (:func:`plan_instance`) and plans under calibrated models whose per-leg and per-turn
+    costs are scaled by ``scales`` (below 1: a faster controller than the fitted one). Those
+    orders differ where the default model's margins decide; on TimedTSP a plan that predicts a
+    missed deadline under the default model may enter every zone when driven. Duplicates of an
+    order are dropped."""
+    base = CalibratedModel()
+    plans: list[Plan] = []
+    for scale in scales:
+        model = dataclasses.replace(base, offset=base.offset * scale, per_radian=base.per_radian * scale)
+        plan = plan_instance(instance, model)
+        if all(plan.order != p.order for p in plans):
+            plans.append(plan)
+    return plans
 
 
 def _bonus(steps: float) -> float:

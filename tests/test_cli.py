@@ -1,6 +1,7 @@
 """The command line, end to end (in-process, through ``combrl_cli.main``)."""
 
 import json
+import re
 import sqlite3
 from pathlib import Path
 
@@ -59,6 +60,19 @@ def test_solve_records_best_known_scores(tmp_path, capsys):
     assert "| 0 |" in capsys.readouterr().out
 
 
+def test_solve_optimise_records_an_episode_that_replay_plays_again(tmp_path, capsys):
+    store = tmp_path / "scores.sqlite"
+    solve = ["solve", "--task", "timedtsp", "--instances", "1000036", "--store", str(store)]
+    assert combrl_cli.main([*solve, "--optimise", "--budget", "3000", "--samples", "4"]) == 0
+    out = capsys.readouterr().out
+    assert "optimiser budget 3000 steps per map" in out and "| scripted return |" in out
+    assert combrl_cli.main(["replay", "--task", "timedtsp", "--instance", "1000036", "--store", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert "method scripted+mpc, replayed from its actions" in out and "success True" in out
+    recorded, replayed = (float(x) for x in re.findall(r"(?:recorded|replayed) (\d+\.\d+)", out))
+    assert recorded == replayed > 15
+
+
 def test_solve_rejects_bad_seed_lists(capsys):
     assert combrl_cli.main(["solve", "--instances", "ten"]) == 2
     assert "bad seed list" in capsys.readouterr().err
@@ -102,6 +116,8 @@ BAD_INPUTS = [
     (["solve", "--instances", "10-1"], "solve", "write the low seed first, e.g. '1-10'"),
     (["solve", "--instances", "3,3"], "solve", "list each map once"),
     (["solve", "--task", "snake"], "solve", "unknown task 'snake'; choose one of"),
+    (["solve", "--optimise", "--budget", "0"], "solve", "--budget / --samples: budget must be an integer >= 1"),
+    (["replay", "--instance", "5", "--store", "/no/such.sqlite"], "replay", "no best-known episode of PointTSP map 5"),
     (["solve", "--method", "magic"], "solve", "invalid choice 'magic' for --method: choose one of exact, ortools"),
     (["evaluate", "--policy", "scripted", "--task", "snake"], "evaluate", "unknown task 'snake'"),
     (["evaluate", "--policy", "scripted", "--episodes", "0"], "evaluate", "--episodes must be >= 1"),

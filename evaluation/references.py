@@ -1,0 +1,201 @@
+"""The best-known references that ship with combrl, and the replay of any best-known episode.
+
+Normalised returns divide by each map's best-known return, so every user should divide by the
+best ones without re-running the optimiser. The package carries them as a data file,
+``evaluation/data/best_known.json.gz``: per (task, evaluation map) the return, the certified
+upper bound, the method, version and date, and the episode's recorded actions. They enter a
+user's store on first use (:func:`ensure_references`: scores only rise, bounds only tighten,
+once per table), and :func:`replay` plays any stored or shipped best-known episode again in the
+env, so that a reference is a return anyone can watch happen, not a number to trust.
+
+``python -m evaluation.references --store results/best_known.sqlite`` writes the data file
+from a store (the maintainers' step after an optimiser run; every episode is re-played first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gzip
+import hashlib
+import json
+from collections.abc import Sequence
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import envs
+from envs._io import atomic_write
+from planners import Plan, replay_actions, run_plans
+from planners.optimise import decode_actions
+
+from .store import BestKnown, BestKnownStore, StoreError
+
+__all__ = ["REFERENCES_FILE", "Replayed", "ensure_references", "replay", "shipped_references", "write_references"]
+
+REFERENCES_FILE = Path(__file__).with_name("data") / "best_known.json.gz"
+FORMAT = "combrl-best-known-references"
+
+
+@cache
+def _load(path: Path) -> tuple[str, tuple[dict[str, Any], ...]]:
+    raw = path.read_bytes()
+    table = json.loads(gzip.decompress(raw))
+    if table.get("format") != FORMAT or not isinstance(table.get("references"), list):
+        raise StoreError(f"{path} is not a combrl reference table (format {table.get('format')!r})")
+    return hashlib.sha256(raw).hexdigest(), tuple(table["references"])
+
+
+def shipped_references(path: Path | None = None) -> list[dict[str, Any]]:
+    """The shipped records: ``task``, ``instance_seed``, ``best_return``, ``upper_bound``,
+    ``method``, ``version``, ``date`` and ``plan`` (the provenance; ``plan["actions"]`` replays
+    the episode). Empty when the package has no table. ``path``: default :data:`REFERENCES_FILE`."""
+    path = REFERENCES_FILE if path is None else path
+    if not path.is_file():
+        return []
+    return [dict(r) for r in _load(path)[1]]
+
+
+def ensure_references(store: BestKnownStore, path: Path | None = None) -> int:
+    """Load the shipped references (``path``, default :data:`REFERENCES_FILE`) into ``store``
+    unless it has loaded this table before. Returns how many of its scores they raised."""
+    path = REFERENCES_FILE if path is None else path
+    if not path.is_file():
+        return 0
+    digest, records = _load(path)
+    return store.load_references(
+        (
+            {
+                "task": r["task"],
+                "instance_seed": r["instance_seed"],
+                "value": r["best_return"],
+                "method": r["method"],
+                "version": r["version"],
+                "plan": r["plan"],
+                "date": r["date"],
+                "upper_bound": r.get("upper_bound"),
+            }
+            for r in records
+        ),
+        digest,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Replayed:
+    """A best-known episode played again: what was recorded and what the env gave now."""
+
+    task: str
+    instance_seed: int
+    recorded: float
+    replayed: float
+    success: bool
+    method: str
+    how: str
+    """``actions`` (the recorded action sequence) or ``plan`` (the scripted controller re-drove
+    the recorded zone order)."""
+
+    @property
+    def matches(self) -> bool:
+        return abs(self.replayed - self.recorded) <= 1e-9
+
+
+def _plan_of(task: str, provenance: dict[str, Any]) -> Plan:
+    return Plan(
+        order=tuple(provenance["order"]),
+        cost=float(provenance.get("cost") or 0.0),
+        objective=str(provenance.get("objective") or "unknown"),
+        optimal=False,
+        method=str(provenance.get("method") or "recorded"),
+        runtime_s=0.0,
+        revisits=task == "ColourMatch",
+    )
+
+
+def replay(task: str, instance_seed: int, record: BestKnown | dict[str, Any]) -> Replayed:
+    """Play a best-known record's episode again in a fresh env.
+
+    A record with actions in its provenance (the optimiser's, every shipped one) is re-played
+    action for action; a scripted record without them is re-driven from its zone order by the
+    scripted controller (the same code gives the same episode). Anything else has nothing to
+    replay and raises ``StoreError`` saying so.
+    """
+    task = envs.canonical_task_name(task)
+    fields = dataclasses.asdict(record) if isinstance(record, BestKnown) else dict(record)
+    recorded, method, provenance = fields["best_return"], fields["method"], fields["plan"]
+    if recorded is None:
+        raise StoreError(f"{task} map {instance_seed} has an upper bound but no best-known episode yet")
+    instance = envs.make_instance(task, instance_seed)
+    if isinstance(provenance, dict) and provenance.get("actions"):
+        [(value, success)] = replay_actions([instance], [decode_actions(provenance["actions"])])
+        how = "actions"
+    elif isinstance(provenance, dict) and provenance.get("order") is not None and method == "scripted":
+        [episode] = run_plans([instance], [_plan_of(task, provenance)])
+        value, success, how = episode.episode_return, episode.success, "plan"
+    else:
+        raise StoreError(
+            f"{task} map {instance_seed}: its best-known return {recorded} (method {method}) was "
+            "recorded without actions or a scripted plan, so there is nothing to replay"
+        )
+    return Replayed(task, instance_seed, float(recorded), float(value), bool(success), str(method), how)
+
+
+def write_references(
+    store: BestKnownStore,
+    path: Path | None = None,
+    tasks: Sequence[str] = tuple(envs.TASKS),
+    seeds: Sequence[int] = envs.EVALUATION_SEEDS,
+) -> Path:
+    """Write the reference table of ``tasks`` x ``seeds`` from ``store`` (atomically).
+
+    Every record must carry actions and re-play to its return: the table ships only episodes
+    anyone can watch happen. A map without a score, or one that does not re-play, is an error
+    naming it (nothing is written).
+    """
+    references = []
+    for task in tasks:
+        for seed in seeds:
+            record = store.get(task, seed)
+            if record is None or record.best_return is None:
+                raise StoreError(f"{task} map {seed} has no best-known score in {store.path}: run 'combrl solve' first")
+            if not (isinstance(record.plan, dict) and record.plan.get("actions")):
+                raise StoreError(
+                    f"{task} map {seed}: its best-known return (method {record.method}) has no recorded "
+                    "actions; run 'combrl solve --optimise' so that every map has an episode to ship"
+                )
+            again = replay(task, seed, record)
+            if not again.matches:
+                raise StoreError(f"{task} map {seed}: recorded {again.recorded} but re-played {again.replayed}")
+            references.append(
+                {
+                    "task": task,
+                    "instance_seed": seed,
+                    "best_return": record.best_return,
+                    "upper_bound": record.upper_bound,
+                    "method": record.method,
+                    "version": record.version,
+                    "date": record.date,
+                    "plan": record.plan,
+                }
+            )
+    path = REFERENCES_FILE if path is None else path
+    payload = gzip.compress(
+        json.dumps({"format": FORMAT, "references": references}, sort_keys=True).encode(), 9, mtime=0
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, payload)
+    _load.cache_clear()
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="Write the shipped reference table from a best-known store.")
+    parser.add_argument("--store", default="results/best_known.sqlite")
+    parser.add_argument("--out", type=Path, default=REFERENCES_FILE)
+    args = parser.parse_args(argv)
+    with BestKnownStore(args.store, create=False) as store:
+        print(write_references(store, args.out))
+
+
+if __name__ == "__main__":
+    main()

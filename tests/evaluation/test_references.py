@@ -1,0 +1,164 @@
+"""The shipped best-known references: written only from episodes that re-play, loaded into a
+store once and only raising, and every shipped episode re-plays to its return under its bound."""
+
+import multiprocessing
+import sqlite3
+
+import numpy as np
+import pytest
+
+import envs
+import evaluation.references as references
+from evaluation import OPTIMISED_METHOD, BestKnownStore, StoreError, best_known, replay
+from planners import OptimiserOptions, replay_actions
+from planners.optimise import decode_actions, encode_actions
+
+SEEDS = (1_000_000, 1_000_001)
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    """A store with two optimised PointTSP maps and the table written from it."""
+    folder = tmp_path_factory.mktemp("references")
+    store_path, table = folder / "store.sqlite", folder / "table.json.gz"
+    with BestKnownStore(store_path) as store:
+        [scores] = best_known(
+            "PointTSP", SEEDS, store=store, optimiser=OptimiserOptions(budget=8_000, samples=8), version="test"
+        )
+        references.write_references(store, table, tasks=["PointTSP"], seeds=SEEDS)
+    return store_path, table, scores
+
+
+def _record(task="PointTSP", seed=SEEDS[0], value=20.0, bound=None, **extra):
+    return {
+        "task": task,
+        "instance_seed": seed,
+        "value": value,
+        "method": "m",
+        "version": "v",
+        "upper_bound": bound,
+        **extra,
+    }
+
+
+def test_the_optimiser_run_records_replayable_episodes(solved):
+    store_path, _, scores = solved
+    assert np.all(scores.returns >= scores.scripted) and np.all(scores.returns <= scores.bounds)
+    with BestKnownStore(store_path) as store:
+        for seed, value in zip(SEEDS, scores.returns, strict=True):
+            record = store.get("PointTSP", seed)
+            assert record.best_return == value and record.method == OPTIMISED_METHOD
+            assert record.plan["optimiser"]["budget"] == 8_000 and record.plan["order"]
+            again = replay("PointTSP", seed, record)
+            assert again.matches and again.how == "actions"
+
+
+def test_the_written_table_loads_into_an_empty_store_once(solved, tmp_path):
+    _, table, scores = solved
+    shipped = references.shipped_references(table)
+    assert [r["best_return"] for r in shipped] == list(scores.returns)
+    with BestKnownStore(tmp_path / "user.sqlite") as store:
+        assert references.ensure_references(store, table) == 2
+        assert references.ensure_references(store, table) == 0  # the same table: skipped
+        assert list(store.best_returns("PointTSP", SEEDS)) == list(scores.returns)
+        assert all(store.get("PointTSP", s).upper_bound == b for s, b in zip(SEEDS, scores.bounds, strict=True))
+
+
+def test_loading_only_raises_scores_and_only_tightens_bounds(tmp_path):
+    with BestKnownStore(tmp_path / "s.sqlite") as store:
+        store.offer("PointTSP", SEEDS[0], 30.0, method="better", version="v")
+        store.set_upper_bound("PointTSP", SEEDS[0], 31.0)
+        raised = store.load_references(
+            [_record(value=20.0, bound=40.0), _record(seed=SEEDS[1], value=22.0, bound=29.0)], "digest-1"
+        )
+        assert raised == 1
+        first, second = store.get("PointTSP", SEEDS[0]), store.get("PointTSP", SEEDS[1])
+        assert (first.best_return, first.method, first.upper_bound) == (30.0, "better", 31.0)
+        assert (second.best_return, second.upper_bound) == (22.0, 29.0)
+
+
+def test_a_bad_reference_leaves_the_store_unchanged(tmp_path):
+    with BestKnownStore(tmp_path / "s.sqlite") as store:
+        with pytest.raises(ValueError, match="reference 1"):
+            store.load_references([_record(), _record(value=float("nan"))], "digest")
+        assert store.all() == []
+        assert store.load_references([_record()], "digest") == 1  # the digest was not noted
+
+
+def _load(path, digest, out):
+    with BestKnownStore(path) as store:
+        out.put(store.load_references([_record(seed=s, value=20.0 + i) for i, s in enumerate(range(50))], digest))
+
+
+def test_two_processes_loading_the_same_table_load_it_once(tmp_path):
+    path = tmp_path / "s.sqlite"
+    BestKnownStore(path).close()
+    context = multiprocessing.get_context("spawn")
+    out = context.Queue()
+    workers = [context.Process(target=_load, args=(path, "same", out)) for _ in range(2)]
+    for w in workers:
+        w.start()
+    counts = sorted(out.get(timeout=60) for _ in workers)
+    for w in workers:
+        w.join(timeout=60)
+    assert counts == [0, 50]
+    with sqlite3.connect(path) as db:
+        assert db.execute("SELECT count(*) FROM loaded_references").fetchone()[0] == 1
+
+
+def test_a_table_is_written_only_from_episodes_that_replay(solved, tmp_path):
+    store_path, _, _ = solved
+    copy = tmp_path / "copy.sqlite"
+    with BestKnownStore(store_path) as store, BestKnownStore(copy) as other:
+        record = store.get("PointTSP", SEEDS[0])
+        actions = decode_actions(record.plan["actions"])
+        actions[200:500] = 0.0  # no longer the episode that scored
+        [(coasting, _)] = replay_actions([envs.make_instance("PointTSP", SEEDS[0])], [actions])
+        other.offer(
+            "PointTSP",
+            SEEDS[0],
+            record.best_return,
+            method=OPTIMISED_METHOD,
+            version="v",
+            plan={**record.plan, "actions": encode_actions(actions)},
+        )
+        assert coasting < record.best_return
+        with pytest.raises(StoreError, match="re-played"):
+            references.write_references(other, tmp_path / "t.json.gz", tasks=["PointTSP"], seeds=SEEDS[:1])
+        other.offer("PointTSP", SEEDS[1], 25.0, method="scripted", version="v", plan={"order": [1]})
+        with pytest.raises(StoreError, match="no recorded actions"):
+            references.write_references(other, tmp_path / "t.json.gz", tasks=["PointTSP"], seeds=SEEDS[1:])
+    assert not (tmp_path / "t.json.gz").exists()
+
+
+def test_a_record_without_actions_or_a_scripted_plan_has_nothing_to_replay():
+    with pytest.raises(StoreError, match="nothing to replay"):
+        replay("PointTSP", SEEDS[0], {"best_return": 20.0, "method": "ppo", "plan": None})
+
+
+@pytest.mark.shipped_references
+def test_every_shipped_episode_replays_to_its_return_within_its_bound():
+    shipped = references.shipped_references()
+    if not shipped:
+        pytest.skip("this checkout ships no reference table yet")
+    for task in envs.TASKS:
+        rows = [r for r in shipped if r["task"] == task]
+        assert sorted(r["instance_seed"] for r in rows) == list(envs.EVALUATION_SEEDS)
+        instances = [envs.make_instance(task, r["instance_seed"]) for r in rows]
+        replayed = replay_actions(instances, [decode_actions(r["plan"]["actions"]) for r in rows])
+        for row, (value, _) in zip(rows, replayed, strict=True):
+            assert value == row["best_return"], (task, row["instance_seed"])
+            assert value <= row["upper_bound"] + 1e-9, (task, row["instance_seed"])
+
+
+@pytest.mark.shipped_references
+def test_a_new_store_starts_with_the_shipped_references(tmp_path):
+    shipped = references.shipped_references()
+    if not shipped:
+        pytest.skip("this checkout ships no reference table yet")
+    with BestKnownStore(tmp_path / "s.sqlite") as store:
+        best_known("PointTSP", SEEDS[:1], store=store)
+        record = store.get("PointTSP", SEEDS[0])
+        [row] = [r for r in shipped if r["task"] == "PointTSP" and r["instance_seed"] == SEEDS[0]]
+        assert record.best_return >= row["best_return"]
+        assert len(store.all("PointTSP")) == len(envs.EVALUATION_SEEDS)
