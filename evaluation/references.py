@@ -8,13 +8,12 @@ user's store on first use (:func:`ensure_references`: scores only rise, bounds o
 once per table), and :func:`replay` plays any stored or shipped best-known episode again in the
 env, so that a reference is a return anyone can watch happen, not a number to trust.
 
-``python -m evaluation.references --store results/best_known.sqlite`` writes the data file
-from a store (the maintainers' step after an optimiser run; every episode is re-played first).
+``benchmarks/ship_references.py --store results/best_known.sqlite`` writes the data file from a
+store (the maintainers' step after an optimiser run; every episode is re-played first).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import gzip
 import hashlib
@@ -148,9 +147,9 @@ def write_references(
 ) -> Path:
     """Write the reference table of ``tasks`` x ``seeds`` from ``store`` (atomically).
 
-    Every record must carry actions and re-play to its return: the table ships only episodes
-    anyone can watch happen. A map without a score, or one that does not re-play, is an error
-    naming it (nothing is written).
+    Every record must re-play to its return (from its actions, or a scripted record from its
+    plan): the table ships only episodes anyone can watch happen. A map without a score, or one
+    that does not re-play, is an error naming it (nothing is written).
     """
     references = []
     for task in tasks:
@@ -158,12 +157,7 @@ def write_references(
             record = store.get(task, seed)
             if record is None or record.best_return is None:
                 raise StoreError(f"{task} map {seed} has no best-known score in {store.path}: run 'combrl solve' first")
-            if not (isinstance(record.plan, dict) and record.plan.get("actions")):
-                raise StoreError(
-                    f"{task} map {seed}: its best-known return (method {record.method}) has no recorded "
-                    "actions; run 'combrl solve --optimise' so that every map has an episode to ship"
-                )
-            again = replay(task, seed, record)
+            again = replay(task, seed, record)  # raises where there is nothing to replay
             if not again.matches:
                 raise StoreError(f"{task} map {seed}: recorded {again.recorded} but re-played {again.replayed}")
             references.append(
@@ -186,16 +180,3 @@ def write_references(
     atomic_write(path, payload)
     _load.cache_clear()
     return path
-
-
-def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="Write the shipped reference table from a best-known store.")
-    parser.add_argument("--store", default="results/best_known.sqlite")
-    parser.add_argument("--out", type=Path, default=REFERENCES_FILE)
-    args = parser.parse_args(argv)
-    with BestKnownStore(args.store, create=False) as store:
-        print(write_references(store, args.out))
-
-
-if __name__ == "__main__":
-    main()

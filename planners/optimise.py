@@ -226,19 +226,24 @@ def controller_variants(params: ControllerParams | None, count: int, seed: int) 
 
 
 class _Mixture:
-    """One policy over the rows of an env: row i follows ``followers[choice[i]]`` (all of them
-    follow the same plans; each keeps its own plan state, which is the same for all)."""
+    """One policy over the rows of an env: row i follows ``followers[choice[i]]``.
+
+    The followers differ in their gains only. Where a plan stands (the queues, the last zone
+    entered) depends on what happened in the env, not on the gains, so they share one plan
+    state, and only the first advances it: a ColourMatch episode that goes off plan is planned
+    again once, not once per follower."""
 
     def __init__(self, followers: list[PlanFollower], choice: np.ndarray) -> None:
         self.followers, self.choice = followers, choice
+        for f in followers[1:]:
+            f.queues, f.last_entered = followers[0].queues, followers[0].last_entered
 
     def __call__(self, obs: dict[str, np.ndarray], env: TaskVectorEnv) -> np.ndarray:
         actions = np.stack([f(obs, env) for f in self.followers])  # [P, B, 2]
         return actions[self.choice, np.arange(len(self.choice))]
 
     def observe(self, info: dict[str, Any], env: TaskVectorEnv, live: np.ndarray) -> None:
-        for f in self.followers:
-            f.observe(info, env, live)
+        self.followers[0].observe(info, env, live)
 
 
 def _copy_follower_rows(source: PlanFollower, target: PlanFollower, rows: np.ndarray) -> None:

@@ -21,7 +21,9 @@ def solved(tmp_path_factory):
     """A store with two optimised PointTSP maps and the table written from it."""
     folder = tmp_path_factory.mktemp("references")
     store_path, table = folder / "store.sqlite", folder / "table.json.gz"
-    with BestKnownStore(store_path) as store:
+    # Module-scoped, so set up before the per-test fixture that keeps the shipped table out.
+    with pytest.MonkeyPatch.context() as patch, BestKnownStore(store_path) as store:
+        patch.setattr(references, "REFERENCES_FILE", folder / "none.json.gz")
         [scores] = best_known(
             "PointTSP", SEEDS, store=store, optimiser=OptimiserOptions(budget=8_000, samples=8), version="test"
         )
@@ -125,8 +127,8 @@ def test_a_table_is_written_only_from_episodes_that_replay(solved, tmp_path):
         assert coasting < record.best_return
         with pytest.raises(StoreError, match="re-played"):
             references.write_references(other, tmp_path / "t.json.gz", tasks=["PointTSP"], seeds=SEEDS[:1])
-        other.offer("PointTSP", SEEDS[1], 25.0, method="scripted", version="v", plan={"order": [1]})
-        with pytest.raises(StoreError, match="no recorded actions"):
+        other.offer("PointTSP", SEEDS[1], 25.0, method="ppo", version="v", plan=None)
+        with pytest.raises(StoreError, match="nothing to replay"):
             references.write_references(other, tmp_path / "t.json.gz", tasks=["PointTSP"], seeds=SEEDS[1:])
     assert not (tmp_path / "t.json.gz").exists()
 
@@ -139,23 +141,28 @@ def test_a_record_without_actions_or_a_scripted_plan_has_nothing_to_replay():
 @pytest.mark.shipped_references
 def test_every_shipped_episode_replays_to_its_return_within_its_bound():
     shipped = references.shipped_references()
-    if not shipped:
-        pytest.skip("this checkout ships no reference table yet")
+    assert len(shipped) == 3 * len(envs.EVALUATION_SEEDS)
     for task in envs.TASKS:
         rows = [r for r in shipped if r["task"] == task]
         assert sorted(r["instance_seed"] for r in rows) == list(envs.EVALUATION_SEEDS)
-        instances = [envs.make_instance(task, r["instance_seed"]) for r in rows]
-        replayed = replay_actions(instances, [decode_actions(r["plan"]["actions"]) for r in rows])
-        for row, (value, _) in zip(rows, replayed, strict=True):
-            assert value == row["best_return"], (task, row["instance_seed"])
-            assert value <= row["upper_bound"] + 1e-9, (task, row["instance_seed"])
+        # Episodes with actions re-play in one batch; a scripted record (where the scripted
+        # episode beat the optimiser's) is re-driven from its plan.
+        acted = [r for r in rows if r["plan"].get("actions")]
+        instances = [envs.make_instance(task, r["instance_seed"]) for r in acted]
+        replayed = replay_actions(instances, [decode_actions(r["plan"]["actions"]) for r in acted])
+        values = {r["instance_seed"]: v for r, (v, _) in zip(acted, replayed, strict=True)}
+        for r in rows:
+            if r["instance_seed"] not in values:
+                assert r["method"] == "scripted"
+                values[r["instance_seed"]] = replay(task, r["instance_seed"], r).replayed
+        for row in rows:
+            assert values[row["instance_seed"]] == row["best_return"], (task, row["instance_seed"])
+            assert row["best_return"] <= row["upper_bound"] + 1e-9, (task, row["instance_seed"])
 
 
 @pytest.mark.shipped_references
 def test_a_new_store_starts_with_the_shipped_references(tmp_path):
     shipped = references.shipped_references()
-    if not shipped:
-        pytest.skip("this checkout ships no reference table yet")
     with BestKnownStore(tmp_path / "s.sqlite") as store:
         best_known("PointTSP", SEEDS[:1], store=store)
         record = store.get("PointTSP", SEEDS[0])

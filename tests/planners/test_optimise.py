@@ -128,3 +128,15 @@ def test_a_snapshot_of_rows_continues_each_row_exactly():
         assert np.array_equal(copied_reward, reward[[2, 0, 2, 1]])
     assert np.array_equal(copies.physics_state, env.physics_state[[2, 0, 2, 1]])
     assert np.array_equal(copies.task_state.colours, env.task_state.colours[[2, 0, 2, 1]])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", list(envs.TASKS))
+def test_a_large_budget_never_beats_the_certified_bound(task):
+    instances = [envs.make_instance(task, s) for s in (1_000_002, 1_000_050, 1_000_099)]
+    plans = [candidate_plans(inst) for inst in instances]
+    for inst, episode in zip(
+        instances, optimise_episodes(instances, plans, OptimiserOptions(budget=200_000)), strict=True
+    ):
+        assert episode.episode_return <= upper_bound(inst)[0]
+        assert episode.episode_return >= episode.scripted_return
