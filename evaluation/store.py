@@ -310,24 +310,7 @@ class BestKnownStore:
         ``date``). All records are validated before anything is written, so one bad
         record leaves the store unchanged.
         """
-        rows = []
-        for i, record in enumerate(records):
-            try:
-                rows.append(
-                    _offer_row(
-                        record["task"],
-                        record["instance_seed"],
-                        record["value"],
-                        record["method"],
-                        record["version"],
-                        record.get("plan"),
-                        record.get("date"),
-                    )
-                )
-            except KeyError as missing:
-                raise ValueError(f"record {i} lacks the key {missing}") from None
-            except (TypeError, ValueError) as err:
-                raise type(err)(f"record {i}: {err}") from None
+        rows = [_record_row(record, f"record {i}") for i, record in enumerate(records)]
         if not rows:
             return 0
         conn = self._conn
@@ -353,24 +336,13 @@ class BestKnownStore:
         """
         rows, bounds = [], []
         for i, record in enumerate(records):
-            try:
-                rows.append(
-                    _offer_row(
-                        record["task"],
-                        record["instance_seed"],
-                        record["value"],
-                        record["method"],
-                        record["version"],
-                        record.get("plan"),
-                        record.get("date"),
-                    )
-                )
-                if record.get("upper_bound") is not None:
-                    bounds.append((rows[-1][0], rows[-1][1], _check_finite(record["upper_bound"], "upper_bound")))
-            except KeyError as missing:
-                raise ValueError(f"reference {i} lacks the key {missing}") from None
-            except (TypeError, ValueError) as err:
-                raise type(err)(f"reference {i}: {err}") from None
+            rows.append(_record_row(record, f"reference {i}"))
+            if record.get("upper_bound") is not None:
+                bound = record["upper_bound"]
+                try:
+                    bounds.append((rows[-1][0], rows[-1][1], _check_finite(bound, "upper_bound")))
+                except (TypeError, ValueError) as err:
+                    raise type(err)(f"reference {i}: {err}") from None
         digest = _check_text(digest, "digest")
         conn = self._conn
         with _translate_errors(self.path):
@@ -829,6 +801,25 @@ def _utc_iso(date: datetime | str | None) -> str:
     if date.tzinfo is None or date.utcoffset() is None:
         raise ValueError(f"date {date.isoformat()} has no time zone; give it one, e.g. UTC")
     return date.astimezone(UTC).isoformat()
+
+
+def _record_row(record: Mapping[str, Any], name: str) -> tuple[Any, ...]:
+    """One offer's row from a record mapping (the keyword arguments of ``offer``); errors name
+    the record."""
+    try:
+        return _offer_row(
+            record["task"],
+            record["instance_seed"],
+            record["value"],
+            record["method"],
+            record["version"],
+            record.get("plan"),
+            record.get("date"),
+        )
+    except KeyError as missing:
+        raise ValueError(f"{name} lacks the key {missing}") from None
+    except (TypeError, ValueError) as err:
+        raise type(err)(f"{name}: {err}") from None
 
 
 def _offer_row(
