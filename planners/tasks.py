@@ -18,7 +18,7 @@ from .travel import CalibratedModel, LowerBoundModel, TravelModel, TurnAwareMode
 
 __all__ = ["CANDIDATE_SCALES", "candidate_plans", "plan_instance", "problem_for", "upper_bound"]
 
-CANDIDATE_SCALES = (1.0, 0.85, 0.7)
+CANDIDATE_SCALES = (1.0, 0.85, 0.7, 0.55, 0.4)
 """:func:`candidate_plans`: factors on the calibrated model's per-leg and per-radian costs."""
 
 
