@@ -81,6 +81,10 @@ class Solve:
     """With --optimise: env steps per map, all samples counted (a scripted episode is about 1 000)."""
     samples: int = 16
     """With --optimise: sampled continuations per window."""
+    plans: Literal["best", "each"] = "best"
+    """With --optimise: search from the candidate plan whose scripted episode scores most, or
+    from each candidate plan with a share of the budget (TimedTSP: a plan whose scripted episode
+    misses a deadline may still meet them all after the search)."""
 
     def run(self) -> int:
         from envs._version import combrl_version
@@ -90,7 +94,7 @@ class Solve:
         optimiser = None
         if self.optimise:
             try:
-                optimiser = OptimiserOptions(budget=self.budget, samples=self.samples)
+                optimiser = OptimiserOptions(budget=self.budget, samples=self.samples, plans=self.plans)
             except ValueError as error:
                 raise UsageError(f"--budget / --samples: {error}") from None
         scores = best_known(
@@ -132,12 +136,14 @@ class Replay:
             with BestKnownStore(self.store, create=False) as store:
                 record = store.get(task, self.instance)
             source = self.store
+        elif not self.shipped:
+            source = f"shipped references (there is no store at {self.store})"
         if record is None or record.best_return is None:
             matches = [r for r in shipped_references() if r["task"] == task and r["instance_seed"] == self.instance]
             if not matches:
                 raise UsageError(
                     f"no best-known episode of {task} map {self.instance} in {source}"
-                    + ("" if source == "shipped references" else " or the shipped references")
+                    + ("" if source.startswith("shipped references") else " or the shipped references")
                     + ": run 'combrl solve' on it first"
                 )
             record, source = matches[0], "shipped references"

@@ -46,6 +46,17 @@ def check_integer(value: object, name: str, *, minimum: int, maximum: int | None
     return int(number)
 
 
+def check_rows(rows: npt.ArrayLike, batch_size: int) -> np.ndarray:
+    """``rows`` as a 1-D array of row indices in [0, batch_size); anything else (a boolean mask,
+    floats, a negative index) is refused rather than read as something it is not."""
+    array = np.asarray(rows)
+    if array.ndim != 1 or not len(array) or not np.issubdtype(array.dtype, np.integer):
+        raise ValueError(f"rows must be a non-empty 1-D list of row indices, got {array.dtype} of shape {array.shape}")
+    if array.min() < 0 or array.max() >= batch_size:
+        raise ValueError(f"rows must lie in [0, {batch_size}), got {array.min()} … {array.max()}")
+    return array.astype(np.intp)
+
+
 def observation_space(spec: TaskSpec, n_zones: int | None = None) -> spaces.Dict:
     """The single-env ``Dict(agent=Box(8,), zones=Box(N, d))`` space (SPEC section 4)."""
     n = spec.n_zones if n_zones is None else n_zones
@@ -235,7 +246,7 @@ class TaskBatch:
         for :meth:`restore` into a batch of ``len(rows)``; default every row.
         """
         current = self._require_state("taking a snapshot")
-        take = np.arange(self.batch_size) if rows is None else np.asarray(rows, dtype=np.intp)
+        take = np.arange(self.batch_size) if rows is None else check_rows(rows, self.batch_size)
         # Every field but the task name is a per-row array (or None where the task has none).
         state = {k: (v[take] if isinstance(v, np.ndarray) else v) for k, v in dataclasses.asdict(current).items()}
         instances: list[dict[str, Any]] = []

@@ -12,7 +12,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ._batch import TaskBatch, action_space, check_integer, observation_space, resolve_instance
+from ._batch import TaskBatch, action_space, check_integer, check_rows, observation_space, resolve_instance
 from .instances import HORIZON, TRAINING_SEEDS, Instance, task_spec
 from .rules import TaskState
 from .world import PointWorld
@@ -337,7 +337,7 @@ class TaskVectorEnv(VectorEnv):
         ``rows``: the snapshot of a batch made of these sub-envs, in this order (repeats
         allowed), to restore into an env of ``len(rows)`` sub-envs (e.g. many copies of one
         state to try different actions from); default every sub-env."""
-        take = np.arange(self.num_envs) if rows is None else np.asarray(rows, dtype=np.intp)
+        take = np.arange(self.num_envs) if rows is None else check_rows(rows, self.num_envs)
         return {
             "batch": self._batch.snapshot(take),
             "rngs": [self._rngs[r].bit_generator.state for r in take],

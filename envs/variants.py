@@ -30,7 +30,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
-from ._batch import TaskBatch
+from ._batch import TaskBatch, check_rows
 from .env import TaskEnv, TaskVectorEnv
 from .instances import Instance
 from .rules import StepOutcome, TaskState, nearest_wanted_zone
@@ -105,7 +105,7 @@ class _GuidedBatch(TaskBatch):
         """The base snapshot plus the remaining plans, targets and shaped-reward state (of
         ``rows`` only, in that order, if given)."""
         snap = super().snapshot(rows)
-        take = np.arange(self.batch_size) if rows is None else np.asarray(rows, dtype=np.intp)
+        take = np.arange(self.batch_size) if rows is None else check_rows(rows, self.batch_size)
         snap["guided"] = {
             "plans": [list(self.plans[r]) for r in take],
             "target": self.target[take],

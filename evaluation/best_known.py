@@ -150,7 +150,7 @@ def best_known(
                     instances,
                     # The default plan, then the plans of faster models (planners.candidate_plans).
                     [
-                        [p, *candidate_plans(inst, CANDIDATE_SCALES[1:])]
+                        [p, *(c for c in candidate_plans(inst, CANDIDATE_SCALES[1:]) if c.order != p.order)]
                         for p, inst in zip(plans, instances, strict=True)
                     ],
                     optimiser,
@@ -178,10 +178,10 @@ def best_known(
                 # as raised, whether its scripted or its optimised episode raised it.
                 for i, (seed, plan, result, bound) in enumerate(zip(seeds, plans, results, bound_array, strict=True)):
                     db.set_upper_bound(task, seed, float(bound))
-                    raised = db.offer(
-                        task, seed, result.episode_return, method=BASELINE_METHOD, version=version, plan=plan.to_dict()
-                    )
+                    raised = False
                     if optimised:
+                        # Offered first: of equal returns the store keeps the first, and this one
+                        # carries the actions that re-play it.
                         episode = optimised[i]
                         provenance = {
                             **episode.plan.to_dict(),
@@ -190,7 +190,10 @@ def best_known(
                             "scripted_return": episode.scripted_return,
                         }
                         value = episode.episode_return
-                        raised |= db.offer(task, seed, value, method=OPTIMISED_METHOD, version=version, plan=provenance)
+                        raised = db.offer(task, seed, value, method=OPTIMISED_METHOD, version=version, plan=provenance)
+                    raised |= db.offer(
+                        task, seed, result.episode_return, method=BASELINE_METHOD, version=version, plan=plan.to_dict()
+                    )
                     new_best += raised
             summaries.append(
                 TaskScores(

@@ -3,7 +3,8 @@
 Normalised returns divide by each map's best-known return, so every user should divide by the
 best ones without re-running the optimiser. The package carries them as a data file,
 ``evaluation/data/best_known.json.gz``: per (task, evaluation map) the return, the certified
-upper bound, the method, version and date, and the episode's recorded actions. They enter a
+upper bound, the method, version and date, and the episode's recorded actions (or, for a
+scripted episode the optimiser did not beat, its plan). They enter a
 user's store on first use (:func:`ensure_references`: scores only rise, bounds only tighten,
 once per table), and :func:`replay` plays any stored or shipped best-known episode again in the
 env, so that a reference is a return anyone can watch happen, not a number to trust.
@@ -114,9 +115,10 @@ def _plan_of(task: str, provenance: dict[str, Any]) -> Plan:
 def replay(task: str, instance_seed: int, record: BestKnown | dict[str, Any]) -> Replayed:
     """Play a best-known record's episode again in a fresh env.
 
-    A record with actions in its provenance (the optimiser's, every shipped one) is re-played
-    action for action; a scripted record without them is re-driven from its zone order by the
-    scripted controller (the same code gives the same episode). Anything else has nothing to
+    A record with actions in its provenance (the optimiser's) is re-played action for action; a
+    scripted record without them is re-driven from its zone order by the scripted controller
+    (the same code gives the same episode; a few shipped records are such, where the optimiser
+    found nothing better than the scripted episode). Anything else has nothing to
     replay and raises ``StoreError`` saying so.
     """
     task = envs.canonical_task_name(task)
@@ -126,7 +128,10 @@ def replay(task: str, instance_seed: int, record: BestKnown | dict[str, Any]) ->
         raise StoreError(f"{task} map {instance_seed} has an upper bound but no best-known episode yet")
     instance = envs.make_instance(task, instance_seed)
     if isinstance(provenance, dict) and provenance.get("actions"):
-        [(value, success)] = replay_actions([instance], [decode_actions(provenance["actions"])])
+        try:
+            [(value, success)] = replay_actions([instance], [decode_actions(provenance["actions"])])
+        except ValueError as error:  # not a whole episode: it cannot be the one that scored
+            raise StoreError(f"{task} map {instance_seed}: the recorded actions do not re-play: {error}") from None
         how = "actions"
     elif isinstance(provenance, dict) and provenance.get("order") is not None and method == "scripted":
         [episode] = run_plans([instance], [_plan_of(task, provenance)])

@@ -343,9 +343,17 @@ class BestKnownStore:
                     bounds.append((rows[-1][0], rows[-1][1], _check_finite(bound, "upper_bound")))
                 except (TypeError, ValueError) as err:
                     raise type(err)(f"reference {i}: {err}") from None
+                if bound < rows[-1][2] - 1e-9:
+                    raise ValueError(f"reference {i}: its return {rows[-1][2]} exceeds its own upper bound {bound}")
         digest = _check_text(digest, "digest")
         conn = self._conn
         with _translate_errors(self.path):
+            # Loaded already (every later use): a read, no write lock taken.
+            if (
+                _has_table(conn, "loaded_references")
+                and conn.execute("SELECT 1 FROM loaded_references WHERE digest = ?", (digest,)).fetchone()
+            ):
+                return 0
             conn.execute("BEGIN IMMEDIATE")
             try:
                 # A table of its own, made on first use: files written before it existed
@@ -801,6 +809,10 @@ def _utc_iso(date: datetime | str | None) -> str:
     if date.tzinfo is None or date.utcoffset() is None:
         raise ValueError(f"date {date.isoformat()} has no time zone; give it one, e.g. UTC")
     return date.astimezone(UTC).isoformat()
+
+
+def _has_table(conn: sqlite3.Connection, name: str) -> bool:
+    return conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)).fetchone() is not None
 
 
 def _record_row(record: Mapping[str, Any], name: str) -> tuple[Any, ...]:

@@ -23,7 +23,8 @@ scripted controller as both the nominal policy and the rollout that scores a sam
 
 Everything runs batched: every map's samples are rows of one ``TaskVectorEnv``. Noise comes from
 a generator seeded by (``seed``, map seed, sweep, window), so a map's result does not depend on
-which other maps share the batch. :func:`replay_actions` re-plays recorded actions in a fresh
+which other maps share the batch (a hand-made instance without a seed is keyed by its position
+in the call instead). :func:`replay_actions` re-plays recorded actions in a fresh
 env and is what confirms a return before it is offered anywhere.
 """
 
@@ -64,7 +65,9 @@ class OptimiserOptions:
     """How hard and how to search (``budget`` is the knob; the rest rarely needs changing)."""
 
     budget: int = 200_000
-    """Env steps per map, all samples counted (a scripted episode is about 1 000)."""
+    """Env steps per map spent on samples and on the scripted episodes it starts from (a
+    scripted episode is about 1 000). A window begun under budget runs to its end; the walk
+    along the incumbent and the final replay are not counted."""
     samples: int = 16
     """Rows per window, the noise-free continuation among them."""
     window: int = 50
@@ -73,9 +76,14 @@ class OptimiserOptions:
     """The noise holds each value for this many steps (smooth enough for the robot to follow)."""
     noise: tuple[float, float] = (0.3, 0.3)
     """Standard deviation of the noise on (thrust, yaw command), in action units."""
+    plans: str = "best"
+    """With several candidate plans per map: ``best`` searches from the plan whose scripted
+    episode scores most; ``each`` searches from every plan with an equal share of the budget
+    and keeps the best result (for TimedTSP, where a plan that ends early when driven as it is
+    may still be the one that meets every deadline after the search)."""
     variants: int = 8
-    """Controller gains to finish a sample with: the given ones and ``variants - 1`` drawn
-    around them (:func:`controller_variants`); each sample but the noise-free one draws one."""
+    """Controller gains to finish a sample with: the given ones and ``variants - 1`` with some
+    gains drawn afresh (:func:`controller_variants`); each sample but the noise-free one picks one."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -83,6 +91,8 @@ class OptimiserOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if self.plans not in ("best", "each"):
+            raise ValueError(f"plans must be 'best' or 'each', got {self.plans!r}")
         if len(self.noise) != 2 or not all(np.isfinite(s) and s > 0 for s in self.noise):
             raise ValueError(f"noise must be two finite standard deviations > 0, got {self.noise!r}")
 
@@ -137,7 +147,10 @@ def _as_float32(actions: np.ndarray) -> np.ndarray:
 
 
 def replay_actions(instances: Sequence[Instance], actions: Sequence[np.ndarray]) -> list[tuple[float, bool]]:
-    """(return, success) of each recorded action sequence, re-played from reset in a fresh env."""
+    """(return, success) of each recorded action sequence, re-played from reset in a fresh env.
+
+    Each sequence must be a whole episode: a ``ValueError`` names one that ends before its last
+    action or has not ended after it."""
     if len(instances) != len(actions) or not instances:
         raise ValueError("replay_actions needs one action sequence per instance, and at least one")
     for seq in actions:
@@ -151,15 +164,25 @@ def replay_actions(instances: Sequence[Instance], actions: Sequence[np.ndarray])
         table[i, : len(seq)] = np.asarray(seq, dtype=np.float32)
     returns = np.zeros(len(instances))
     success = np.zeros(len(instances), dtype=bool)
-    done = np.zeros(len(instances), dtype=bool)
+    ended_at = np.zeros(len(instances), dtype=np.int64)  # 0: still running
     for t in range(table.shape[1]):
         _, reward, terminated, truncated, info = env.step(table[:, t])
-        live = ~done & (t < lengths)
+        live = (ended_at == 0) & (t < lengths)
         returns[live] += reward[live]
         ended = live & (terminated | truncated)
         success[ended] = info["is_success"][ended]
-        done |= ended | (t + 1 >= lengths)
+        ended_at[ended] = t + 1
     env.close()
+    # A recorded episode is a whole one: its actions stop exactly where it ended. A shorter list
+    # would certify the return of an episode cut off (ColourMatch rewards can be negative).
+    wrong = np.flatnonzero(ended_at != lengths)
+    if len(wrong):
+        i = int(wrong[0])
+        raise ValueError(
+            f"{instances[i].task} map {instances[i].seed}: {lengths[i]} recorded actions, but the episode "
+            + (f"ended after {ended_at[i]}" if ended_at[i] else "had not ended after them")
+            + "; a recorded episode holds every action up to its end, and none after"
+        )
     return [(float(r), bool(s)) for r, s in zip(returns, success, strict=True)]
 
 
@@ -204,9 +227,10 @@ def _drive(
 
 
 def controller_variants(params: ControllerParams | None, count: int, seed: int) -> list[ControllerParams]:
-    """``params`` (default gains if None) and ``count - 1`` variants drawn around them from
-    ``seed``: the corner speed, braking, speed gain, thrust power, look-ahead and entry margin
-    are the gains that trade safety for time (ranges where the default controller still works)."""
+    """``params`` (default gains if None) and ``count - 1`` variants of them from ``seed``: the
+    corner speed, braking, speed gain, thrust power, look-ahead and entry margin, the gains that
+    trade safety for time, are drawn from fixed ranges (where the default controller still
+    works); the other gains stay as given."""
     base = params or ControllerParams()
     rng = np.random.default_rng([seed, 0x5EED])
     variants = [base]
@@ -230,8 +254,9 @@ class _Mixture:
 
     The followers differ in their gains only. Where a plan stands (the queues, the last zone
     entered) depends on what happened in the env, not on the gains, so they share one plan
-    state, and only the first advances it: a ColourMatch episode that goes off plan is planned
-    again once, not once per follower."""
+    state: only the first observes the steps (a ColourMatch episode that goes off plan is planned
+    again once, not once per follower), and a TSP queue's visited zones, dropped by whichever
+    follower looks first, are the same for all."""
 
     def __init__(self, followers: list[PlanFollower], choice: np.ndarray) -> None:
         self.followers, self.choice = followers, choice
@@ -252,10 +277,15 @@ def _copy_follower_rows(source: PlanFollower, target: PlanFollower, rows: np.nda
     target.last_entered = source.last_entered[rows].copy()
 
 
-def _map_generator(seed: int, instance: Instance, index: int, sweep: int, start: int) -> np.random.Generator:
-    # A hand-made instance has no seed: its position in the call stands in for one.
+def _map_generator(
+    seed: int, instance: Instance, index: int, stream: int, sweep: int, start: int
+) -> np.random.Generator:
+    # A hand-made instance has no seed: its position in the call stands in for one. ``stream``
+    # tells apart the searches of one map from different plans (0 keeps the key of one search).
     key = instance.seed if instance.seed is not None else -1 - index
-    return np.random.default_rng([seed, key & 0xFFFFFFFF, key >> 32 & 0xFFFFFFFF, sweep, start])
+    return np.random.default_rng(
+        [seed, key & 0xFFFFFFFF, key >> 32 & 0xFFFFFFFF, sweep, start] + ([stream] if stream else [])
+    )
 
 
 def optimise_episodes(
@@ -276,16 +306,57 @@ def optimise_episodes(
     options = options or OptimiserOptions()
     if len(instances) != len(plans) or not instances:
         raise ValueError("optimise_episodes needs one plan per instance, and at least one instance")
-    task, n_zones = instances[0].task, instances[0].n_zones
+    task = instances[0].task
     if any(inst.task != task for inst in instances):
         raise ValueError("optimise_episodes takes instances of one task at a time")
+    candidates = [[p] if isinstance(p, Plan) else list(p) for p in plans]
+    if any(not c for c in candidates):
+        raise ValueError("every instance needs at least one plan")
+    everyone = np.full(len(instances), options.budget, dtype=np.int64)
+    if options.plans == "best" or all(len(c) == 1 for c in candidates):
+        return _search(instances, candidates, everyone, [0] * len(instances), options, params, progress)
+    # One search per (map, plan), the map's budget shared out; the best of a map's searches wins.
+    entries = [(i, j) for i, c in enumerate(candidates) for j in range(len(c))]
+    budgets = np.array([max(1, options.budget // len(candidates[i])) for i, _ in entries], dtype=np.int64)
+    found = _search(
+        [instances[i] for i, _ in entries],
+        [[candidates[i][j]] for i, j in entries],
+        budgets,
+        [j for _, j in entries],
+        options,
+        params,
+        progress,
+    )
+    results = []
+    for i in range(len(instances)):
+        mine = [found[e] for e, (owner, _) in enumerate(entries) if owner == i]
+        winner = max(mine, key=lambda e: e.episode_return)  # the first of equals: the earlier plan
+        results.append(
+            dataclasses.replace(
+                winner,
+                scripted_return=max(e.scripted_return for e in mine),
+                env_steps=sum(e.env_steps for e in mine),
+            )
+        )
+    return results
+
+
+def _search(
+    instances: Sequence[Instance],
+    candidates: list[list[Plan]],
+    budgets: np.ndarray,
+    streams: list[int],
+    options: OptimiserOptions,
+    params: ControllerParams | None,
+    progress: str | None,
+) -> list[OptimisedEpisode]:
+    """The search of :func:`optimise_episodes`: map i starts from the best scripted episode of
+    ``candidates[i]`` and spends ``budgets[i]`` env steps; ``streams[i]`` keys its noise."""
+    task, n_zones = instances[0].task, instances[0].n_zones
     m, k = len(instances), options.samples
 
     # The scripted episode of every candidate plan; each map's best is its first incumbent,
     # and its plan the one the search follows.
-    candidates = [[p] if isinstance(p, Plan) else list(p) for p in plans]
-    if any(not c for c in candidates):
-        raise ValueError("every instance needs at least one plan")
     owner = np.repeat(np.arange(m), [len(c) for c in candidates])
     flat = [p for c in candidates for p in c]
     starts = TaskVectorEnv(task, len(flat), n_zones=n_zones)
@@ -302,7 +373,7 @@ def optimise_episodes(
     nominal = TaskVectorEnv(task, m, n_zones=n_zones)
     improvements = np.zeros(m, dtype=np.int64)
     bar = tqdm(
-        total=m * options.budget,
+        total=int(budgets.sum()),
         desc=progress,
         unit="step",
         unit_scale=True,
@@ -310,23 +381,25 @@ def optimise_episodes(
         disable=progress is None or not sys.stderr.isatty(),
     )
     bar.update(int(used.sum()))
-    samples_env: dict[int, TaskVectorEnv] = {}
+    samples_env: TaskVectorEnv | None = None
     variants = controller_variants(params, options.variants, options.seed)
     sweep = 0
-    while (used < options.budget).any():
+    while (used < budgets).any():
         # One sweep: the nominal rows walk along their incumbents window by window.
         nominal.reset(seed=0, options={"instances": list(instances)})
         walker = PlanFollower(nominal, followed, params)
         prefix = np.zeros(m)  # return collected by each incumbent before the window
         start = 0
         while True:
-            active = np.flatnonzero((used < options.budget) & (np.array([len(a) for a in incumbent]) > start))
+            active = np.flatnonzero((used < budgets) & (np.array([len(a) for a in incumbent]) > start))
             if start >= HORIZON or not len(active):
                 break
             rows = np.repeat(active, k)
-            if len(rows) not in samples_env:
-                samples_env[len(rows)] = TaskVectorEnv(task, len(rows), n_zones=n_zones)
-            env = samples_env[len(rows)]
+            if samples_env is None or samples_env.num_envs != len(rows):
+                if samples_env is not None:  # fewer maps left: a smaller batch (and thread pool)
+                    samples_env.close()
+                samples_env = TaskVectorEnv(task, len(rows), n_zones=n_zones)
+            env = samples_env
             env.restore(nominal.snapshot(rows))
             followers = [PlanFollower(env, [followed[r] for r in rows], v) for v in variants]
             for follower in followers:
@@ -334,7 +407,7 @@ def optimise_episodes(
             noise = np.zeros((len(rows), options.window, 2))
             choice = np.zeros(len(rows), dtype=np.intp)
             for j, i in enumerate(active):
-                rng = _map_generator(options.seed, instances[int(i)], int(i), sweep, start)
+                rng = _map_generator(options.seed, instances[int(i)], int(i), streams[int(i)], sweep, start)
                 draws = rng.normal(0.0, options.noise, size=(k - 1, -(-options.window // options.knot), 2))
                 noise[j * k + 1 : (j + 1) * k] = np.repeat(draws, options.knot, axis=1)[:, : options.window]
                 choice[j * k + 1 : (j + 1) * k] = rng.integers(len(variants), size=k - 1)
@@ -366,12 +439,14 @@ def optimise_episodes(
                 start += 1
         sweep += 1
     bar.close()
-    for env in samples_env.values():
-        env.close()
+    if samples_env is not None:
+        samples_env.close()
     nominal.close()
 
     replayed = replay_actions(instances, incumbent)
     for inst, (ret, _), claimed in zip(instances, replayed, best, strict=True):
+        # The search summed the prefix and the rest apart, so the last bit may differ; what is
+        # returned is the replay's sum, from reset, as every later replay adds it up.
         if abs(ret - claimed) > 1e-9:
             raise ReplayMismatch(
                 f"{task} map {inst.seed}: the optimised actions re-played to {ret:.6f}, not the "
@@ -380,7 +455,7 @@ def optimise_episodes(
     return [
         OptimisedEpisode(
             instance=instances[i],
-            episode_return=float(best[i]),
+            episode_return=replayed[i][0],
             actions=incumbent[i],
             success=bool(replayed[i][1]),
             scripted_return=float(scripted[i]),

@@ -79,6 +79,13 @@ def test_loading_only_raises_scores_and_only_tightens_bounds(tmp_path):
         assert (second.best_return, second.upper_bound) == (22.0, 29.0)
 
 
+def test_a_reference_above_its_own_bound_is_refused(tmp_path):
+    with BestKnownStore(tmp_path / "s.sqlite") as store:
+        with pytest.raises(ValueError, match="exceeds its own upper bound"):
+            store.load_references([_record(value=30.0, bound=29.0)], "digest")
+        assert store.all() == []
+
+
 def test_a_bad_reference_leaves_the_store_unchanged(tmp_path):
     with BestKnownStore(tmp_path / "s.sqlite") as store:
         with pytest.raises(ValueError, match="reference 1"):
@@ -114,8 +121,9 @@ def test_a_table_is_written_only_from_episodes_that_replay(solved, tmp_path):
     with BestKnownStore(store_path) as store, BestKnownStore(copy) as other:
         record = store.get("PointTSP", SEEDS[0])
         actions = decode_actions(record.plan["actions"])
-        actions[200:500] = 0.0  # no longer the episode that scored
-        [(coasting, _)] = replay_actions([envs.make_instance("PointTSP", SEEDS[0])], [actions])
+        actions[200:500] = 0.0  # no longer the episode that scored: it has not ended after them
+        with pytest.raises(ValueError, match="had not ended"):
+            replay_actions([envs.make_instance("PointTSP", SEEDS[0])], [actions])
         other.offer(
             "PointTSP",
             SEEDS[0],
@@ -124,8 +132,7 @@ def test_a_table_is_written_only_from_episodes_that_replay(solved, tmp_path):
             version="v",
             plan={**record.plan, "actions": encode_actions(actions)},
         )
-        assert coasting < record.best_return
-        with pytest.raises(StoreError, match="re-played"):
+        with pytest.raises(StoreError, match="do not re-play"):
             references.write_references(other, tmp_path / "t.json.gz", tasks=["PointTSP"], seeds=SEEDS[:1])
         other.offer("PointTSP", SEEDS[1], 25.0, method="ppo", version="v", plan=None)
         with pytest.raises(StoreError, match="nothing to replay"):

@@ -70,8 +70,12 @@ def test_a_changed_action_is_caught_by_the_replay(pointtsp, optimised):
     instances, _ = pointtsp
     tampered = optimised[0].actions.copy()
     tampered[100:400] = 0.0  # the robot coasts for 300 steps: it cannot finish as fast
-    [(value, _)] = replay_actions(instances[:1], [tampered])
-    assert value < optimised[0].episode_return
+    with pytest.raises(ValueError, match="had not ended after them"):
+        replay_actions(instances[:1], [tampered])
+    # Padded to the horizon with its controller gone, the episode scores less than recorded.
+    padded = np.concatenate([tampered, np.zeros((envs.HORIZON - len(tampered), 2), np.float32)])
+    [(value, success)] = replay_actions(instances[:1], [padded])
+    assert value < optimised[0].episode_return and not success
 
 
 def test_a_maps_result_does_not_depend_on_the_maps_beside_it(pointtsp, optimised):
@@ -140,3 +144,32 @@ def test_a_large_budget_never_beats_the_certified_bound(task):
     ):
         assert episode.episode_return <= upper_bound(inst)[0]
         assert episode.episode_return >= episode.scripted_return
+
+
+def test_a_replay_must_hold_the_whole_episode_and_nothing_after(pointtsp, optimised):
+    instances, _ = pointtsp
+    actions = optimised[0].actions
+    with pytest.raises(ValueError, match="had not ended after them"):
+        replay_actions(instances[:1], [actions[:-1]])
+    with pytest.raises(ValueError, match=f"ended after {len(actions)}"):
+        replay_actions(instances[:1], [np.concatenate([actions, np.zeros((5, 2), np.float32)])])
+
+
+def test_a_search_whose_episode_does_not_replay_raises(pointtsp, monkeypatch):
+    import planners.optimise as optimise
+
+    instances, plans = pointtsp
+    real = optimise.replay_actions
+    monkeypatch.setattr(optimise, "replay_actions", lambda i, a: [(r + 0.01, s) for r, s in real(i, a)])
+    with pytest.raises(optimise.ReplayMismatch, match="re-played to"):
+        optimise_episodes(instances[:1], plans[:1], OptimiserOptions(budget=1, samples=2))
+
+
+def test_a_snapshot_refuses_rows_that_are_not_row_indices():
+    env = TaskVectorEnv("PointTSP", 3)
+    env.reset(seed=0)
+    for rows, message in [([True, False, True], "row indices"), ([0.0, 1.0], "row indices"), ([0, 3], r"\[0, 3\)")]:
+        with pytest.raises(ValueError, match=message):
+            env.snapshot(rows)
+    with pytest.raises(ValueError, match=r"\[0, 3\)"):
+        env.snapshot([-1])
