@@ -79,6 +79,9 @@ class TaskScores:
     seconds: float
     """Wall time of the whole task: planning, bounds, driving, optimising and recording."""
     optimiser: OptimiserOptions | None = None
+    stored: np.ndarray | None = None
+    """The store's best-known return per instance after this run (the shipped references and
+    every earlier run included); None without a store."""
 
     @property
     def fraction_of_bound(self) -> np.ndarray:
@@ -172,7 +175,7 @@ def best_known(
                     f"{task} map {seeds[k]}: return {returns[k]:.6f} exceeds its certified upper bound "
                     f"{bound_array[k]:.6f}; the bound is unsound (nothing of {task} was recorded)"
                 )
-            new_best = 0
+            new_best, stored = 0, None
             if db is not None:
                 # The instances were made from these seeds, in this order; a map counts once
                 # as raised, whether its scripted or its optimised episode raised it.
@@ -195,6 +198,7 @@ def best_known(
                         task, seed, result.episode_return, method=BASELINE_METHOD, version=version, plan=plan.to_dict()
                     )
                     new_best += raised
+                stored = db.best_returns(task, seeds)
             summaries.append(
                 TaskScores(
                     task=task,
@@ -208,6 +212,7 @@ def best_known(
                     new_best=int(new_best),
                     seconds=time.perf_counter() - began,
                     optimiser=optimiser,
+                    stored=stored,
                 )
             )
     return summaries
@@ -215,7 +220,9 @@ def best_known(
 
 def format_summary(scores: TaskScores) -> str:
     """A Markdown table of one task's :class:`TaskScores` (what ``combrl solve`` prints); with the
-    optimiser, the scripted controller's own figures beside the optimised ones."""
+    optimiser, the scripted controller's own figures beside the optimised ones; with a store,
+    its best-known returns after this run (what normalised scores divide by) and their fraction
+    of the bound."""
     ms = 1e3 * scores.solver_s
     fraction = scores.fraction_of_bound
     title = f"{scores.task} ({len(scores.seeds)} maps, planner {scores.planner}"
@@ -229,6 +236,9 @@ def format_summary(scores: TaskScores) -> str:
     if scores.optimiser is not None:
         head += "| scripted return | scripted / bound "
         cells += f"| {scores.scripted.mean():.3f} | {(scores.scripted / scores.bounds).mean():.3f} "
+    if scores.stored is not None:
+        head += "| store's best-known | best-known / bound "
+        cells += f"| {scores.stored.mean():.3f} | {(scores.stored / scores.bounds).mean():.3f} "
     head += "| solver ms (median, max) | new best | total s |"
     cells += f"| {np.median(ms):.1f}, {ms.max():.1f} | {scores.new_best} | {scores.seconds:.1f} |"
     return "\n".join([title + ")", head, "|" + "---|" * (head.count("|") - 1), cells])

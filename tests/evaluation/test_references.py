@@ -171,8 +171,9 @@ def test_every_shipped_episode_replays_to_its_return_within_its_bound():
 def test_a_new_store_starts_with_the_shipped_references(tmp_path):
     shipped = references.shipped_references()
     with BestKnownStore(tmp_path / "s.sqlite") as store:
-        best_known("PointTSP", SEEDS[:1], store=store)
+        [scores] = best_known("PointTSP", SEEDS[:1], store=store)
         record = store.get("PointTSP", SEEDS[0])
         [row] = [r for r in shipped if r["task"] == "PointTSP" and r["instance_seed"] == SEEDS[0]]
-        assert record.best_return >= row["best_return"]
+        assert record.best_return >= row["best_return"] > scores.scripted[0]
+        assert scores.stored[0] == record.best_return  # what combrl solve's table reports
         assert len(store.all("PointTSP")) == len(envs.EVALUATION_SEEDS)
