@@ -92,6 +92,10 @@ class Solve:
         from planners import OptimiserOptions
 
         optimiser = None
+        tuning = [f for f in dataclasses.fields(self) if f.name in ("budget", "samples", "plans")]
+        changed = [f"--{f.name}" for f in tuning if getattr(self, f.name) != f.default]
+        if changed and not self.optimise:
+            raise UsageError(f"{', '.join(changed)} set the optimiser: add --optimise to run it")
         if self.optimise:
             try:
                 optimiser = OptimiserOptions(budget=self.budget, samples=self.samples, plans=self.plans)

@@ -87,13 +87,14 @@ class OptimiserOptions:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name, low in (("budget", 1), ("samples", 2), ("window", 1), ("knot", 1), ("variants", 1)):
+        for name, low in (("budget", 1), ("samples", 2), ("window", 1), ("knot", 1), ("variants", 1), ("seed", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
         if self.plans not in ("best", "each"):
             raise ValueError(f"plans must be 'best' or 'each', got {self.plans!r}")
-        if len(self.noise) != 2 or not all(np.isfinite(s) and s > 0 for s in self.noise):
+        noise = np.asarray(self.noise, dtype=object)
+        if noise.shape != (2,) or not all(isinstance(s, int | float) and np.isfinite(s) and s > 0 for s in noise):
             raise ValueError(f"noise must be two finite standard deviations > 0, got {self.noise!r}")
 
     def to_dict(self) -> dict[str, Any]:

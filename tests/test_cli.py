@@ -117,6 +117,7 @@ BAD_INPUTS = [
     (["solve", "--instances", "3,3"], "solve", "list each map once"),
     (["solve", "--task", "snake"], "solve", "unknown task 'snake'; choose one of"),
     (["solve", "--optimise", "--budget", "0"], "solve", "--budget / --samples: budget must be an integer >= 1"),
+    (["solve", "--budget", "5000"], "solve", "--budget set the optimiser: add --optimise to run it"),
     (["replay", "--instance", "5", "--store", "/no/such.sqlite"], "replay", "no best-known episode of PointTSP map 5"),
     (["solve", "--method", "magic"], "solve", "invalid choice 'magic' for --method: choose one of exact, ortools"),
     (["evaluate", "--policy", "scripted", "--task", "snake"], "evaluate", "unknown task 'snake'"),

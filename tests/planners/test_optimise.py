@@ -40,11 +40,14 @@ def test_actions_survive_their_text_encoding_exactly():
 
 
 def test_bad_options_are_refused_with_the_field_named():
-    for field, value in [("budget", 0), ("samples", 1), ("window", 0), ("variants", 0), ("budget", 1.5)]:
+    for field, value in [("budget", 0), ("samples", 1), ("window", 0), ("variants", 0), ("budget", 1.5), ("seed", -1)]:
         with pytest.raises(ValueError, match=field):
             OptimiserOptions(**{field: value})
-    with pytest.raises(ValueError, match="noise"):
-        OptimiserOptions(noise=(0.3, -1.0))
+    for noise in [(0.3, -1.0), 0.3, (0.3,), ("a", "b")]:
+        with pytest.raises(ValueError, match="noise"):
+            OptimiserOptions(noise=noise)
+    with pytest.raises(ValueError, match="plans"):
+        OptimiserOptions(plans="all")
 
 
 def test_the_search_never_loses_to_the_scripted_episode_and_spends_its_budget(optimised):
