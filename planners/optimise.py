@@ -49,6 +49,7 @@ __all__ = [
     "OptimisedEpisode",
     "OptimiserOptions",
     "ReplayMismatch",
+    "controller_variants",
     "decode_actions",
     "encode_actions",
     "optimise_episodes",
@@ -187,46 +188,6 @@ def replay_actions(instances: Sequence[Instance], actions: Sequence[np.ndarray])
     return [(float(r), bool(s)) for r, s in zip(returns, success, strict=True)]
 
 
-def _drive(
-    env: TaskVectorEnv,
-    follower: PlanFollower | _Mixture,
-    noise: np.ndarray | None = None,
-    *,
-    record: bool = True,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """Step ``env`` under the controller (plus ``noise`` [B, W, 2] for its first W steps) until
-    every row's episode ends. Returns the rows' (returns, success, lengths, actions [B, L, 2]
-    float32, env steps spent)."""
-    b = env.num_envs
-    t0 = int(env.task_state.t.max()) if env.task_state is not None else 0
-    horizon = HORIZON - t0
-    returns, success = np.zeros(b), np.zeros(b, dtype=bool)
-    lengths = np.full(b, horizon)
-    done = np.zeros(b, dtype=bool)
-    recorded = np.zeros((b, horizon, 2), dtype=np.float32) if record else np.zeros((b, 0, 2), dtype=np.float32)
-    obs = env.observation()
-    spent = 0
-    for k in range(horizon):
-        actions = np.asarray(follower(obs, env), dtype=np.float64)
-        if noise is not None and k < noise.shape[1]:
-            actions = actions + noise[:, k]
-        actions = np.where(done[:, None], 0.0, _as_float32(actions))
-        if record:
-            recorded[:, k] = actions
-        obs, reward, terminated, truncated, info = env.step(actions)
-        live = ~done
-        spent += int(live.sum())
-        returns[live] += reward[live]
-        ended = live & (terminated | truncated)
-        success[ended] = info["is_success"][ended]
-        lengths[ended] = k + 1
-        follower.observe(info, env, live)
-        done |= ended
-        if done.all():
-            break
-    return returns, success, lengths, recorded, spent
-
-
 def controller_variants(params: ControllerParams | None, count: int, seed: int) -> list[ControllerParams]:
     """``params`` (default gains if None) and ``count - 1`` variants of them from ``seed``: the
     corner speed, braking, speed gain, thrust power, look-ahead and entry margin, the gains that
@@ -270,6 +231,46 @@ class _Mixture:
 
     def observe(self, info: dict[str, Any], env: TaskVectorEnv, live: np.ndarray) -> None:
         self.followers[0].observe(info, env, live)
+
+
+def _drive(
+    env: TaskVectorEnv,
+    follower: PlanFollower | _Mixture,
+    noise: np.ndarray | None = None,
+    *,
+    record: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Step ``env`` under the controller (plus ``noise`` [B, W, 2] for its first W steps) until
+    every row's episode ends. Returns the rows' (returns, success, lengths, actions [B, L, 2]
+    float32, env steps spent)."""
+    b = env.num_envs
+    t0 = int(env.task_state.t.max()) if env.task_state is not None else 0
+    horizon = HORIZON - t0
+    returns, success = np.zeros(b), np.zeros(b, dtype=bool)
+    lengths = np.full(b, horizon)
+    done = np.zeros(b, dtype=bool)
+    recorded = np.zeros((b, horizon, 2), dtype=np.float32) if record else np.zeros((b, 0, 2), dtype=np.float32)
+    obs = env.observation()
+    spent = 0
+    for k in range(horizon):
+        actions = np.asarray(follower(obs, env), dtype=np.float64)
+        if noise is not None and k < noise.shape[1]:
+            actions = actions + noise[:, k]
+        actions = np.where(done[:, None], 0.0, _as_float32(actions))
+        if record:
+            recorded[:, k] = actions
+        obs, reward, terminated, truncated, info = env.step(actions)
+        live = ~done
+        spent += int(live.sum())
+        returns[live] += reward[live]
+        ended = live & (terminated | truncated)
+        success[ended] = info["is_success"][ended]
+        lengths[ended] = k + 1
+        follower.observe(info, env, live)
+        done |= ended
+        if done.all():
+            break
+    return returns, success, lengths, recorded, spent
 
 
 def _copy_follower_rows(source: PlanFollower, target: PlanFollower, rows: np.ndarray) -> None:
