@@ -237,31 +237,26 @@ def _drive(
     env: TaskVectorEnv,
     follower: PlanFollower | _Mixture,
     noise: np.ndarray | None = None,
-    *,
-    record: bool = True,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Step ``env`` under the controller (plus ``noise`` [B, W, 2] for its first W steps) until
     every row's episode ends. Returns the rows' (returns, success, lengths, actions [B, L, 2]
-    float32, env steps spent)."""
+    float32)."""
     b = env.num_envs
     t0 = int(env.task_state.t.max()) if env.task_state is not None else 0
     horizon = HORIZON - t0
     returns, success = np.zeros(b), np.zeros(b, dtype=bool)
     lengths = np.full(b, horizon)
     done = np.zeros(b, dtype=bool)
-    recorded = np.zeros((b, horizon, 2), dtype=np.float32) if record else np.zeros((b, 0, 2), dtype=np.float32)
+    recorded = np.zeros((b, horizon, 2), dtype=np.float32)
     obs = env.observation()
-    spent = 0
     for k in range(horizon):
         actions = np.asarray(follower(obs, env), dtype=np.float64)
         if noise is not None and k < noise.shape[1]:
             actions = actions + noise[:, k]
         actions = np.where(done[:, None], 0.0, _as_float32(actions))
-        if record:
-            recorded[:, k] = actions
+        recorded[:, k] = actions
         obs, reward, terminated, truncated, info = env.step(actions)
         live = ~done
-        spent += int(live.sum())
         returns[live] += reward[live]
         ended = live & (terminated | truncated)
         success[ended] = info["is_success"][ended]
@@ -270,7 +265,7 @@ def _drive(
         done |= ended
         if done.all():
             break
-    return returns, success, lengths, recorded, spent
+    return returns, success, lengths, recorded
 
 
 def _copy_follower_rows(source: PlanFollower, target: PlanFollower, rows: np.ndarray) -> None:
@@ -363,13 +358,12 @@ def _search(
     flat = [p for c in candidates for p in c]
     starts = TaskVectorEnv(task, len(flat), n_zones=n_zones)
     starts.reset(seed=0, options={"instances": [instances[int(i)] for i in owner]})
-    returns, success, lengths, actions, _ = _drive(starts, PlanFollower(starts, flat, params))
+    returns, _, lengths, actions = _drive(starts, PlanFollower(starts, flat, params))
     starts.close()
     chosen = [int(np.flatnonzero(owner == i)[np.argmax(returns[owner == i])]) for i in range(m)]
     followed = [flat[c] for c in chosen]
     scripted = returns[chosen]
     best = scripted.copy()
-    best_success = success[chosen]
     incumbent = [actions[c, : lengths[c]].copy() for c in chosen]
     used = np.array([lengths[owner == i].sum() for i in range(m)], dtype=np.int64)
     nominal = TaskVectorEnv(task, m, n_zones=n_zones)
@@ -414,7 +408,7 @@ def _search(
                 noise[j * k + 1 : (j + 1) * k] = np.repeat(draws, options.knot, axis=1)[:, : options.window]
                 choice[j * k + 1 : (j + 1) * k] = rng.integers(len(variants), size=k - 1)
             policy = followers[0] if len(variants) == 1 else _Mixture(followers, choice)
-            returns, success, lengths, actions, _ = _drive(env, policy, noise)
+            returns, _, lengths, actions = _drive(env, policy, noise)
             for j, i in enumerate(active):
                 block = slice(j * k, (j + 1) * k)
                 spent_here = int(lengths[block].sum())
@@ -425,20 +419,23 @@ def _search(
                 if totals[winner] > best[i] + 1e-9:
                     row = j * k + winner
                     incumbent[i] = np.concatenate([incumbent[i][:start], actions[row, : lengths[row]]])
-                    best[i], best_success[i] = float(totals[winner]), bool(success[row])
+                    best[i] = float(totals[winner])
                     improvements[i] += 1
             bar.set_postfix(mean_return=f"{best.mean():.3f}", refresh=False)
-            # Advance the nominal rows one window along their (possibly new) incumbents.
-            for _ in range(options.window):
-                t = start
-                step_actions = np.array([a[t] if t < len(a) else np.zeros(2) for a in incumbent], dtype=np.float64)
-                obs = nominal.observation()
-                walker(obs, nominal)  # keeps the walker's plan queues where the nominal stands
-                _, reward, terminated, truncated, info = nominal.step(step_actions)
-                live = np.array([t < len(a) for a in incumbent])
+            # Advance the nominal rows one window along their (possibly new) incumbents: the
+            # window's actions gathered once (zero past an episode's end), then stepped.
+            ends = np.array([len(a) for a in incumbent])
+            window = np.zeros((m, options.window, 2))
+            for row, episode in enumerate(incumbent):
+                segment = episode[start : start + options.window]
+                window[row, : len(segment)] = segment
+            for s in range(options.window):
+                walker(nominal.observation(), nominal)  # keeps the walker's plan queues where the nominal stands
+                _, reward, _, _, info = nominal.step(window[:, s])
+                live = start + s < ends
                 prefix[live] += reward[live]
                 walker.observe(info, nominal, live)
-                start += 1
+            start += options.window
         sweep += 1
     bar.close()
     if samples_env is not None:
