@@ -29,10 +29,10 @@ from planners import (
     optimise_episodes,
     plan_instance,
     run_plans,
-    upper_bound,
 )
+from planners.bound import inertial_bound
 from planners.optimise import encode_actions
-from planners.tasks import CANDIDATE_SCALES
+from planners.tasks import CANDIDATE_SCALES, straight_line_bound
 
 from .references import ensure_references
 from .runner import distinct_maps
@@ -82,6 +82,8 @@ class TaskScores:
     stored: np.ndarray | None = None
     """The store's best-known return per instance after this run (the shipped references and
     every earlier run included); None without a store."""
+    straight_bounds: np.ndarray | None = None
+    """The straight-line bound (``planners.tasks.straight_line_bound``) that ``bounds`` tightens."""
 
     @property
     def fraction_of_bound(self) -> np.ndarray:
@@ -94,6 +96,23 @@ def _open_store(store: BestKnownStore | str | Path | None) -> AbstractContextMan
     if store is None or isinstance(store, BestKnownStore):
         return contextlib.nullcontext(store)
     return BestKnownStore(store)
+
+
+def _certified_bound(instance: envs.Instance, db: BestKnownStore | None) -> tuple[float, float]:
+    """The instance's certified upper bound (``planners.upper_bound``'s value), and the
+    straight-line bound it tightens.
+
+    Its inertial half takes ~3 s a map, so a bound the store already holds that is tighter than
+    the straight-line one (milliseconds) is taken as it is: it was certified when it was
+    recorded (the shipped references' bounds are this same computation) and the store keeps the
+    smallest bound ever given.
+    """
+    straight, _ = straight_line_bound(instance)
+    if db is not None and instance.seed is not None:
+        row = db.get(instance.task, instance.seed)
+        if row is not None and row.upper_bound is not None and row.upper_bound < straight - 1e-9:
+            return row.upper_bound, straight
+    return min(straight, inertial_bound(instance).value), straight
 
 
 def best_known(
@@ -136,7 +155,7 @@ def best_known(
             began = time.perf_counter()
             colour = task == "ColourMatch"
             instances = [envs.make_instance(task, s) for s in seeds]
-            plans, bounds = [], []
+            plans, bounds, straight_bounds = [], [], []
             for inst in tqdm(
                 instances,
                 desc=f"{task}: planning",
@@ -145,7 +164,9 @@ def best_known(
                 disable=not (progress and sys.stderr.isatty()),
             ):
                 plans.append(plan_instance(inst, options=None if colour else options))
-                bounds.append(upper_bound(inst)[0])
+                bound, straight = _certified_bound(inst, db)
+                bounds.append(bound)
+                straight_bounds.append(straight)
             results = run_plans(instances, plans)
             scripted = np.array([r.episode_return for r in results])
             optimised = (
@@ -168,11 +189,14 @@ def best_known(
                 returns = np.where(better, [e.episode_return for e in optimised], scripted)
                 success = np.where(better, [e.success for e in optimised], success)
             bound_array = np.array(bounds)
-            unsound = np.flatnonzero(returns > bound_array + 1e-9)
+            # The returns driven here, and those the store holds from before (a new bound must
+            # hold for every episode that ever happened).
+            known = returns if db is None else np.fmax(returns, db.best_returns(task, seeds))
+            unsound = np.flatnonzero(known > bound_array + 1e-9)
             if unsound.size:
                 k = unsound[0]
                 raise SoundnessError(
-                    f"{task} map {seeds[k]}: return {returns[k]:.6f} exceeds its certified upper bound "
+                    f"{task} map {seeds[k]}: return {known[k]:.6f} exceeds its certified upper bound "
                     f"{bound_array[k]:.6f}; the bound is unsound (nothing of {task} was recorded)"
                 )
             new_best, stored = 0, None
@@ -207,6 +231,7 @@ def best_known(
                     returns=returns,
                     scripted=scripted,
                     bounds=bound_array,
+                    straight_bounds=np.array(straight_bounds),
                     success=success,
                     solver_s=np.array([p.runtime_s for p in plans]),
                     new_best=int(new_best),
@@ -233,6 +258,9 @@ def format_summary(scores: TaskScores) -> str:
         f"| {scores.returns.mean():.3f} | {scores.bounds.mean():.3f} | {fraction.mean():.3f} | "
         f"{fraction.min():.3f} | {scores.success.mean():.2f} "
     )
+    if scores.straight_bounds is not None:
+        head += "| straight-line bound "
+        cells += f"| {scores.straight_bounds.mean():.3f} "
     if scores.optimiser is not None:
         head += "| scripted return | scripted / bound "
         cells += f"| {scores.scripted.mean():.3f} | {(scores.scripted / scores.bounds).mean():.3f} "

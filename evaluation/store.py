@@ -375,11 +375,29 @@ class BestKnownStore:
     def set_upper_bound(self, task: str, instance_seed: int, bound: float) -> bool:
         """Record a certified upper bound on the return; keeps the minimum ever given.
 
-        Returns True when ``bound`` is tighter than the stored one (or none was stored).
+        Returns True when ``bound`` is tighter than the stored one (or none was stored). A bound
+        below the best return already recorded is refused with a ``ValueError``: a return that
+        happened disproves it, and storing it would make that return look impossible.
         """
         row = (_check_task(task), _check_seed(instance_seed), _check_finite(bound, "bound"))
+        conn = self._conn
         with _translate_errors(self.path):
-            return self._conn.execute(_BOUND_SQL, row).rowcount == 1
+            conn.execute("BEGIN IMMEDIATE")  # the check and the write see the same row
+            try:
+                known = conn.execute(
+                    "SELECT best_return FROM best_known WHERE task = ? AND instance_seed = ?", row[:2]
+                ).fetchone()
+                if known is not None and known[0] is not None and row[2] < known[0] - 1e-9:
+                    raise ValueError(
+                        f"{row[0]} map {row[1]}: upper bound {row[2]} is below the recorded return "
+                        f"{known[0]}, so it is not a bound (nothing was written)"
+                    )
+                changed = conn.execute(_BOUND_SQL, row).rowcount == 1
+            except BaseException:
+                _rollback(conn)
+                raise
+            conn.execute("COMMIT")
+        return changed
 
     # --------------------------------------------------------------------- reads
 

@@ -3,14 +3,16 @@
 ``solve(problem, options)`` covers open/closed TSPs, TSPs with time windows, TimedTSP's deadline
 problem and ColourMatch's colour problem, with the exact dynamic programmes, OR-Tools or
 python-tsp; the solvers see problem data only, never a simulator. ``plan_instance`` and
-``upper_bound`` work on env instances. Three modules combine plans with the env, one layer above
-it: ``controller`` (``run_plans``, ``PlanFollower``: the scripted controller drives plans through
-the MuJoCo env), ``optimise`` (``optimise_episodes``: predictive sampling around that controller
-in the env, for best-known scores) and ``guided``, which registers the plan-guided ids ``combrl/<Task>-Ordered-v0``
-and ``combrl/<Task>-Goal-v0`` with the exact planner (``zone_order``) as their default when this
-package is imported.
+``upper_bound`` work on env instances (the bound: ``straight_line_bound``, tightened by
+``bound.inertial_bound``, which sees the robot's inertia at turns). Three modules combine plans
+with the env, one layer above it: ``controller`` (``run_plans``, ``PlanFollower``: the scripted
+controller drives plans through the MuJoCo env), ``optimise`` (``optimise_episodes``: predictive
+sampling around that controller in the env, for best-known scores) and ``guided``, which
+registers the plan-guided ids ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0`` with the
+exact planner (``zone_order``) as their default when this package is imported.
 """
 
+from .bound import InertialBound, inertial_bound
 from .controller import ControllerParams, PlanFollower, run_plans, steer
 from .files import FormatError, read_problem, read_tsplib, read_tsptw
 from .guided import register_guided_envs, zone_order
@@ -25,7 +27,7 @@ from .problems import (
     TSPTWProblem,
 )
 from .solve import solve
-from .tasks import candidate_plans, plan_instance, problem_for, upper_bound
+from .tasks import candidate_plans, plan_instance, problem_for, straight_line_bound, upper_bound
 from .travel import CalibratedModel, LowerBoundModel
 
 __all__ = [
@@ -35,6 +37,7 @@ __all__ = [
     "DeadlineTSPProblem",
     "PlanFollower",
     "FormatError",
+    "InertialBound",
     "LowerBoundModel",
     "OptimisedEpisode",
     "OptimiserOptions",
@@ -49,6 +52,7 @@ __all__ = [
     "read_problem",
     "read_tsplib",
     "candidate_plans",
+    "inertial_bound",
     "optimise_episodes",
     "read_tsptw",
     "register_guided_envs",
@@ -56,6 +60,7 @@ __all__ = [
     "run_plans",
     "solve",
     "steer",
+    "straight_line_bound",
     "upper_bound",
     "zone_order",
 ]

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Iterator
 from typing import NamedTuple
 
 import numpy as np
@@ -129,7 +130,8 @@ def _dynamics_terms(from_rest: bool) -> np.ndarray:
         else:
             c1 = (cw_scale * (1.0 - a**n1))[:, None]
             dc = (cw_scale * (a**n1 - a ** (n1 + n2)))[:, None]
-            velocity = SPEED * np.sqrt(np.maximum((c1 * l1) ** 2 + (dc * l2) ** 2 + 2 * c1 * dc * l1 * l2 * cos_chi, 0.0))
+            square = (c1 * l1) ** 2 + (dc * l2) ** 2 + 2 * c1 * dc * l1 * l2 * cos_chi
+            velocity = SPEED * np.sqrt(np.maximum(square, 0.0))
         out[:, t2] = radii + velocity + thrust
     out.setflags(write=False)
     return out
@@ -205,7 +207,9 @@ def _bonus(last_entry: float) -> float:
     return 0.01 * (HORIZON - last_entry) if last_entry <= HORIZON else 0.0
 
 
-def _extend(c, y, f, step, triple):
+def _extend(
+    c: np.ndarray, y: np.ndarray, f: np.ndarray, step: np.ndarray | float, triple: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Lower bounds (t_last, t_prev, their sum) after one more entry, from a state's (c, y, f):
     step = legs[last, next], triple = legs[prev, last] + legs[last, next] + excess."""
     c_new = np.maximum(c + step, y + triple)
@@ -214,7 +218,7 @@ def _extend(c, y, f, step, triple):
     return c_new, c, np.maximum(f_new, c_new + c)
 
 
-def _tsp_layers(legs: np.ndarray, excess: np.ndarray, deadlines: np.ndarray | None):
+def _tsp_layers(legs: np.ndarray, excess: np.ndarray, deadlines: np.ndarray | None) -> Iterator[tuple[int, np.ndarray]]:
     """The programme over (visited set, prev, last) for PointTSP and TimedTSP: yields (size, c)
     per layer, c [masks of that size, prev, last] (prev index n stands for the start)."""
     n = legs.shape[0] - 1
@@ -237,15 +241,15 @@ def _tsp_layers(legs: np.ndarray, excess: np.ndarray, deadlines: np.ndarray | No
     y[first, n, np.arange(n)] = 0.0
     f[first, n, np.arange(n)] = legs[0, 1:]
 
-    def prune(masks, last):
-        if due is None:
+    def prune(masks: np.ndarray) -> None:
+        if due is None or outside is None:
             return
         sel = c[masks]  # [M, prev, last]
         ok = entry_counts(sel, due[None, None, :], outside[masks][:, None, None])
         sel[~ok] = inf
         c[masks] = sel
 
-    prune(first, None)
+    prune(first)
     yield 1, c[first]
     for size in range(1, n):
         masks = np.flatnonzero(popcount == size)
@@ -267,7 +271,7 @@ def _tsp_layers(legs: np.ndarray, excess: np.ndarray, deadlines: np.ndarray | No
             y[dst, :n, k] = np.minimum(y[dst, :n, k], yn.min(axis=1))
             f[dst, :n, k] = np.minimum(f[dst, :n, k], fn.min(axis=1))
         nxt = np.flatnonzero(popcount == size + 1)
-        prune(nxt, None)
+        prune(nxt)
         yield size + 1, c[nxt]
 
 

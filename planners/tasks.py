@@ -11,12 +11,20 @@ import numpy as np
 from envs import HORIZON, Instance
 from envs.rules import COOLDOWN_STEPS, TIME_BONUS, counted_entries, hamming_distance
 
+from .bound import inertial_bound
 from .problems import ColourProblem, DeadlineTSPProblem, Plan, SolverOptions, TSPProblem
 from .refine import refine_order
 from .solve import solve
 from .travel import CalibratedModel, LowerBoundModel, TravelModel, TurnAwareModel
 
-__all__ = ["CANDIDATE_SCALES", "candidate_plans", "plan_instance", "problem_for", "upper_bound"]
+__all__ = [
+    "CANDIDATE_SCALES",
+    "candidate_plans",
+    "plan_instance",
+    "problem_for",
+    "straight_line_bound",
+    "upper_bound",
+]
 
 CANDIDATE_SCALES = (1.0, 0.85, 0.7, 0.55, 0.4)
 """:func:`candidate_plans`: factors on the calibrated model's per-leg and per-radian costs."""
@@ -105,13 +113,11 @@ def _bonus(steps: float) -> float:
     return TIME_BONUS * (HORIZON - last) if last <= HORIZON else 0.0
 
 
-def upper_bound(instance: Instance) -> tuple[float, Plan]:
-    """A return that no trajectory on ``instance`` can beat, and the plan that attains it.
-
-    The exact optimum under :class:`LowerBoundModel` (SPEC section 6): PointTSP 15 plus the bonus
-    of the fastest possible finish; TimedTSP the most zones reachable before a deadline (plus the
-    bonus if that is all of them); ColourMatch H(s0) plus the bonus of the fastest solution.
-    """
+def straight_line_bound(instance: Instance) -> tuple[float, Plan]:
+    """The exact optimum under :class:`LowerBoundModel` (SPEC section 6), and the plan that attains
+    it: PointTSP 15 plus the bonus of the fastest possible finish; TimedTSP the most zones
+    reachable before a deadline (plus the bonus if that is all of them); ColourMatch H(s0) plus
+    the bonus of the fastest solution. Milliseconds; looser than :func:`upper_bound`."""
     plan = solve(problem_for(instance, LowerBoundModel()), SolverOptions(method="exact"))
     n = instance.n_zones
     if instance.task == "PointTSP":
@@ -121,3 +127,14 @@ def upper_bound(instance: Instance) -> tuple[float, Plan]:
         return (n + _bonus(plan.cost) if plan.visits == n else float(plan.visits)), plan
     assert instance.colours is not None  # Instance requires them of a ColourMatch instance
     return float(hamming_distance(instance.colours)) + _bonus(plan.cost), plan
+
+
+def upper_bound(instance: Instance) -> tuple[float, Plan]:
+    """A return that no trajectory on ``instance`` can beat, and the plan of
+    :func:`straight_line_bound`.
+
+    The smaller of two proofs: :func:`straight_line_bound` and ``planners.bound.inertial_bound``
+    (the robot's inertia at turns; about 3 s per map). Both are sound, so their minimum is.
+    """
+    straight, plan = straight_line_bound(instance)
+    return min(straight, inertial_bound(instance).value), plan

@@ -222,6 +222,15 @@ def test_upper_bound_and_score_are_independent(store):
     assert (rec.best_return, rec.method, rec.plan, rec.upper_bound) == (5.0, "astar", [1], 15.0)
 
 
+def test_a_bound_below_a_recorded_return_is_refused_and_changes_nothing(store):
+    store.offer("PointTSP", 0, 25.0, method="astar", version="1", plan=[1])
+    store.set_upper_bound("PointTSP", 0, 30.0)
+    with pytest.raises(ValueError, match="below the recorded return 25.0"):
+        store.set_upper_bound("PointTSP", 0, 24.0)
+    assert store.get("PointTSP", 0).upper_bound == 30.0
+    assert store.set_upper_bound("PointTSP", 0, 25.0) is True  # a bound may equal a return
+
+
 # --------------------------------------------------------------------- reads
 
 

@@ -6,17 +6,17 @@ import pytest
 import envs
 from planners import PlanError
 from planners.controller import ControllerParams, run_plans
-from planners.tasks import plan_instance, upper_bound
+from planners.tasks import plan_instance, straight_line_bound
 from planners.travel import LowerBoundModel, max_distance_from_rest, steps_from_rest
 
 
 @pytest.mark.parametrize("task", list(envs.TASKS))
-def test_upper_bound_beats_every_scripted_return_on_the_eval_maps(task):
+def test_straight_line_bound_beats_every_scripted_return_on_the_eval_maps(task):
     instances = envs.evaluation_instances(task)
     plans = [plan_instance(inst) for inst in instances]
     results = run_plans(instances, plans)
     for inst, result in zip(instances, results, strict=True):
-        bound, _ = upper_bound(inst)
+        bound, _ = straight_line_bound(inst)
         assert result.episode_return <= bound + 1e-9, inst.seed
     # and the controller is a real baseline, not a straw man
     assert np.mean([r.success for r in results]) > 0.5

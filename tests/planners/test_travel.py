@@ -10,7 +10,7 @@ from scipy.optimize import brentq
 
 import envs
 from envs.world import MAX_SPEED
-from planners.tasks import upper_bound
+from planners.tasks import straight_line_bound
 from planners.travel import (
     ENV_DT,
     SPEED_MARGIN,
@@ -107,5 +107,5 @@ def test_lower_bound_numbers_are_unchanged(task):
     if task in PINNED_FIRST_ROW:
         row = LowerBoundModel().matrix(instances[0])[0, 1:5]
         np.testing.assert_allclose(row, PINNED_FIRST_ROW[task], rtol=0, atol=1e-9)
-    bounds = [upper_bound(inst)[0] for inst in instances[: len(PINNED_BOUNDS[task])]]
+    bounds = [straight_line_bound(inst)[0] for inst in instances[: len(PINNED_BOUNDS[task])]]
     np.testing.assert_allclose(bounds, PINNED_BOUNDS[task], rtol=0, atol=1e-9)
