@@ -28,6 +28,22 @@ __all__ = [
 
 CANDIDATE_SCALES = (1.0, 0.85, 0.7, 0.55, 0.4)
 """:func:`candidate_plans`: factors on the calibrated model's per-leg and per-radian costs."""
+DEADLINE_SCALES = (1.6, 1.7, 1.75, 1.8, 1.85, 1.9, 2.0)
+""":func:`candidate_plans`, TimedTSP only: factors on the straight-line model. Driven episodes take
+1.6-2x its times, so its deadline programme under these factors picks orders that keep the
+deadlines at about the real pace; on maps 1000001 and 1000097, where the calibrated model's
+orders all end early, they enter every zone (scripted returns 24.4 and 24.5, against 7 and 14)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ScaledModel:
+    """A travel model with every leg ``factor`` times as long as ``base``'s."""
+
+    base: TravelModel
+    factor: float
+
+    def matrix(self, instance: Instance) -> np.ndarray:
+        return self.factor * self.base.matrix(instance)
 
 
 def problem_for(
@@ -95,12 +111,17 @@ def candidate_plans(instance: Instance, scales: tuple[float, ...] = CANDIDATE_SC
     plan (:func:`plan_instance`) and plans under calibrated models whose per-leg and per-turn
     costs are scaled by ``scales`` (below 1: a faster controller than the fitted one). Those
     orders differ where the default model's margins decide; on TimedTSP a plan that predicts a
-    missed deadline under the default model may enter every zone when driven. Duplicates of an
-    order are dropped."""
+    missed deadline under the default model may enter every zone when driven. TimedTSP also
+    gets the plans of the straight-line model scaled by :data:`DEADLINE_SCALES`. Duplicates of
+    an order are dropped."""
     base = CalibratedModel()
+    models: list[TravelModel] = [
+        dataclasses.replace(base, offset=base.offset * scale, per_radian=base.per_radian * scale) for scale in scales
+    ]
+    if instance.deadlines is not None:
+        models += [ScaledModel(LowerBoundModel(), factor) for factor in DEADLINE_SCALES]
     plans: list[Plan] = []
-    for scale in scales:
-        model = dataclasses.replace(base, offset=base.offset * scale, per_radian=base.per_radian * scale)
+    for model in models:
         plan = plan_instance(instance, model)
         if all(plan.order != p.order for p in plans):
             plans.append(plan)

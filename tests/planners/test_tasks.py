@@ -6,7 +6,7 @@ import pytest
 import envs
 from planners import PlanError
 from planners.controller import ControllerParams, run_plans
-from planners.tasks import plan_instance, straight_line_bound
+from planners.tasks import candidate_plans, plan_instance, straight_line_bound
 from planners.travel import LowerBoundModel, max_distance_from_rest, steps_from_rest
 
 
@@ -60,3 +60,15 @@ def test_controller_params_are_validated():
         from planners import SolverOptions
 
         SolverOptions(time_limit_s=0)
+
+
+@pytest.mark.parametrize("seed", [1_000_001, 1_000_097])
+def test_timed_maps_the_calibrated_orders_fail_have_a_candidate_that_enters_every_zone(seed):
+    # Every calibrated-model order ends early on these two maps; the straight-line model at
+    # about the real pace (planners.tasks.DEADLINE_SCALES) finds orders that keep the deadlines.
+    inst = envs.make_instance("TimedTSP", seed)
+    plans = candidate_plans(inst)
+    results = run_plans([inst] * len(plans), plans)
+    assert any(r.success for r in results)
+    default = run_plans([inst], [plan_instance(inst)])[0]
+    assert not default.success
