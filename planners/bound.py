@@ -10,12 +10,13 @@ is a proof, by the chain below.
    origin, whose velocity jumps whenever the chattering yaw servo kicks the off-centre arrow). In
    MuJoCo's Euler integrator, with ṽ_n = (p_n - p_{n-1}) / h over the 2 ms substeps,
    ``ṽ_{n+1} = a·ṽ_n + h·u_n`` with ``a = 1 / (1 + h/τ)`` (damping is integrated implicitly) and
-   the residual ``|u_n| <= ACCEL`` (thrust 2.891 m/s² plus the slide damping acting on the origin
-   rather than the centre of mass: d·|ω|·|r_c| / m <= 0.116 m/s² for |ω| <= 3.1 rad/s). Also
-   ``|ṽ| <= SPEED`` and the centre of mass is ``COM_OFFSET`` from the origin, so "origin within r of
-   a zone centre" implies "p within r + COM_OFFSET". The thrust's direction (the heading) is left
-   free: a relaxation, so every bound under it holds for the real robot. Tests measure all three
-   envelopes on MuJoCo under random and bang-bang controls.
+   the residual ``|u_n| <= ACCEL`` (thrust 2.891 m/s² plus two small effects of the off-centre
+   arrow; an envelope measured with a 2 % margin, see ``ACCEL``). Also ``|ṽ| <= SPEED`` (measured
+   with a margin) and the centre of mass is ``COM_OFFSET`` from the origin (exact: the arrow's
+   mass), so "origin within r of a zone centre" implies "p within r + COM_OFFSET". The thrust's
+   direction (the heading) is left free: a relaxation, so every bound under it holds for the real
+   robot as far as the envelopes do. Tests measure the envelopes on MuJoCo under random,
+   bang-bang, sinusoidal and square-wave controls.
 2. **Two legs at once (a dual certificate).** Entries of zones i, j, k at steps 0, T1, T1 + T2 are
    impossible if some multipliers λ1, λ2 >= 0 and unit vectors f1, f2 make
    ``λ1 f1·(p_j - p_i) + λ2 f2·(p_k - p_j)`` larger than the dynamics allow. Its largest value over
@@ -62,12 +63,19 @@ DECAY = 1.0 / (1.0 + SUBSTEP_DT / TIME_CONSTANT)
 """Velocity kept per 2 ms substep without thrust: MuJoCo's Euler integrates joint damping
 implicitly (measured 0.99616034, this 0.99616034)."""
 ACCEL = 3.01
-"""m/s²: the centre of mass's acceleration residual |ṽ_{n+1} - a ṽ_n| / h. Thrust 0.015 N on
-5.1888 g is 2.891; the slide damping acts on the origin's velocity, which differs from the centre
-of mass's by ω × r_c, adding at most 1.927/s · 3.1 rad/s · 0.0193 m = 0.116. Largest measured over
-random, bang-bang and sinusoidal controls: 2.950."""
+"""m/s²: an envelope of the centre of mass's acceleration residual |ṽ_{n+1} - a ṽ_n| / h,
+measured with a margin. Thrust alone is 0.015 N on 5.1888 g = 2.891. Two effects of the
+off-centre arrow add to it: the slide damping acts on the origin's velocity, which differs from
+the centre of mass's by ω × r_c (at most 1.927/s · 3.1 rad/s · 0.0193 m = 0.116, perpendicular
+to the thrust), and the centre of mass moves along a chord while the arrow turns (an estimated
+≤ 0.09 when the yaw rate chatters). These are estimates, not a proof; what the bound rests on is
+the measurement: the largest residual over random, bang-bang, sinusoidal and square-wave controls
+is 2.950 (first substep from rest included), and 3.01 is 2 % above it
+(``tests/planners/test_bound.py``)."""
 SPEED = 1.515
-"""m/s: the centre of mass's speed at an entry (measured at most 1.4964 m/s, nominal 1.5)."""
+"""m/s: an envelope of the centre of mass's speed at an entry, measured with a margin (at most
+1.4995 m/s over the same controls; nominal 1.5). The relaxed model alone would allow
+h·ACCEL/(1 - a) = 1.568, which costs ~5 steps of bound per map."""
 COM_OFFSET = 0.0193
 """m: the centre of mass sits 0.01927 m ahead of the body origin (the arrow's mass)."""
 _RADIUS = ZONE_RADIUS + COM_OFFSET

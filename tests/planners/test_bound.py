@@ -56,8 +56,9 @@ def _com_trajectories(trials: int, steps: int, seed: int = 0):
 def test_centre_of_mass_envelope_holds_on_the_mujoco_model():
     h = envs.world.PointWorld(1).model.opt.timestep
     worst_accel = worst_speed = worst_offset = worst_rate = 0.0
-    for com, origin, rate in _com_trajectories(trials=10, steps=400):
+    for com, origin, rate in _com_trajectories(trials=30, steps=1000):
         velocity = np.diff(com, axis=0) / h  # ṽ_n: exact for the positions, by definition
+        velocity = np.vstack([np.zeros((1, 2)), velocity])  # at rest before the first substep
         residual = (velocity[1:] - bound.DECAY * velocity[:-1]) / h
         worst_accel = max(worst_accel, np.linalg.norm(residual, axis=1).max())
         worst_speed = max(worst_speed, np.linalg.norm(velocity, axis=1).max())
