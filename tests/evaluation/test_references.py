@@ -9,7 +9,15 @@ import pytest
 
 import envs
 import evaluation.references as references
-from evaluation import OPTIMISED_METHOD, BestKnownStore, StoreError, best_known, replay
+from evaluation import (
+    OPTIMISED_METHOD,
+    BestKnownStore,
+    SoundnessError,
+    StoreError,
+    best_known,
+    format_summary,
+    replay,
+)
 from planners import OptimiserOptions, replay_actions
 from planners.optimise import decode_actions, encode_actions
 
@@ -177,3 +185,21 @@ def test_a_new_store_starts_with_the_shipped_references(tmp_path):
         assert record.best_return >= row["best_return"] > scores.scripted[0]
         assert scores.stored[0] == record.best_return  # what combrl solve's table reports
         assert len(store.all("PointTSP")) == len(envs.EVALUATION_SEEDS)
+
+
+def test_the_solve_table_reports_both_bounds(solved):
+    *_, scores = solved
+    assert np.all(scores.bounds < scores.straight_bounds)  # the inertial proof is the tighter one
+    table = format_summary(scores)
+    assert "| straight-line bound |" in table
+    assert f"| {scores.straight_bounds.mean():.3f} |" in table
+
+
+def test_a_new_bound_below_a_stored_return_is_a_soundness_error(tmp_path):
+    with BestKnownStore(tmp_path / "s.sqlite") as store:
+        # A return no trajectory can reach (above the inertial bound, 29.16, below the
+        # straight-line one, 30.29), as a store of an unsound earlier version might hold.
+        store.offer("PointTSP", SEEDS[0], 29.9, method="m", version="v", plan=None)
+        with pytest.raises(SoundnessError, match="29.900000 exceeds its certified upper bound"):
+            best_known("PointTSP", SEEDS[:1], store=store)
+        assert store.get("PointTSP", SEEDS[0]).upper_bound is None  # nothing was recorded
