@@ -288,12 +288,13 @@ def _colour_bound(legs: np.ndarray, excess: np.ndarray, colours: np.ndarray) -> 
     (number of entries) over (colours, prev, last). Re-entering the zone just changed needs the
     cooldown, and so does coming back to it after one other zone."""
     n = len(colours)
+    # Colour state k is the base-3 number of the colours, zone 0 the most significant digit.
     states = np.array(np.meshgrid(*[np.arange(3)] * n, indexing="ij")).reshape(n, -1).T  # [3^n, n]
     powers = 3 ** np.arange(n)[::-1]
-    code = lambda s: (s * powers).sum(axis=-1)  # noqa: E731
     solved = hamming_distance(states) == 0
     # successor of each state when zone z changes colour
-    succ = np.stack([code(np.where(np.arange(n) == z, next_colour(states), states)) for z in range(n)], axis=1)
+    changed = [np.where(np.arange(n) == z, next_colour(states), states) for z in range(n)]
+    succ = np.stack([(c * powers).sum(axis=-1) for c in changed], axis=1)
     zl = legs[1:, 1:].copy()
     np.fill_diagonal(zl, COOLDOWN_STEPS)
     triple = np.empty((n + 1, n, n))
@@ -302,7 +303,7 @@ def _colour_bound(legs: np.ndarray, excess: np.ndarray, colours: np.ndarray) -> 
     triple[back, :, back] = np.maximum(triple[back, :, back], COOLDOWN_STEPS)  # p, l, p
     triple[n] = legs[0, 1:, None] + zl[None, :, :] + excess[0, 1:, 1:]
     inf = np.inf
-    s0 = int(code(np.asarray(colours)))
+    s0 = int((np.asarray(colours) * powers).sum())
     if solved[s0]:
         return 0.0  # the generator never makes one (SPEC section 2), but a hand-made one may
     n_states = len(states)
