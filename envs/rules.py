@@ -10,6 +10,7 @@ Shapes: B = batch, N = zones. Positions are metres, times are env steps.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from typing import Any, overload
 
@@ -22,6 +23,7 @@ __all__ = [
     "COOLDOWN_STEPS",
     "N_COLOURS",
     "TIME_BONUS",
+    "bonus_bound",
     "StepOutcome",
     "TaskState",
     "counted_entries",
@@ -111,6 +113,14 @@ def _changes_to_each_colour(colours: np.ndarray) -> np.ndarray:
 def hamming_distance(colours: np.ndarray) -> np.ndarray:
     """[..., N] colours -> [...] fewest colour changes (each one step forward) to make all equal."""
     return _changes_to_each_colour(colours).min(axis=0)
+
+
+def bonus_bound(last_entry: float, horizon: int = HORIZON) -> float:
+    """The largest time bonus of a success whose last entry is no earlier than ``last_entry``
+    (a real-valued lower bound, in steps): entries happen on whole steps, and a finish after the
+    horizon earns nothing."""
+    last = math.ceil(last_entry - 1e-9)
+    return TIME_BONUS * (horizon - last) if last <= horizon else 0.0
 
 
 # --- TimedTSP's deadline rule -----------------------------------------------------------------

@@ -44,8 +44,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from envs import HORIZON, ZONE_RADIUS, Instance
-from envs.rules import COOLDOWN_STEPS, entry_counts, hamming_distance, next_colour
+from envs import ZONE_RADIUS, Instance
+from envs.rules import COOLDOWN_STEPS, bonus_bound, entry_counts, hamming_distance, next_colour
 
 from .travel import SUBSTEP_DT, TIME_CONSTANT, LowerBoundModel, node_positions
 
@@ -211,10 +211,6 @@ class InertialBound(NamedTuple):
     """The certified upper bound on the return."""
 
 
-def _bonus(last_entry: float) -> float:
-    return 0.01 * (HORIZON - last_entry) if last_entry <= HORIZON else 0.0
-
-
 def _extend(
     c: np.ndarray, y: np.ndarray, f: np.ndarray, step: np.ndarray | float, triple: np.ndarray | float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -265,14 +261,8 @@ def _tsp_layers(legs: np.ndarray, excess: np.ndarray, deadlines: np.ndarray | No
             src = masks[(masks >> k) & 1 == 0]
             if len(src) == 0:
                 continue
-            cs, ys, fs = c[src], y[src], f[src]  # [M, prev, last]
-            live = np.isfinite(cs)
-            step = zl[None, None, :, k]
-            tri = triple[None, :, :, k]
-            cn, yn, fn = _extend(cs, ys, fs, step, tri)
-            cn = np.where(live, cn, inf)
-            fn = np.where(live, fn, inf)
-            yn = np.where(live, yn, inf)
+            # An unreachable (or pruned) state has c = inf, and _extend keeps all three inf.
+            cn, yn, fn = _extend(c[src], y[src], f[src], zl[None, None, :, k], triple[None, :, :, k])
             dst = src | (1 << k)
             # new state (dst, prev = last, last = k): minimum over the old prev
             c[dst, :n, k] = np.minimum(c[dst, :n, k], cn.min(axis=1))
@@ -339,7 +329,7 @@ def inertial_bound(instance: Instance) -> InertialBound:
     if instance.task == "ColourMatch":
         assert instance.colours is not None
         last = float(_colour_bound(legs, excess, np.asarray(instance.colours)))
-        return InertialBound(last, n, float(hamming_distance(np.asarray(instance.colours))) + _bonus(last))
+        return InertialBound(last, n, float(hamming_distance(np.asarray(instance.colours))) + bonus_bound(last))
     visits, last = 0, math.inf
     for size, c in _tsp_layers(legs, excess, instance.deadlines):
         if np.isfinite(c).any():
@@ -347,5 +337,5 @@ def inertial_bound(instance: Instance) -> InertialBound:
             if size == n:
                 last = float(c.min())
     if visits == n:
-        return InertialBound(last, n, n + _bonus(last))
+        return InertialBound(last, n, n + bonus_bound(last))
     return InertialBound(last, visits, float(visits))

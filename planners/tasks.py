@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 
 import numpy as np
 
 from envs import HORIZON, Instance
-from envs.rules import COOLDOWN_STEPS, TIME_BONUS, counted_entries, hamming_distance
+from envs.rules import COOLDOWN_STEPS, bonus_bound, counted_entries, hamming_distance
 
 from .bound import inertial_bound
 from .problems import ColourProblem, DeadlineTSPProblem, Plan, SolverOptions, TSPProblem
@@ -128,12 +127,6 @@ def candidate_plans(instance: Instance, scales: tuple[float, ...] = CANDIDATE_SC
     return plans
 
 
-def _bonus(steps: float) -> float:
-    """The time bonus of a success whose last entry is at (real-valued lower bound) ``steps``."""
-    last = math.ceil(steps - 1e-9)  # entries happen on whole steps, no earlier than the bound
-    return TIME_BONUS * (HORIZON - last) if last <= HORIZON else 0.0
-
-
 def straight_line_bound(instance: Instance) -> tuple[float, Plan]:
     """The exact optimum under :class:`LowerBoundModel` (SPEC section 6), and the plan that attains
     it: PointTSP 15 plus the bonus of the fastest possible finish; TimedTSP the most zones
@@ -142,12 +135,12 @@ def straight_line_bound(instance: Instance) -> tuple[float, Plan]:
     plan = solve(problem_for(instance, LowerBoundModel()), SolverOptions(method="exact"))
     n = instance.n_zones
     if instance.task == "PointTSP":
-        return n + _bonus(plan.cost), plan
+        return n + bonus_bound(plan.cost), plan
     if instance.task == "TimedTSP":
         assert plan.visits is not None  # solve_deadline always counts the zones its plan enters
-        return (n + _bonus(plan.cost) if plan.visits == n else float(plan.visits)), plan
+        return (n + bonus_bound(plan.cost) if plan.visits == n else float(plan.visits)), plan
     assert instance.colours is not None  # Instance requires them of a ColourMatch instance
-    return float(hamming_distance(instance.colours)) + _bonus(plan.cost), plan
+    return float(hamming_distance(instance.colours)) + bonus_bound(plan.cost), plan
 
 
 def upper_bound(instance: Instance) -> tuple[float, Plan]:

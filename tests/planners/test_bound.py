@@ -142,9 +142,8 @@ def _tiny_instance(seed: int, n: int, task: str = "PointTSP") -> envs.Instance:
 
 def _order_recursion(legs, excess, order):
     """Lower bounds (t_1 .. t_K) of one zone order, the programme's recursion on one path."""
-    c, y, f, prev, last = legs[0, order[0]], 0.0, legs[0, order[0]], None, order[0]
+    c, y, f, prev, last = legs[0, order[0]], 0.0, legs[0, order[0]], 0, order[0]
     times = [c]
-    prev = 0
     for k in order[1:]:
         step = legs[last, k]
         triple = legs[prev, last] + step + excess[prev, last, k]
