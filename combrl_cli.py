@@ -117,6 +117,46 @@ class Solve:
 
 
 @dataclasses.dataclass
+class Refine:
+    """Retime best-known episodes through a model of the robot: the same zones, sooner."""
+
+    task: str = "pointtsp,timedtsp"
+    """pointtsp, timedtsp or both (ColourMatch's episodes re-enter zones under cooldowns: use
+    solve --optimise for it)."""
+    instances: str = "eval"
+    """'eval' (the 100 evaluation maps) or seeds like 1,2,10-19."""
+    store: str = DEFAULT_STORE
+    """Best-known SQLite file: each map's best episode is retimed, and a faster one recorded
+    (as method trajopt) after it re-plays; created with the shipped references if missing."""
+    margin: float = 0.02
+    """How far (m) inside each zone's rim the model must pass: room for its errors."""
+    rounds: int = 4
+    """MuJoCo runs per map: the first, then re-fits of the thrust to the headings each run had."""
+
+    def run(self) -> int:
+        from envs._version import combrl_version
+        from evaluation.refine import format_refine_summary, refine_best_known
+        from planners.trajectory import RefineOptions
+
+        try:
+            options = RefineOptions(margin=self.margin, rounds=self.rounds)
+        except ValueError as error:
+            raise UsageError(f"--margin / --rounds: {error}") from None
+        scores = refine_best_known(
+            parse_tasks(self.task),
+            parse_seeds(self.instances),
+            store=self.store,
+            version=combrl_version(),
+            options=options,
+            progress=True,
+        )
+        for task_scores in scores:
+            print("\n" + format_refine_summary(task_scores))
+        print(f"\nbest-known scores: {self.store}")
+        return 0
+
+
+@dataclasses.dataclass
 class Replay:
     """Play a best-known episode again in the env and print its return beside the recorded one."""
 
@@ -526,6 +566,7 @@ def _train_defaults(argv: list[str]) -> tuple[str, str]:
 
 COMMANDS = {
     "solve": Solve,
+    "refine": Refine,
     "replay": Replay,
     "grid": Grid,
     "plan": Plan,
@@ -537,7 +578,19 @@ COMMANDS = {
 }
 
 
-COMMAND_ORDER = ("solve", "train", "evaluate", "report", "replay", "grid", "demo", "render", "plan", "instance")
+COMMAND_ORDER = (
+    "solve",
+    "refine",
+    "train",
+    "evaluate",
+    "report",
+    "replay",
+    "grid",
+    "demo",
+    "render",
+    "plan",
+    "instance",
+)
 """The commands as `combrl --help` lists them: the three uses first."""
 
 

@@ -312,3 +312,26 @@ def test_commands_other_than_train_parse_without_importing_torch():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
+
+
+def test_refine_retimes_the_stored_episode_and_replay_plays_it(tmp_path, capsys):
+    """solve (its scripted episode, with actions) -> refine (faster, method trajopt) -> replay."""
+    store = tmp_path / "scores.sqlite"
+    where = ["--instances", "5", "--store", str(store)]
+    assert combrl_cli.main(["solve", "--task", "pointtsp", *where, "--optimise", "--budget", "1"]) == 0
+    capsys.readouterr()
+    assert combrl_cli.main(["refine", "--task", "pointtsp", *where]) == 0
+    row = capsys.readouterr().out.splitlines()[-3]  # the table's one row
+    before, retimed, after = (float(x) for x in row.split("|")[1:4])
+    assert after == retimed > before + 0.3  # measured: 25.17 -> 26.32
+    assert combrl_cli.main(["replay", "--task", "pointtsp", "--instance", "5", "--store", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert "method trajopt, replayed from its actions" in out and f"recorded {after:.6f}, replayed {after:.6f}" in out
+
+
+def test_refine_refuses_colourmatch_and_a_margin_outside_the_zone(tmp_path, capsys):
+    store = ["--store", str(tmp_path / "s.sqlite")]
+    assert combrl_cli.main(["refine", "--task", "colourmatch", *store]) == 2
+    assert "cooldowns" in capsys.readouterr().err
+    assert combrl_cli.main(["refine", "--margin", "0.25", *store]) == 2
+    assert "margin" in capsys.readouterr().err
