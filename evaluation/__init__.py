@@ -9,6 +9,10 @@ exactly these)::
         scores = best_known(["PointTSP"], store=store)       # plan, bound, drive, record
         result = evaluate("scripted", "PointTSP", store=store)
         write_report(store, "results/report")
+
+``evaluation.refine.refine_best_known`` (``combrl refine``) retimes the store's best episodes
+through a torch model of the robot; it is not imported here, so ``import evaluation`` does not
+import torch.
 """
 
 from .best_known import BASELINE_METHOD, OPTIMISED_METHOD, SoundnessError, TaskScores, best_known, format_summary

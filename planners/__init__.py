@@ -7,7 +7,9 @@ python-tsp; the solvers see problem data only, never a simulator. ``plan_instanc
 ``bound.inertial_bound``, which sees the robot's inertia at turns). Three modules combine plans
 with the env, one layer above it: ``controller`` (``run_plans``, ``PlanFollower``: the scripted
 controller drives plans through the MuJoCo env), ``optimise`` (``optimise_episodes``: predictive
-sampling around that controller in the env, for best-known scores) and ``guided``, which
+sampling around that controller in the env, for best-known scores), ``trajectory``
+(``refine_episode``: a finished episode retimed through a torch model of the robot, then run in
+the env; not imported here, so ``import planners`` does not import torch) and ``guided``, which
 registers the plan-guided ids ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0`` with the
 exact planner (``zone_order``) as their default when this package is imported.
 """

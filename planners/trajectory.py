@@ -17,8 +17,10 @@ store's best, with its actions) and looks for a faster one along the same zone o
    (L-BFGS on the squared distance by which each zone's entry misses the zone, less a margin) so that
    the model enters every zone at the end of its leg. Then every leg is shortened together, by 3 % and
    then 1 % at a time. After that, each leg alone is shortened by 8, 4 and 2 %. A step is kept only
-   when the controls can be fitted again. Durations only ever shrink, so each entry comes no later than
-   the incumbent's: the deadlines the incumbent met stay met.
+   when the controls can be fitted again. Where the model cannot match the incumbent's own timing
+   (an incumbent at the robot's limits), it starts up to 10 % slower. On TimedTSP a retiming can
+   therefore enter a zone later than the incumbent did; a run that misses a deadline scores less
+   and is not kept.
 4. **Run it in MuJoCo.** The thrust is the model's; the yaw command is bang-bang (+1, 0 or -1:
    partial yaw commands chatter under Euler, SPEC section 1), chosen each step to follow the model's
    heading.
@@ -308,10 +310,16 @@ class _Retimer:
         return ok
 
     def shorten(self) -> bool:
-        """Step 3: fit, then shorten all legs and each leg while fits succeed. False when even the
-        incumbent's timing cannot be fitted."""
+        """Step 3: fit, then shorten all legs and each leg while fits succeed. False when no
+        timing up to 10 % slower than the incumbent's can be fitted."""
         iterations = self.options.fit_iterations
-        if not self.fit(iterations):
+        # An incumbent at the robot's limits may be out of the model's reach at its own timing
+        # (its saturated commands start the fit at 90 %): begin slower, then shorten from there.
+        for slower in (0.0, 0.02, 0.05, 0.1):
+            self.log_scale[:] = np.log1p(slower)
+            if self.fit(iterations):
+                break
+        else:
             return False
         for step in self.options.uniform_steps:
             while float(self.log_scale.max()) + np.log1p(-step) > -3.0:  # at most 20x faster
