@@ -389,8 +389,7 @@ def refine_episode(
     )
     if not order:
         return best
-    legs = np.diff([0, *entries])
-    legs = np.maximum(legs, 1)
+    legs = np.diff([0, *entries])  # >= 1: at most one zone is entered per step
     retimer = _Retimer(instance, actions, legs, instance.zones[order], model, options)
     if not retimer.shorten():
         return best
