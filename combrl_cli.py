@@ -10,6 +10,7 @@ import json
 import os
 import re
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal, Protocol, Union
 
@@ -57,6 +58,14 @@ def parse_tasks(text: str) -> list[str]:
     if text.strip().lower() == "all":
         return list(envs.TASKS)
     return [envs.canonical_task_name(t.strip()) for t in text.split(",")]
+
+
+def _print_tables(scores: Sequence[Any], format_one: Callable[[Any], str], store: str) -> int:
+    """Each task's table, then where the scores are (the tail of solve and refine)."""
+    for task_scores in scores:
+        print("\n" + format_one(task_scores))
+    print(f"\nbest-known scores: {store}")
+    return 0
 
 
 # ------------------------------------------------------------------------------- commands
@@ -110,10 +119,7 @@ class Solve:
             progress=True,
             optimiser=optimiser,
         )
-        for task_scores in scores:
-            print("\n" + format_summary(task_scores))
-        print(f"\nbest-known scores: {self.store}")
-        return 0
+        return _print_tables(scores, format_summary, self.store)
 
 
 @dataclasses.dataclass
@@ -150,10 +156,7 @@ class Refine:
             options=options,
             progress=True,
         )
-        for task_scores in scores:
-            print("\n" + format_refine_summary(task_scores))
-        print(f"\nbest-known scores: {self.store}")
-        return 0
+        return _print_tables(scores, format_refine_summary, self.store)
 
 
 @dataclasses.dataclass
@@ -580,10 +583,10 @@ COMMANDS = {
 
 COMMAND_ORDER = (
     "solve",
-    "refine",
     "train",
     "evaluate",
     "report",
+    "refine",
     "replay",
     "grid",
     "demo",
