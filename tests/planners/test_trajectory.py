@@ -81,10 +81,12 @@ def scripted_pointtsp():
 
 def test_a_retimed_episode_is_faster_replays_and_stays_bounded(scripted_pointtsp):
     instance, scripted = scripted_pointtsp
-    [refined] = refine_episodes([instance], [scripted.actions])
+    # Fewer steps than the defaults, to keep the suite quick (combrl refine's test runs those).
+    quick = RefineOptions(uniform_steps=(0.03,), leg_steps=(0.06,), rounds=3)
+    [refined] = refine_episodes([instance], [scripted.actions], quick)
     assert refined.incumbent_return == scripted.episode_return
     assert refined.improved and refined.success
-    assert refined.episode_return > scripted.episode_return + 0.3  # measured: 25.12 -> 26.11 (988 -> 889 steps)
+    assert refined.episode_return > scripted.episode_return + 0.3  # measured: 25.12 -> 25.68 (26.11 with the defaults)
     assert len(refined.actions) < len(scripted.actions)
     assert refined.episode_return <= upper_bound(instance)[0]
     assert replay_actions([instance], [refined.actions]) == [(refined.episode_return, True)]
