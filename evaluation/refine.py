@@ -22,18 +22,17 @@ from tqdm import tqdm
 
 import envs
 from planners.optimise import decode_actions, encode_actions
-from planners.trajectory import RefineOptions, RobotModel, refine_episode
+from planners.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
 
 from .best_known import SoundnessError, _certified_bound, _open_store
 from .references import ensure_references
 from .runner import distinct_maps
 from .store import DEFAULT_STORE_PATH, BestKnown, BestKnownStore
 
-__all__ = ["REFINED_METHOD", "REFINE_TASKS", "RefineScores", "format_refine_summary", "refine_best_known"]
+__all__ = ["REFINED_METHOD", "RefineScores", "format_refine_summary", "refine_best_known"]
 
 REFINED_METHOD = "trajopt"
 """The method name of a retimed episode; its provenance names the episode it was retimed from."""
-REFINE_TASKS = ("PointTSP", "TimedTSP")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,7 +57,7 @@ class RefineScores:
 
 
 def refine_best_known(
-    tasks: str | Iterable[str] = REFINE_TASKS,
+    tasks: str | Iterable[str] = RETIMED_TASKS,
     seeds: Sequence[int] = envs.EVALUATION_SEEDS,
     *,
     store: BestKnownStore | str | Path = DEFAULT_STORE_PATH,
@@ -74,9 +73,9 @@ def refine_best_known(
     names = [envs.canonical_task_name(t) for t in names]
     if not names:
         raise ValueError("no tasks given: name PointTSP, TimedTSP or both")
-    if unsupported := [t for t in names if t not in REFINE_TASKS]:
+    if unsupported := [t for t in names if t not in RETIMED_TASKS]:
         raise ValueError(
-            f"refine retimes {' and '.join(REFINE_TASKS)} episodes, not {', '.join(unsupported)} (its episodes "
+            f"refine retimes {' and '.join(RETIMED_TASKS)} episodes, not {', '.join(unsupported)} (its episodes "
             "re-enter zones under cooldowns); use 'combrl solve --optimise' for it"
         )
     seeds = tuple(int(s) for s in seeds)

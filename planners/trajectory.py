@@ -40,22 +40,23 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import mujoco
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from envs import TaskEnv
+from envs import ZONE_RADIUS, TaskEnv
 from envs.instances import Instance
 from envs.world import MAX_YAW_RATE, SUBSTEPS, load_model_xml
 
 from .optimise import ReplayMismatch, replay_actions
 
-__all__ = ["RefineOptions", "RefinedEpisode", "RobotModel", "refine_episode", "refine_episodes"]
+__all__ = ["RETIMED_TASKS", "RefineOptions", "RefinedEpisode", "RobotModel", "refine_episode", "refine_episodes"]
 
-_TASKS = ("PointTSP", "TimedTSP")
+RETIMED_TASKS = ("PointTSP", "TimedTSP")
+"""The tasks whose episodes can be retimed (ColourMatch's re-enter zones under cooldowns)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,8 +128,8 @@ class RefineOptions:
     """L-BFGS iterations per fit."""
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.margin < 0.2:
-            raise ValueError(f"margin must be in [0, 0.2) m (the zone radius is 0.2), got {self.margin!r}")
+        if not 0.0 <= self.margin < ZONE_RADIUS:
+            raise ValueError(f"margin must be in [0, {ZONE_RADIUS}) m (the zone radius), got {self.margin!r}")
         if isinstance(self.rounds, bool) or not isinstance(self.rounds, int) or self.rounds < 1:
             raise ValueError(f"rounds must be an integer >= 1, got {self.rounds!r}")
         for name in ("uniform_steps", "leg_steps"):
@@ -237,11 +238,20 @@ def _incumbent_legs(instance: Instance, actions: np.ndarray) -> tuple[list[int],
     return order, entries, total, success
 
 
-def _lbfgs(parameters: list[torch.Tensor], iterations: int) -> torch.optim.LBFGS:
-    # Tolerances far below the default: the squared excess is tiny (mm^2) near a fit.
-    return torch.optim.LBFGS(
+def _minimise_excess(parameters: list[torch.Tensor], excess: Callable[[], torch.Tensor], iterations: int) -> None:
+    """L-BFGS on the squared entry misses (scaled: they are mm^2 near a fit, hence the tolerances
+    far below the defaults)."""
+    optimiser = torch.optim.LBFGS(
         parameters, max_iter=iterations, line_search_fn="strong_wolfe", tolerance_grad=1e-12, tolerance_change=1e-14
     )
+
+    def closure() -> torch.Tensor:
+        optimiser.zero_grad()
+        loss = 1e3 * (excess() ** 2).sum()
+        loss.backward()
+        return loss
+
+    optimiser.step(closure)
 
 
 class _Retimer:
@@ -287,20 +297,12 @@ class _Retimer:
     def excess(self) -> torch.Tensor:
         """How far (m) each entry misses its zone, less the margin (0 where it is inside)."""
         positions = self.trajectory()[2][self.entry]
-        return torch.relu(torch.linalg.norm(positions - self.zones, dim=1) - (0.2 - self.options.margin))
+        return torch.relu(torch.linalg.norm(positions - self.zones, dim=1) - (ZONE_RADIUS - self.options.margin))
 
     def fit(self, iterations: int) -> bool:
         """Fit the controls to the current durations; on failure they are left as they were."""
         saved = (self.thrust_raw.detach().clone(), self.yaw_raw.detach().clone())
-        optimiser = _lbfgs([self.thrust_raw, self.yaw_raw], iterations)
-
-        def closure() -> torch.Tensor:
-            optimiser.zero_grad()
-            loss = 1e3 * (self.excess() ** 2).sum()
-            loss.backward()
-            return loss
-
-        optimiser.step(closure)
+        _minimise_excess([self.thrust_raw, self.yaw_raw], self.excess, iterations)
         with torch.no_grad():
             # 0.1 mm: well inside the margin, which is what absorbs the model's errors.
             ok = bool(self.excess().max() <= 1e-4)
@@ -350,19 +352,12 @@ def _fit_thrust(
     duration = torch.full((len(thrust),), model.env_dt, dtype=f64)
     goal = torch.tensor(targets, dtype=f64)
     index = torch.tensor(entry)
-    optimiser = _lbfgs([raw], options.fit_iterations)
 
     def excess() -> torch.Tensor:
         positions = model.positions(torch.tanh(raw), heading, duration, retimer.start)
-        return torch.relu(torch.linalg.norm(positions[index] - goal, dim=1) - (0.2 - options.margin))
+        return torch.relu(torch.linalg.norm(positions[index] - goal, dim=1) - (ZONE_RADIUS - options.margin))
 
-    def closure() -> torch.Tensor:
-        optimiser.zero_grad()
-        loss = 1e3 * (excess() ** 2).sum()
-        loss.backward()
-        return loss
-
-    optimiser.step(closure)
+    _minimise_excess([raw], excess, options.fit_iterations)
     with torch.no_grad():
         return torch.tanh(raw).numpy(), model.positions(torch.tanh(raw), heading, duration, retimer.start).numpy()
 
@@ -375,9 +370,9 @@ def refine_episode(
     Returns the best episode that really happened (re-played from its actions), the incumbent
     itself where no retimed run beat it. ``ReplayMismatch`` if a re-play disagrees with its run
     (the env would not be deterministic)."""
-    if instance.task not in _TASKS:
+    if instance.task not in RETIMED_TASKS:
         raise ValueError(
-            f"retiming covers {' and '.join(_TASKS)}; {instance.task} episodes re-enter zones under "
+            f"retiming covers {' and '.join(RETIMED_TASKS)}; {instance.task} episodes re-enter zones under "
             "cooldowns, which it does not model"
         )
     options = options or RefineOptions()
