@@ -119,17 +119,18 @@ def test_paper_presets():
     assert PRESETS["ppo-1"].gamma == 1.0 and PRESETS["ppo-0.9975"].minibatch_size == 1600
 
 
-def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path):
+@pytest.mark.parametrize("task", ["PointTSP", "TimedTSP", "ColourMatch"])
+def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path, task):
     from evaluation.runner import evaluate
 
-    config = preset("ppo-0.99", "PointTSP", **TINY)
-    trainer = Trainer("PointTSP", config, seed=0, out=tmp_path, preset="ppo-0.99", controller="plan-following")
+    config = preset("ppo-0.99", task, **TINY)
+    trainer = Trainer(task, config, seed=0, out=tmp_path, preset="ppo-0.99", controller="plan-following")
     trainer.train(2 * 256)
     assert trainer.agent_dim == 10 and trainer.model.f_agent.in_features == 10  # agent features + the goal x, y
     rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
     assert all(math.isfinite(float(rows[-1][k])) for k in ("policy_loss", "episode_return_mean"))
     trainer.close()
-    result = evaluate(str(trainer.checkpoint_path), "PointTSP", seeds=[1_000_000, 1_000_001], episodes=1)
+    result = evaluate(str(trainer.checkpoint_path), task, seeds=[1_000_000, 1_000_001], episodes=1)
     assert result.method == "plan-following@512" and result.returns.shape == (2, 1)
     resumed = Trainer.resume(tmp_path, log=False)
     assert resumed.controller == "plan-following" and resumed.frames == 512
