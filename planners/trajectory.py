@@ -238,6 +238,11 @@ def _incumbent_legs(instance: Instance, actions: np.ndarray) -> tuple[list[int],
     return order, entries, total, success
 
 
+def _entry_excess(entries: torch.Tensor, targets: torch.Tensor, margin: float) -> torch.Tensor:
+    """How far (m) each entry position misses its target zone, less the margin (0 where inside)."""
+    return torch.relu(torch.linalg.norm(entries - targets, dim=1) - (ZONE_RADIUS - margin))
+
+
 def _minimise_excess(parameters: list[torch.Tensor], excess: Callable[[], torch.Tensor], iterations: int) -> None:
     """L-BFGS on the squared entry misses (scaled: they are mm^2 near a fit, hence the tolerances
     far below the defaults)."""
@@ -296,8 +301,7 @@ class _Retimer:
 
     def excess(self) -> torch.Tensor:
         """How far (m) each entry misses its zone, less the margin (0 where it is inside)."""
-        positions = self.trajectory()[2][self.entry]
-        return torch.relu(torch.linalg.norm(positions - self.zones, dim=1) - (ZONE_RADIUS - self.options.margin))
+        return _entry_excess(self.trajectory()[2][self.entry], self.zones, self.options.margin)
 
     def fit(self, iterations: int) -> bool:
         """Fit the controls to the current durations; on failure they are left as they were."""
@@ -355,7 +359,7 @@ def _fit_thrust(
 
     def excess() -> torch.Tensor:
         positions = model.positions(torch.tanh(raw), heading, duration, retimer.start)
-        return torch.relu(torch.linalg.norm(positions[index] - goal, dim=1) - (ZONE_RADIUS - options.margin))
+        return _entry_excess(positions[index], goal, options.margin)
 
     _minimise_excess([raw], excess, options.fit_iterations)
     with torch.no_grad():

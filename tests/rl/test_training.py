@@ -12,6 +12,7 @@ import time
 import pytest
 import torch
 
+import envs
 from rl import PRESETS, CheckpointError, ConfigError, PPOConfig, Trainer, load_checkpoint, preset, save_checkpoint
 
 TINY = dict(steps_per_update=256, num_envs=16, minibatch_size=64, epochs=2, time_limit=10, hidden=16)
@@ -119,7 +120,7 @@ def test_paper_presets():
     assert PRESETS["ppo-1"].gamma == 1.0 and PRESETS["ppo-0.9975"].minibatch_size == 1600
 
 
-@pytest.mark.parametrize("task", ["PointTSP", "TimedTSP", "ColourMatch"])
+@pytest.mark.parametrize("task", list(envs.TASKS))
 def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path, task):
     from evaluation.runner import evaluate
 
