@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
+import zlib
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -21,7 +22,8 @@ import numpy as np
 from tqdm import tqdm
 
 import envs
-from planners.optimise import decode_actions, encode_actions
+from planners import Plan
+from planners.optimise import decode_actions, drive_plans, encode_actions
 from planners.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
 
 from .best_known import SoundnessError, _certified_bound, _open_store
@@ -41,7 +43,8 @@ class RefineScores:
 
     task: str
     seeds: tuple[int, ...]
-    """The maps retimed: those whose best-known episode has recorded actions."""
+    """The maps retimed: those whose best-known episode has recorded actions, or a plan that the
+    scripted controller drives again to record them."""
     before: np.ndarray
     """The store's best-known return before this run."""
     refined: np.ndarray
@@ -50,7 +53,8 @@ class RefineScores:
     """The store's best-known return after this run."""
     bounds: np.ndarray
     skipped: tuple[int, ...]
-    """Maps without an episode to retime (no score, or a score recorded without actions)."""
+    """Maps without an episode to retime (no score, or a score recorded with neither actions nor a
+    zone order to drive again)."""
     raised: int
     seconds: float
     options: RefineOptions
@@ -90,18 +94,36 @@ def refine_best_known(
         for task in names:
             began = time.perf_counter()
             chosen: list[BestKnown] = []
-            actions, skipped = [], []
+            actions: list[np.ndarray | None] = []
+            skipped = []
             for seed in seeds:
                 record = db.get(task, seed)
-                if record is not None and isinstance(record.plan, dict) and record.plan.get("actions"):
+                if record is None or not isinstance(record.plan, dict):
+                    skipped.append(seed)
+                elif record.plan.get("actions"):
                     chosen.append(record)
-                    actions.append(decode_actions(record.plan["actions"]))
+                    actions.append(_stored_actions(record))
+                elif _stored_order(record, task) is not None:
+                    chosen.append(record)  # a scripted best: its plan is driven again below
+                    actions.append(None)
                 else:
                     skipped.append(seed)
+            redrive = [i for i, a in enumerate(actions) if a is None]
+            if redrive:
+                # A best stored with its plan alone (the scripted baseline): the scripted
+                # controller drives that plan again, recording its actions, and the retiming
+                # starts from that episode (its return is the replay's, whatever was recorded).
+                driven = drive_plans(
+                    [envs.make_instance(task, chosen[i].instance_seed) for i in redrive],
+                    [_plan_from_order(_stored_order(chosen[i], task)) for i in redrive],
+                )
+                for i, (_, _, acts) in zip(redrive, driven, strict=True):
+                    actions[i] = acts
             model = RobotModel.from_mujoco()
             refined, bounds, raised = [], [], 0
             bar = tqdm(chosen, desc=f"{task}: retiming", unit="map", disable=not (progress and sys.stderr.isatty()))
             for record, acts in zip(bar, actions, strict=True):
+                assert acts is not None  # every chosen map has actions now
                 instance = envs.make_instance(task, record.instance_seed)
                 episode = refine_episode(instance, acts, options, model)
                 bound = _certified_bound(instance, db)[0]
@@ -144,6 +166,35 @@ def refine_best_known(
                 )
             )
     return summaries
+
+
+def _stored_actions(record: BestKnown) -> np.ndarray:
+    """The recorded actions of a best-known episode; a provenance whose ``actions`` is not an
+    encoded action array is refused with the map it belongs to."""
+    try:
+        return decode_actions(record.plan["actions"])
+    except (TypeError, ValueError, AttributeError, zlib.error) as error:
+        raise ValueError(
+            f"{record.task} map {record.instance_seed}: the stored episode's actions are not an encoded "
+            f"[T, 2] float32 array ({type(error).__name__}: {error})"
+        ) from None
+
+
+def _stored_order(record: BestKnown, task: str) -> tuple[int, ...] | None:
+    """The plan's node order of a best stored without actions (node 0 is the start), if it names
+    zones of the task, each once (a TimedTSP plan may stop short of the last ones); None otherwise."""
+    order = record.plan.get("order") if isinstance(record.plan, dict) else None
+    n = envs.task_spec(task).n_zones
+    if not isinstance(order, list) or not order or len(set(order)) != len(order):
+        return None
+    if not all(isinstance(i, int) and not isinstance(i, bool) and 1 <= i <= n for i in order):
+        return None
+    return tuple(order)
+
+
+def _plan_from_order(order: tuple[int, ...] | None) -> Plan:
+    assert order is not None  # only called on records _stored_order accepted
+    return Plan(order, 0.0, "stored", False, "stored", 0.0)
 
 
 def format_refine_summary(scores: RefineScores) -> str:

@@ -30,16 +30,28 @@ if TYPE_CHECKING:  # for annotations: at run time .travel is imported where a co
 Replanner = Callable[[ColourProblem], Plan]
 """ColourMatch: ``replan(problem) -> plan`` for the rest of an episode whose colours went off plan."""
 
-__all__ = ["ControllerParams", "PlanFollower", "run_plans", "steer"]
+__all__ = ["ControllerParams", "PlanFollower", "bang_bang", "run_plans", "steer"]
+
+
+def bang_bang(yaw_command: np.ndarray) -> np.ndarray:
+    """Yaw commands clipped to [-1, 1] and rounded to the three the Euler yaw servo follows
+    cleanly: -1, 0 and +1 (full turn either way, or none; SPEC section 1). Ties round to 0, and
+    -0 is written as 0 (the same command, but recorded actions compare by their bytes)."""
+    return np.round(np.clip(yaw_command, -1.0, 1.0)) + 0.0
 
 
 @dataclasses.dataclass(frozen=True)
 class ControllerParams:
     """Gains of the steering law."""
 
-    turn_gain: float = 40.0
-    """Yaw command per radian of heading error (saturates at ±1): nearly bang-bang, because
-    partial yaw commands chatter under Euler and turn far less than asked (SPEC section 1)."""
+    turn_gain: float = 100.0
+    """Yaw command per radian of heading error, saturated at ±1 and then rounded to -1, 0 or +1
+    (:func:`bang_bang`): the robot turns at full rate while the heading error exceeds
+    ``0.5 / turn_gain`` rad. Partial yaw commands chatter under Euler (SPEC section 1) and turn a
+    1e-12 difference of state into a different episode, so an episode that used them would not
+    reproduce on another machine's arithmetic (a libm with or without FMA, say); under the three
+    clean commands a perturbation stays the size it was. (100 against 40, eval maps, gain tried
+    on PointTSP: scripted 25.477 against 25.445.)"""
     thrust_power: float = 2.0
     """The wanted speed is scaled by cos(heading error) ** thrust_power (0 when facing away)."""
     lookahead: float = 0.0
@@ -97,7 +109,7 @@ def steer(
     delta = aim - xy
     distance = np.linalg.norm(delta, axis=1)
     error = (np.arctan2(delta[:, 1], delta[:, 0]) - yaw + np.pi) % (2 * np.pi) - np.pi
-    turn = np.clip(params.turn_gain * error, -1.0, 1.0)
+    turn = bang_bang(params.turn_gain * error)
     facing = np.cos(error)
     forward = velocity[:, 0] * np.cos(yaw) + velocity[:, 1] * np.sin(yaw)
     entry = params.corner_speed + (MAX_SPEED - params.corner_speed) * (1 + corner) / 2

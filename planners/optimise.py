@@ -42,7 +42,7 @@ from tqdm import tqdm
 
 from envs import HORIZON, Instance, TaskVectorEnv
 
-from .controller import ControllerParams, PlanFollower
+from .controller import ControllerParams, PlanFollower, bang_bang
 from .problems import Plan
 
 __all__ = [
@@ -51,6 +51,7 @@ __all__ = [
     "ReplayMismatch",
     "controller_variants",
     "decode_actions",
+    "drive_plans",
     "encode_actions",
     "optimise_episodes",
     "replay_actions",
@@ -143,9 +144,13 @@ def decode_actions(text: str) -> np.ndarray:
 
 
 def _as_float32(actions: np.ndarray) -> np.ndarray:
-    """Actions clipped and rounded to float32 (returned as float64 for the env): the values that
+    """Actions clipped and rounded to float32 (returned as float64 for the env), the yaw command
+    to -1, 0 or +1 (:func:`planners.controller.bang_bang`: a searched episode must reproduce under
+    any arithmetic, and partial yaw commands would make it hang on the last bit). The values that
     are stepped are exactly the values that are recorded."""
-    return np.clip(actions, -1.0, 1.0).astype(np.float32).astype(np.float64)
+    clean = np.clip(actions, -1.0, 1.0)
+    clean[..., 1] = bang_bang(clean[..., 1])
+    return clean.astype(np.float32).astype(np.float64)
 
 
 def replay_actions(instances: Sequence[Instance], actions: Sequence[np.ndarray]) -> list[tuple[float, bool]]:
@@ -186,6 +191,22 @@ def replay_actions(instances: Sequence[Instance], actions: Sequence[np.ndarray])
             + "; a recorded episode holds every action up to its end, and none after"
         )
     return [(float(r), bool(s)) for r, s in zip(returns, success, strict=True)]
+
+
+def drive_plans(
+    instances: Sequence[Instance], plans: Sequence[Plan], params: ControllerParams | None = None
+) -> list[tuple[float, bool, np.ndarray]]:
+    """(return, success, actions [T, 2] float32) of the scripted controller driving ``plans[i]`` on
+    ``instances[i]``, with the actions recorded as :func:`optimise_episodes` records them, so that
+    :func:`replay_actions` gives each return back exactly. This is how a best-known score stored
+    with its plan alone (the scripted baseline) becomes an episode that can be retimed."""
+    if len(instances) != len(plans) or not instances:
+        raise ValueError("drive_plans needs one plan per instance, and at least one instance")
+    env = TaskVectorEnv(instances[0].task, len(instances), n_zones=instances[0].n_zones)
+    env.reset(seed=0, options={"instances": list(instances)})
+    returns, success, lengths, actions = _drive(env, PlanFollower(env, plans, params))
+    env.close()
+    return [(float(returns[i]), bool(success[i]), actions[i, : lengths[i]].copy()) for i in range(len(instances))]
 
 
 def controller_variants(params: ControllerParams | None, count: int, seed: int) -> list[ControllerParams]:

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 import combrl_cli
+from evaluation import BestKnownStore
 
 DATA = Path(__file__).parent / "planners" / "data"
 
@@ -314,16 +315,20 @@ def test_commands_other_than_train_parse_without_importing_torch():
     assert result.returncode == 0, result.stderr
 
 
-def test_refine_retimes_the_stored_episode_and_replay_plays_it(tmp_path, capsys):
-    """solve (its scripted episode, with actions) -> refine (faster, method trajopt) -> replay."""
+def test_refine_retimes_a_scripted_best_and_replay_plays_it(tmp_path, capsys):
+    """solve (the scripted episode: its plan, no actions) -> refine (drives the plan again, then
+    retimes it: faster, method trajopt) -> replay."""
     store = tmp_path / "scores.sqlite"
     where = ["--instances", "5", "--store", str(store)]
-    assert combrl_cli.main(["solve", "--task", "pointtsp", *where, "--optimise", "--budget", "1"]) == 0
+    assert combrl_cli.main(["solve", "--task", "pointtsp", *where]) == 0
     capsys.readouterr()
+    with BestKnownStore(store) as db:
+        record = db.get("PointTSP", 5)
+        assert record is not None and record.method == "scripted" and "actions" not in record.plan
     assert combrl_cli.main(["refine", "--task", "pointtsp", *where]) == 0
     row = capsys.readouterr().out.splitlines()[-3]  # the table's one row
     before, retimed, after = (float(x) for x in row.split("|")[1:4])
-    assert after == retimed > before + 0.3  # measured: 25.17 -> 26.32
+    assert after == retimed > before + 0.3  # measured: 25.21 -> 26.36 (the plan driven again, then retimed)
     assert combrl_cli.main(["replay", "--task", "pointtsp", "--instance", "5", "--store", str(store)]) == 0
     out = capsys.readouterr().out
     assert "method trajopt, replayed from its actions" in out and f"recorded {after:.6f}, replayed {after:.6f}" in out

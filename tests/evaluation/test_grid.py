@@ -79,6 +79,19 @@ def test_bad_input_is_one_line_before_any_trial_starts(tmp_path, capsys, args, m
     assert not out.exists() and not ray.is_initialized()  # nothing written, Ray never started
 
 
+def test_the_grid_command_runs_one_trial_end_to_end(tmp_path):
+    """The fast suite's one real grid: the CLI starts Ray, trains one tiny trial, evaluates it and
+    records its episodes (the longer grids, resumes and kills are in make test-slow)."""
+    out, store = tmp_path / "grid", tmp_path / "store.sqlite"
+    args = ["--presets", "ppo-0.99", "--tasks", "pointtsp", "--seeds", "0", "--frames", "400", "--eval-episodes", "1",
+            "--eval-maps", "1", "--out", str(out), "--store", str(store), "--set", *TINY]  # fmt: skip
+    done = subprocess.run(_cli(*args), cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout + done.stderr
+    with BestKnownStore(store) as s:
+        assert {(row.train_seed, row.instance_seed) for row in s.episodes(task="PointTSP")} == {(0, 1_000_000)}
+
+
+@pytest.mark.slow
 def test_a_stopped_driver_resumes_without_rerunning_finished_trials(tmp_path):
     out, store = tmp_path / "grid", tmp_path / "store.sqlite"
     # One trial at a time (2 CPUs each on a 2-core machine): seed 0 finishes before seed 1 starts.
@@ -115,6 +128,7 @@ def local_ray():
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_a_tiny_grid_runs_to_the_end_and_the_report_lists_its_seeds(local_ray, tmp_path):
     store = tmp_path / "store.sqlite"
     spec = _tiny(presets=("ppo-0.99", "zone-goals"), seeds=(0, 1))  # a flat and a hierarchical agent
@@ -142,6 +156,7 @@ def test_a_tiny_grid_runs_to_the_end_and_the_report_lists_its_seeds(local_ray, t
         run_grid(spec, tmp_path / "grid", store=store)  # nothing is overwritten
 
 
+@pytest.mark.slow
 def test_a_killed_worker_resumes_and_ends_bit_for_bit_where_an_uninterrupted_run_ends(local_ray, tmp_path):
     import rl
 
