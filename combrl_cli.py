@@ -32,12 +32,19 @@ class UsageError(ValueError):
 # ------------------------------------------------------------------------------ arguments
 
 
-def parse_seeds(text: str) -> list[int]:
-    """``eval`` -> the 100 evaluation seeds; ``1,2,5-9`` -> those seeds."""
+MAX_LISTED_SEEDS = 1_000_000
+"""The most seeds one list may name: a longer one is a typo far more often than a run (a range is
+checked before it is expanded, so ``0-999999999999`` is refused, not a MemoryError)."""
+
+
+def parse_seeds(text: str, maximum: int | None = None) -> list[int]:
+    """``eval`` -> the 100 evaluation seeds; ``1,2,5-9`` -> those seeds. ``maximum``: the largest
+    seed that exists (default: the largest instance seed, ``envs.MAX_INSTANCE_SEED``)."""
     import envs
 
     if text.strip() == "eval":
         return list(envs.EVALUATION_SEEDS)
+    maximum = envs.MAX_INSTANCE_SEED if maximum is None else maximum
     seeds: list[int] = []
     for part in text.split(","):
         match = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
@@ -47,6 +54,10 @@ def parse_seeds(text: str) -> list[int]:
         hi = int(match[2]) if match[2] is not None else lo
         if hi < lo:
             raise UsageError(f"bad seed range {part.strip()!r} in {text!r}: write the low seed first, e.g. '{hi}-{lo}'")
+        if hi > maximum:
+            raise UsageError(f"seed {hi} in {text!r} does not exist: seeds are 0 … {maximum}")
+        if len(seeds) + hi - lo + 1 > MAX_LISTED_SEEDS:
+            raise UsageError(f"{text!r} names more than {MAX_LISTED_SEEDS:,} seeds: list fewer, or split the run")
         seeds.extend(range(lo, hi + 1))
     return seeds  # a map listed twice is refused by the library, which every caller goes through
 
@@ -171,6 +182,9 @@ class Replay:
     """Best-known SQLite file to read the record from; the shipped references where it has none."""
     shipped: bool = False
     """Replay the shipped reference, whatever the store holds."""
+    check_robust: bool = False
+    """Also re-play the episode with the start moved by ±1e-9 m in x and in y, and with the slides
+    rotated by the start heading (planners.check_robust); exit 1 if any return differs."""
 
     def run(self) -> int:
         import envs
@@ -202,7 +216,26 @@ class Replay:
         if not result.matches:
             print("the replayed return differs from the recorded one", file=sys.stderr)
             return 1
+        if self.check_robust:
+            return _print_robustness(task, self.instance, record)
         return 0
+
+
+def _print_robustness(task: str, seed: int, record: Any) -> int:
+    """``replay --check-robust``: the episode's return under each perturbation (exit 1 if one differs)."""
+    import envs
+    from evaluation.references import episode_actions
+    from planners.robustness import PERTURBATIONS, check_robust
+
+    instance = envs.make_instance(task, seed)
+    [check] = check_robust([instance], [episode_actions(task, seed, record)])
+    for name, value in zip(PERTURBATIONS, check.returns, strict=True):
+        print(f"  {name:<32} {value:.6f}")
+    if not check.robust:
+        print(f"not robust: the return changes under {', '.join(check.differing())}", file=sys.stderr)
+        return 1
+    print("robust: the same return under every perturbation")
+    return 0
 
 
 @dataclasses.dataclass

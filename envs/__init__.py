@@ -18,6 +18,7 @@ from .env import TaskEnv, TaskVectorEnv
 from .instances import (
     EVALUATION_SEEDS,
     HORIZON,
+    MAX_INSTANCE_SEED,
     TASKS,
     TRAINING_SEEDS,
     ZONE_RADIUS,
@@ -42,6 +43,7 @@ __all__ = [
     "OrderedVectorEnv",
     "EVALUATION_SEEDS",
     "HORIZON",
+    "MAX_INSTANCE_SEED",
     "MAX_SPEED",
     "TASKS",
     "TRAINING_SEEDS",

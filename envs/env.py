@@ -13,7 +13,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ._batch import TaskBatch, action_space, check_integer, check_rows, observation_space, resolve_instance
-from .instances import HORIZON, TRAINING_SEEDS, Instance, task_spec
+from .instances import HORIZON, MAX_INSTANCE_SEED, TRAINING_SEEDS, Instance, task_spec
 from .rules import TaskState
 from .world import PointWorld
 
@@ -73,9 +73,6 @@ def _renderer_for(env: TaskEnv | TaskVectorEnv) -> MujocoRenderer:
 MIN_RENDER_SIZE = 16
 """Smallest frame side: at 16 px a 0.2 m zone of the 6 m arena is about one pixel; below, frames
 show nothing (and 0 gives an empty array rather than an error)."""
-
-MAX_INSTANCE_SEED = 2**32 - 2
-"""The map stream of seed s is ``RandomState(s + 1)`` (SPEC section 2), which takes < 2**32."""
 
 
 def _check_seed_pool(instance_seeds: Sequence[int] | None) -> np.ndarray:

@@ -45,6 +45,9 @@ ZONE_KEEPOUT = 0.55
 MAX_DRAWS_PER_OBJECT = 100
 MAX_LAYOUTS = 10_000
 
+MAX_INSTANCE_SEED = 2**32 - 2
+"""The largest instance seed: the map stream of seed s is ``RandomState(s + 1)`` (SPEC section 2),
+which takes seeds < 2**32."""
 EVALUATION_SEEDS = range(1_000_000, 1_000_100)
 """The paper's 100 evaluation maps."""
 TRAINING_SEEDS = range(1, 100_001)
@@ -283,8 +286,8 @@ def make_instance(task: str, seed: int, n_zones: int | None = None) -> Instance:
         raise InstanceError(f"n_zones must be >= 1, got {n}")
     if spec.has_colours and n < 2:
         raise InstanceError("ColourMatch needs at least 2 zones (one zone always starts solved)")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InstanceError(f"seed must be a non-negative integer, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_INSTANCE_SEED:
+        raise InstanceError(f"an instance seed must be an integer in 0 … {MAX_INSTANCE_SEED}, got {seed!r}")
     seed = int(seed)
     keepouts = [ROBOT_KEEPOUT] + [ZONE_KEEPOUT] * n
     # The keepout discs are disjoint and lie inside the 6 x 6 arena: more area than that never fits.

@@ -24,14 +24,24 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import envs
 from envs._io import atomic_write
 from planners import Plan, replay_actions, run_plans
-from planners.optimise import decode_actions
+from planners.optimise import decode_actions, drive_plans
 
 from .store import BestKnown, BestKnownStore, StoreError
 
-__all__ = ["REFERENCES_FILE", "Replayed", "ensure_references", "replay", "shipped_references", "write_references"]
+__all__ = [
+    "REFERENCES_FILE",
+    "Replayed",
+    "ensure_references",
+    "episode_actions",
+    "replay",
+    "shipped_references",
+    "write_references",
+]
 
 REFERENCES_FILE = Path(__file__).with_name("data") / "best_known.json.gz"
 FORMAT = "combrl-best-known-references"
@@ -142,6 +152,25 @@ def replay(task: str, instance_seed: int, record: BestKnown | dict[str, Any]) ->
             "recorded without actions or a scripted plan, so there is nothing to replay"
         )
     return Replayed(task, instance_seed, float(recorded), float(value), bool(success), str(method), how)
+
+
+def episode_actions(task: str, instance_seed: int, record: BestKnown | dict[str, Any]) -> np.ndarray:
+    """[T, 2] float32 actions of a best-known record's episode: its recorded actions, or for a
+    scripted record without them, the actions of the scripted controller driving its zone order
+    again (``planners.drive_plans``). ``StoreError`` where there is neither."""
+    task = envs.canonical_task_name(task)
+    fields = dataclasses.asdict(record) if isinstance(record, BestKnown) else dict(record)
+    provenance = fields["plan"]
+    if isinstance(provenance, dict) and provenance.get("actions"):
+        try:
+            return decode_actions(provenance["actions"])
+        except ValueError as error:
+            raise StoreError(f"{task} map {instance_seed}: {error}") from None
+    if isinstance(provenance, dict) and provenance.get("order") is not None and fields["method"] == "scripted":
+        instance = envs.make_instance(task, instance_seed)
+        [(_, _, actions)] = drive_plans([instance], [_plan_of(task, provenance)])
+        return actions
+    raise StoreError(f"{task} map {instance_seed}: its best-known record has neither actions nor a scripted plan")
 
 
 def write_references(

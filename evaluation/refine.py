@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
-import zlib
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -173,10 +172,9 @@ def _stored_actions(record: BestKnown) -> np.ndarray:
     encoded action array is refused with the map it belongs to."""
     try:
         return decode_actions(record.plan["actions"])
-    except (TypeError, ValueError, AttributeError, zlib.error) as error:
+    except ValueError as error:
         raise ValueError(
-            f"{record.task} map {record.instance_seed}: the stored episode's actions are not an encoded "
-            f"[T, 2] float32 array ({type(error).__name__}: {error})"
+            f"{record.task} map {record.instance_seed}: the stored episode cannot be retimed: {error}"
         ) from None
 
 

@@ -242,6 +242,12 @@ class EvaluationResult:
     """Every episode as the store keeps it, instance-major."""
 
 
+MAX_STORED_SEED = 2**63 - 1
+"""The largest seed the store can keep (an SQLite INTEGER)."""
+MAX_EPISODES = 100_000
+"""The most episodes one evaluation plays (all in one batched env: about 500 bytes a row)."""
+
+
 def evaluate(
     policy: str,
     task: str,
@@ -264,9 +270,19 @@ def evaluate(
     task = envs.canonical_task_name(task)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    # Checked before anything runs: the store keeps seeds as SQLite integers (signed 64-bit),
+    # so a larger one would only fail at the write, after the whole evaluation.
+    for name, value in (("seed", seed), ("train_seed", train_seed)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or not 0 <= value <= MAX_STORED_SEED:
+            raise ValueError(f"{name} must be an integer in 0 … {MAX_STORED_SEED} (2**63 - 1), got {value!r}")
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("no instances to evaluate on")
+    if len(seeds) * episodes > MAX_EPISODES:
+        raise ValueError(
+            f"{len(seeds)} maps x {episodes} episodes is {len(seeds) * episodes:,} episodes, more than the "
+            f"{MAX_EPISODES:,} one evaluation plays in one batch: ask for fewer episodes, or split the maps"
+        )
     # The episodes of a repeated map would share keys in the store.
     distinct_maps(seeds, hint="ask for more episodes per map instead")
     factory, default_method = policy_factory(policy, task)

@@ -133,9 +133,23 @@ INSERT OR REPLACE INTO episodes ({", ".join(_EPISODE_COLUMNS)})
 VALUES ({", ".join("?" * len(_EPISODE_COLUMNS))})
 """
 
+
 # One statement, so the compare and the write cannot be split by another writer.
 # ``changes()`` is 1 exactly when the row was inserted or the WHERE let the update
 # through, i.e. when the offered value became the new best.
+def _refuse_above_bound(conn: sqlite3.Connection, row: tuple) -> None:
+    """Raise ``StoreError`` if the offered return (row[2]) exceeds the map's stored upper bound."""
+    task, seed, value = row[0], row[1], row[2]
+    stored = conn.execute(
+        "SELECT upper_bound FROM best_known WHERE task = ? AND instance_seed = ?", (task, seed)
+    ).fetchone()
+    if stored is not None and stored[0] is not None and value > stored[0] + 1e-9:
+        raise StoreError(
+            f"{task} map {seed}: return {value} exceeds the certified upper bound {stored[0]} stored for it; "
+            "a bound holds for every episode, so the bound or the return is wrong (nothing was recorded)"
+        )
+
+
 _OFFER_SQL = """
 INSERT INTO best_known (task, instance_seed, best_return, method, version, plan, date)
 VALUES (?, ?, ?, ?, ?, ?, ?)
@@ -298,9 +312,22 @@ class BestKnownStore:
         ``plan`` must be JSON-serialisable (numpy arrays and scalars are converted);
         ``date`` defaults to now and must carry a time zone if given.
         """
-        row = _offer_row(task, instance_seed, value, method, version, plan, date)
-        with _translate_errors(self.path):
-            return self._conn.execute(_OFFER_SQL, row).rowcount == 1
+        return (
+            self.offer_many(
+                [
+                    {
+                        "task": task,
+                        "instance_seed": instance_seed,
+                        "value": value,
+                        "method": method,
+                        "version": version,
+                        "plan": plan,
+                        "date": date,
+                    }
+                ]
+            )
+            == 1
+        )
 
     def offer_many(self, records: Iterable[Mapping[str, Any]]) -> int:
         """Offer several scores in one transaction; returns how many became new bests.
@@ -308,7 +335,9 @@ class BestKnownStore:
         Each record is a mapping with the arguments of :meth:`offer` as keys (``task``,
         ``instance_seed``, ``value``, ``method``, ``version``, optional ``plan`` and
         ``date``). All records are validated before anything is written, so one bad
-        record leaves the store unchanged.
+        record leaves the store unchanged. A return above the map's stored certified upper
+        bound is refused (``StoreError``, nothing written): a bound is a proof, so one of the two
+        is wrong, and a report would otherwise normalise by a bound that a score beats.
         """
         rows = [_record_row(record, f"record {i}") for i, record in enumerate(records)]
         if not rows:
@@ -319,6 +348,8 @@ class BestKnownStore:
             # starts as a reader can fail with SQLITE_BUSY when it tries to upgrade.
             conn.execute("BEGIN IMMEDIATE")
             try:
+                for row in rows:
+                    _refuse_above_bound(conn, row)
                 improved = sum(conn.execute(_OFFER_SQL, row).rowcount for row in rows)
             except BaseException:
                 _rollback(conn)

@@ -287,6 +287,13 @@ def read_tsplib(path: str | os.PathLike[str]) -> TSPProblem:
         if problem_type == "ATSP" and fmt != "FULL_MATRIX":
             raise f.error(fmt_line, f"an ATSP needs EDGE_WEIGHT_FORMAT FULL_MATRIX, got {fmt}")
         cost = _read_explicit(f, n, fmt)
+        if problem_type == "TSP" and not np.array_equal(cost, cost.T):
+            i, j = np.argwhere(cost != cost.T)[0]
+            raise f.error(
+                fmt_line,
+                f"TYPE TSP is symmetric, but the matrix has d({i + 1},{j + 1}) = {cost[i, j]:g} and "
+                f"d({j + 1},{i + 1}) = {cost[j, i]:g}: declare TYPE ATSP for an asymmetric one",
+            )
     else:
         if problem_type == "ATSP":
             raise f.error(ewt_entry[1], f"an ATSP needs EDGE_WEIGHT_TYPE EXPLICIT, got {kind}")
@@ -294,7 +301,19 @@ def read_tsplib(path: str | os.PathLike[str]) -> TSPProblem:
             raise f.error(
                 fmt_entry[1], f"EDGE_WEIGHT_TYPE {kind} needs EDGE_WEIGHT_FORMAT FUNCTION, got {fmt_entry[0].upper()}"
             )
-        cost = _coord_distances(kind, _read_coords(f, n, kind))
+        coords = _read_coords(f, n, kind)
+        if kind == "GEO":
+            # DDD.MM: the part after the point is minutes, so .60 and above is a typo'd degree.
+            minutes = np.round(np.abs(coords - np.trunc(coords)) * 100, 6)
+            if (minutes >= 60).any():
+                row, col = np.argwhere(minutes >= 60)[0]
+                line = next(no for no, tokens in f.sections["NODE_COORD_SECTION"][1] if float(tokens[0]) == row + 1)
+                raise f.error(
+                    line,
+                    f"GEO coordinate {coords[row, col]:g} of node {row + 1} has {minutes[row, col]:g} minutes: "
+                    "GEO coordinates are DDD.MM, degrees and minutes (< 60)",
+                )
+        cost = _coord_distances(kind, coords)
 
     name_entry = f.value("NAME")
     name = name_entry[0] if name_entry and name_entry[0] else Path(path).stem

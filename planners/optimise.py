@@ -31,6 +31,7 @@ env and is what confirms a return before it is offered anywhere.
 from __future__ import annotations
 
 import base64
+import binascii
 import dataclasses
 import sys
 import zlib
@@ -136,8 +137,13 @@ def encode_actions(actions: np.ndarray) -> str:
 
 
 def decode_actions(text: str) -> np.ndarray:
-    """The inverse of :func:`encode_actions`."""
-    raw = zlib.decompress(base64.b64decode(text.encode("ascii"), validate=True))
+    """The inverse of :func:`encode_actions`; anything else is a ``ValueError`` saying what it is."""
+    if not isinstance(text, str):
+        raise ValueError(f"encoded actions must be a base64 text, got {type(text).__name__}")
+    try:
+        raw = zlib.decompress(base64.b64decode(text.encode("ascii"), validate=True))
+    except (binascii.Error, UnicodeEncodeError, zlib.error) as error:
+        raise ValueError(f"encoded actions are not zlib-compressed base64 ({error})") from None
     if len(raw) % 8:
         raise ValueError(f"encoded actions hold {len(raw)} bytes, not a whole number of (thrust, yaw) pairs")
     return np.frombuffer(raw, dtype="<f4").reshape(-1, 2).astype(np.float32)

@@ -8,6 +8,7 @@ flag's help.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Literal
 
 __all__ = [
@@ -133,6 +134,12 @@ class PPOConfig:
     """Hierarchical agents: the high level's PPO clipping range (and value clipping)."""
 
     def __post_init__(self) -> None:
+        # Every float field finite first: nan fails no comparison below and inf passes "> 0",
+        # and either would start a run that dies mid-way (or trains on nan) instead of an error.
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ConfigError(f"{field.name} must be a finite number, got {value}")
         # Each rule once, for the low level's (or flat PPO's) field and the high level's.
         for name in ("gamma", "high_gamma"):
             if not 0 < getattr(self, name) <= 1:

@@ -1,0 +1,113 @@
+"""Findings of issue 26's sweep (commands tried as a user would), each reproduced first, then fixed:
+bad input gets one clear line, nothing is written, and nothing is silently wrong."""
+
+import time
+
+import pytest
+
+import combrl_cli
+import envs
+from evaluation import BestKnownStore
+from evaluation.runner import evaluate
+from evaluation.store import StoreError
+from planners import read_tsplib
+from planners.optimise import decode_actions
+from rl import PPOConfig
+from rl.config import ConfigError
+
+
+def _one_line_error(capsys, command: str, text: str) -> None:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"combrl {command}: error:") and text in err, err
+
+
+def test_the_library_store_refuses_a_return_above_the_stored_bound(tmp_path):
+    with BestKnownStore(tmp_path / "s.sqlite") as store:
+        store.set_upper_bound("PointTSP", 1_000_000, 29.16)
+        with pytest.raises(StoreError, match="exceeds the certified upper bound 29.16"):
+            store.offer("PointTSP", 1_000_000, 35.0, method="mine", version="1")
+        assert store.get("PointTSP", 1_000_000).best_return is None  # nothing recorded
+        assert store.offer("PointTSP", 1_000_000, 25.0, method="mine", version="1")
+        with pytest.raises(StoreError):  # one bad record in a batch: none of it is written
+            store.offer_many(
+                [
+                    {"task": "PointTSP", "instance_seed": 7, "value": 20.0, "method": "m", "version": "1"},
+                    {"task": "PointTSP", "instance_seed": 1_000_000, "value": 30.0, "method": "m", "version": "1"},
+                ]
+            )
+        assert store.get("PointTSP", 7) is None
+
+
+@pytest.mark.parametrize("command", ["solve", "evaluate", "refine"])
+def test_a_seed_range_past_the_seeds_that_exist_is_refused_before_it_expands(tmp_path, capsys, command):
+    began = time.perf_counter()
+    policy = ["--policy", "scripted"] if command == "evaluate" else []
+    code = combrl_cli.main([command, *policy, "--instances", "0-999999999999", "--store", str(tmp_path / "s.sqlite")])
+    assert code == 2 and time.perf_counter() - began < 5
+    _one_line_error(capsys, command, "seeds are 0 … 4294967294")
+    assert combrl_cli.main(["grid", "--seeds", "0-4294967295000", "--out", str(tmp_path / "g")]) == 2
+    capsys.readouterr()
+    assert not (tmp_path / "s.sqlite").exists() and not (tmp_path / "g").exists()
+
+
+def test_the_largest_instance_seed_is_named_right():
+    envs.make_instance("PointTSP", 4_294_967_294)  # the last map that exists
+    with pytest.raises(envs.InstanceError, match="0 … 4294967294, got 4294967295"):
+        envs.make_instance("PointTSP", 4_294_967_295)
+    with pytest.raises(combrl_cli.UsageError, match="too many|more than"):
+        combrl_cli.parse_seeds("0-4294967294")
+
+
+def test_evaluate_checks_its_seed_and_size_before_it_plays(tmp_path, capsys):
+    with pytest.raises(ValueError, match=r"seed must be an integer in 0 … 9223372036854775807"):
+        evaluate("random", "PointTSP", seed=2**63)
+    with pytest.raises(ValueError, match="more than the 100,000"):
+        evaluate("random", "PointTSP", episodes=10_000_000)
+    store = tmp_path / "s.sqlite"
+    assert combrl_cli.main(["evaluate", "--policy", "random", "--seed", str(2**63), "--store", str(store)]) == 2
+    _one_line_error(capsys, "evaluate", "seed must be an integer")
+
+
+FLAGS = ["--learning-rate inf", "--entropy-coef nan", "--value-coef nan", "--init-log-std nan"]
+
+
+@pytest.mark.parametrize("flag", FLAGS)
+def test_non_finite_training_flags_are_refused_before_a_folder_is_made(tmp_path, capsys, flag):
+    out = tmp_path / "run"
+    assert combrl_cli.main(["train", "--out", str(out), "--frames", "100", *flag.split()]) == 2
+    _one_line_error(capsys, "train", "must be a finite number")
+    assert not out.exists()
+    with pytest.raises(ConfigError, match="learning_rate must be a finite number"):
+        PPOConfig(learning_rate=float("inf"))
+
+
+def test_plan_files_a_symmetric_type_must_have_and_geo_minutes(tmp_path):
+    asym = tmp_path / "asym.tsp"
+    asym.write_text(
+        "TYPE: TSP\nDIMENSION: 3\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_FORMAT: FULL_MATRIX\n"
+        "EDGE_WEIGHT_SECTION\n0 1 2\n5 0 1\n2 1 0\nEOF\n"
+    )
+    with pytest.raises(ValueError, match=r"d\(1,2\) = 1 and d\(2,1\) = 5: declare TYPE ATSP"):
+        read_tsplib(asym)
+    geo = tmp_path / "geo.tsp"
+    geo.write_text(
+        "TYPE: TSP\nDIMENSION: 3\nEDGE_WEIGHT_TYPE: GEO\nNODE_COORD_SECTION\n1 16.47 96.10\n2 16.47 94.75\n"
+        "3 20.09 92.54\nEOF\n"
+    )
+    with pytest.raises(ValueError, match=r"line 6.*94.75 of node 2 has 75 minutes"):
+        read_tsplib(geo)
+
+
+def test_a_stored_plan_whose_actions_are_not_encoded_breaks_nothing(tmp_path, capsys):
+    for bad in (12, ["x"], "not base64!", "aGVsbG8="):
+        with pytest.raises(ValueError, match="encoded actions"):
+            decode_actions(bad)  # type: ignore[arg-type]
+    store = tmp_path / "s.sqlite"
+    with BestKnownStore(store) as db:
+        db.offer("PointTSP", 5, 20.0, method="mine", version="1", plan={"order": [1, 2], "actions": 12})
+    assert combrl_cli.main(["replay", "--task", "pointtsp", "--instance", "5", "--store", str(store)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "encoded actions" in err, err
+    assert combrl_cli.main(["refine", "--task", "pointtsp", "--instances", "5", "--store", str(store)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "cannot be retimed" in err, err
