@@ -167,7 +167,7 @@ def test_impossible_configurations_fail_fast_with_a_clear_error():
     assert time.perf_counter() - start < 1.0
     with pytest.raises(InstanceError, match="n_zones must be >= 1"):
         make_instance("PointTSP", 1, n_zones=0)
-    with pytest.raises(InstanceError, match="non-negative integer"):
+    with pytest.raises(InstanceError, match="an instance seed must be an integer in 0"):
         make_instance("PointTSP", -3)
     with pytest.raises(InstanceError, match="at least 2 zones"):
         make_instance("ColourMatch", 1, n_zones=1)

@@ -20,6 +20,7 @@ from evaluation import (
 )
 from planners import OptimiserOptions, replay_actions
 from planners.optimise import decode_actions, encode_actions
+from planners.robustness import check_robust
 
 SEEDS = (1_000_000, 1_000_001)
 
@@ -154,25 +155,36 @@ def test_a_record_without_actions_or_a_scripted_plan_has_nothing_to_replay():
 
 
 @pytest.mark.shipped_references
-def test_every_shipped_episode_replays_to_its_return_within_its_bound():
+def test_shipped_episodes_have_actions_and_replay_to_their_return_within_their_bound():
+    """Every map of every task has a record with actions under its bound; the first 10 maps of each
+    task re-play in the env (all 300, under perturbations too, in the slow test below)."""
     shipped = references.shipped_references()
     assert len(shipped) == 3 * len(envs.EVALUATION_SEEDS)
     for task in envs.TASKS:
         rows = [r for r in shipped if r["task"] == task]
         assert sorted(r["instance_seed"] for r in rows) == list(envs.EVALUATION_SEEDS)
-        # Episodes with actions re-play in one batch; a scripted record (where the scripted
-        # episode beat the optimiser's) is re-driven from its plan.
-        acted = [r for r in rows if r["plan"].get("actions")]
-        instances = [envs.make_instance(task, r["instance_seed"]) for r in acted]
-        replayed = replay_actions(instances, [decode_actions(r["plan"]["actions"]) for r in acted])
-        values = {r["instance_seed"]: v for r, (v, _) in zip(acted, replayed, strict=True)}
-        for r in rows:
-            if r["instance_seed"] not in values:
-                assert r["method"] == "scripted"
-                values[r["instance_seed"]] = replay(task, r["instance_seed"], r).replayed
-        for row in rows:
-            assert values[row["instance_seed"]] == row["best_return"], (task, row["instance_seed"])
-            assert row["best_return"] <= row["upper_bound"] + 1e-9, (task, row["instance_seed"])
+        assert all(r["plan"].get("actions") for r in rows), "a shipped episode without actions"
+        assert all(r["best_return"] <= r["upper_bound"] + 1e-9 for r in rows)
+        sample = rows[:10]
+        instances = [envs.make_instance(task, r["instance_seed"]) for r in sample]
+        replayed = replay_actions(instances, [decode_actions(r["plan"]["actions"]) for r in sample])
+        assert [v for v, _ in replayed] == [r["best_return"] for r in sample]
+
+
+@pytest.mark.slow
+@pytest.mark.shipped_references
+def test_every_shipped_episode_gives_its_return_under_every_perturbation():
+    """Issue 26: the start moved by ±1e-9 m in x and y, the slides rotated by the start heading
+    (planners.check_robust, an independent replay through mujoco.rollout and the rules): the
+    recorded return, every time, for all 300 shipped episodes."""
+    shipped = references.shipped_references()
+    for task in envs.TASKS:
+        rows = [r for r in shipped if r["task"] == task]
+        instances = [envs.make_instance(task, r["instance_seed"]) for r in rows]
+        checks = check_robust(instances, [decode_actions(r["plan"]["actions"]) for r in rows])
+        for row, check in zip(rows, checks, strict=True):
+            assert check.returns[0] == row["best_return"], (task, row["instance_seed"])
+            assert check.robust, (task, row["instance_seed"], check.differing())
 
 
 @pytest.mark.shipped_references

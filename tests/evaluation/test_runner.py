@@ -123,6 +123,7 @@ def test_report_cli_errors(tmp_path, capsys):
     assert "unknown policy" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_checkpoints_evaluate_reproducibly_and_only_on_their_task(tmp_path):
     from rl import Trainer, preset
 

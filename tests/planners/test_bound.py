@@ -243,6 +243,7 @@ def _shipped(task: str) -> list[dict]:
     return [r for r in shipped_references() if r["task"] == task and r["plan"] and r["plan"].get("actions")]
 
 
+@pytest.mark.slow
 @pytest.mark.shipped_references
 @pytest.mark.parametrize("task", list(envs.TASKS))
 def test_fastest_known_episodes_respect_every_two_leg_bound(task):
