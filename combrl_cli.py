@@ -37,14 +37,14 @@ MAX_LISTED_SEEDS = 1_000_000
 checked before it is expanded, so ``0-999999999999`` is refused, not a MemoryError)."""
 
 
-def parse_seeds(text: str, maximum: int | None = None) -> list[int]:
-    """``eval`` -> the 100 evaluation seeds; ``1,2,5-9`` -> those seeds. ``maximum``: the largest
-    seed that exists (default: the largest instance seed, ``envs.MAX_INSTANCE_SEED``)."""
+def parse_seeds(text: str) -> list[int]:
+    """``eval`` -> the 100 evaluation seeds; ``1,2,5-9`` -> those seeds (each at most the largest
+    instance seed, ``envs.MAX_INSTANCE_SEED``)."""
     import envs
 
     if text.strip() == "eval":
         return list(envs.EVALUATION_SEEDS)
-    maximum = envs.MAX_INSTANCE_SEED if maximum is None else maximum
+    maximum = envs.MAX_INSTANCE_SEED
     seeds: list[int] = []
     for part in text.split(","):
         match = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)

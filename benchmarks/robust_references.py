@@ -27,7 +27,7 @@ import numpy as np
 import envs
 from evaluation import BestKnownStore
 from evaluation.best_known import OPTIMISED_METHOD
-from evaluation.references import REFERENCES_FILE, shipped_references, write_references
+from evaluation.references import REFERENCES_FILE, load_reference_rows, shipped_references, write_references
 from evaluation.refine import REFINED_METHOD
 from planners import OptimiserOptions, candidate_plans, optimise_episodes
 from planners.optimise import decode_actions, encode_actions
@@ -120,22 +120,7 @@ def main() -> None:
         table.unlink(missing_ok=True)
         with BestKnownStore(table) as store:
             rows = [*kept, *replaced.values()]
-            store.load_references(
-                (
-                    {
-                        "task": r["task"],
-                        "instance_seed": r["instance_seed"],
-                        "value": r["best_return"],
-                        "method": r["method"],
-                        "version": r["version"],
-                        "plan": r["plan"],
-                        "date": r["date"],
-                        "upper_bound": r.get("upper_bound"),
-                    }
-                    for r in rows
-                ),
-                "robust-references",
-            )
+            load_reference_rows(store, rows, "robust-references")
             print(write_references(store, args.out))
         summary = {}
         for task in envs.TASKS:

@@ -19,7 +19,7 @@ import dataclasses
 import gzip
 import hashlib
 import json
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,8 @@ __all__ = [
     "Replayed",
     "ensure_references",
     "episode_actions",
+    "load_reference_rows",
+    "plan_of_record",
     "replay",
     "shipped_references",
     "write_references",
@@ -73,6 +75,12 @@ def ensure_references(store: BestKnownStore, path: Path | None = None) -> int:
     if not path.is_file():
         return 0
     digest, records = _load(path)
+    return load_reference_rows(store, records, digest)
+
+
+def load_reference_rows(store: BestKnownStore, rows: Iterable[Mapping[str, Any]], digest: str) -> int:
+    """Load reference rows (as :func:`shipped_references` gives them) into ``store`` once per
+    ``digest`` (:meth:`BestKnownStore.load_references`); returns how many scores they raised."""
     return store.load_references(
         (
             {
@@ -85,7 +93,7 @@ def ensure_references(store: BestKnownStore, path: Path | None = None) -> int:
                 "date": r["date"],
                 "upper_bound": r.get("upper_bound"),
             }
-            for r in records
+            for r in rows
         ),
         digest,
     )
@@ -110,7 +118,8 @@ class Replayed:
         return abs(self.replayed - self.recorded) <= 1e-9
 
 
-def _plan_of(task: str, provenance: dict[str, Any]) -> Plan:
+def plan_of_record(task: str, provenance: dict[str, Any]) -> Plan:
+    """The :class:`Plan` a stored provenance names (its ``order``; cost and method as recorded)."""
     return Plan(
         order=tuple(provenance["order"]),
         cost=float(provenance.get("cost") or 0.0),
@@ -144,7 +153,7 @@ def replay(task: str, instance_seed: int, record: BestKnown | dict[str, Any]) ->
             raise StoreError(f"{task} map {instance_seed}: the recorded actions do not re-play: {error}") from None
         how = "actions"
     elif isinstance(provenance, dict) and provenance.get("order") is not None and method == "scripted":
-        [episode] = run_plans([instance], [_plan_of(task, provenance)])
+        [episode] = run_plans([instance], [plan_of_record(task, provenance)])
         value, success, how = episode.episode_return, episode.success, "plan"
     else:
         raise StoreError(
@@ -168,7 +177,7 @@ def episode_actions(task: str, instance_seed: int, record: BestKnown | dict[str,
             raise StoreError(f"{task} map {instance_seed}: {error}") from None
     if isinstance(provenance, dict) and provenance.get("order") is not None and fields["method"] == "scripted":
         instance = envs.make_instance(task, instance_seed)
-        [(_, _, actions)] = drive_plans([instance], [_plan_of(task, provenance)])
+        [(_, _, actions)] = drive_plans([instance], [plan_of_record(task, provenance)])
         return actions
     raise StoreError(f"{task} map {instance_seed}: its best-known record has neither actions nor a scripted plan")
 

@@ -26,7 +26,7 @@ from planners.optimise import decode_actions, drive_plans, encode_actions
 from planners.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
 
 from .best_known import SoundnessError, _certified_bound, _open_store
-from .references import ensure_references
+from .references import ensure_references, plan_of_record
 from .runner import distinct_maps
 from .store import DEFAULT_STORE_PATH, BestKnown, BestKnownStore
 
@@ -94,6 +94,7 @@ def refine_best_known(
             began = time.perf_counter()
             chosen: list[BestKnown] = []
             actions: list[np.ndarray | None] = []
+            to_drive: dict[int, Plan] = {}  # index into chosen -> the plan a scripted best followed
             skipped = []
             for seed in seeds:
                 record = db.get(task, seed)
@@ -102,22 +103,21 @@ def refine_best_known(
                 elif record.plan.get("actions"):
                     chosen.append(record)
                     actions.append(_stored_actions(record))
-                elif _stored_order(record, task) is not None:
-                    chosen.append(record)  # a scripted best: its plan is driven again below
+                elif _has_zone_order(record, task):
+                    to_drive[len(chosen)] = plan_of_record(task, record.plan)
+                    chosen.append(record)
                     actions.append(None)
                 else:
                     skipped.append(seed)
-            redrive = [i for i, a in enumerate(actions) if a is None]
-            if redrive:
+            if to_drive:
                 # A best stored with its plan alone (the scripted baseline): the scripted
                 # controller drives that plan again, recording its actions, and the retiming
                 # starts from that episode (its return is the replay's, whatever was recorded).
                 driven = drive_plans(
-                    [envs.make_instance(task, chosen[i].instance_seed) for i in redrive],
-                    [_plan_from_order(_stored_order(chosen[i], task)) for i in redrive],
+                    [envs.make_instance(task, chosen[i].instance_seed) for i in to_drive], list(to_drive.values())
                 )
-                for i, (_, _, acts) in zip(redrive, driven, strict=True):
-                    actions[i] = acts
+                for i, (_, _, recorded) in zip(to_drive, driven, strict=True):
+                    actions[i] = recorded
             model = RobotModel.from_mujoco()
             refined, bounds, raised = [], [], 0
             bar = tqdm(chosen, desc=f"{task}: retiming", unit="map", disable=not (progress and sys.stderr.isatty()))
@@ -178,21 +178,17 @@ def _stored_actions(record: BestKnown) -> np.ndarray:
         ) from None
 
 
-def _stored_order(record: BestKnown, task: str) -> tuple[int, ...] | None:
-    """The plan's node order of a best stored without actions (node 0 is the start), if it names
-    zones of the task, each once (a TimedTSP plan may stop short of the last ones); None otherwise."""
+def _has_zone_order(record: BestKnown, task: str) -> bool:
+    """Whether a best stored without actions names zones of the task to drive again, each once
+    (node 0 is the start; a TimedTSP plan may stop short of the last zones)."""
     order = record.plan.get("order") if isinstance(record.plan, dict) else None
     n = envs.task_spec(task).n_zones
-    if not isinstance(order, list) or not order or len(set(order)) != len(order):
-        return None
-    if not all(isinstance(i, int) and not isinstance(i, bool) and 1 <= i <= n for i in order):
-        return None
-    return tuple(order)
-
-
-def _plan_from_order(order: tuple[int, ...] | None) -> Plan:
-    assert order is not None  # only called on records _stored_order accepted
-    return Plan(order, 0.0, "stored", False, "stored", 0.0)
+    return (
+        isinstance(order, list)
+        and bool(order)
+        and len(set(order)) == len(order)
+        and all(isinstance(i, int) and not isinstance(i, bool) and 1 <= i <= n for i in order)
+    )
 
 
 def format_refine_summary(scores: RefineScores) -> str:

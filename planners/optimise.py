@@ -383,15 +383,14 @@ def _search(
     # and its plan the one the search follows.
     owner = np.repeat(np.arange(m), [len(c) for c in candidates])
     flat = [p for c in candidates for p in c]
-    starts = TaskVectorEnv(task, len(flat), n_zones=n_zones)
-    starts.reset(seed=0, options={"instances": [instances[int(i)] for i in owner]})
-    returns, _, lengths, actions = _drive(starts, PlanFollower(starts, flat, params))
-    starts.close()
+    driven = drive_plans([instances[int(i)] for i in owner], flat, params)
+    returns = np.array([r for r, _, _ in driven])
+    lengths = np.array([len(a) for _, _, a in driven])
     chosen = [int(np.flatnonzero(owner == i)[np.argmax(returns[owner == i])]) for i in range(m)]
     followed = [flat[c] for c in chosen]
     scripted = returns[chosen]
     best = scripted.copy()
-    incumbent = [actions[c, : lengths[c]].copy() for c in chosen]
+    incumbent = [driven[c][2] for c in chosen]
     used = np.array([lengths[owner == i].sum() for i in range(m)], dtype=np.int64)
     nominal = TaskVectorEnv(task, m, n_zones=n_zones)
     improvements = np.zeros(m, dtype=np.int64)

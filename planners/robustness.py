@@ -67,7 +67,8 @@ class RobustCheck:
         return [name for name, r in zip(PERTURBATIONS, self.returns, strict=True) if abs(r - self.returns[0]) > 1e-9]
 
 
-def _models(instance: Instance, base: mujoco.MjModel, rotated: bool) -> mujoco.MjModel:
+def _model_for(instance: Instance, base: mujoco.MjModel, rotated: bool) -> mujoco.MjModel:
+    """``base``, or a copy whose slide axes are rotated by the instance's start heading."""
     if not rotated:
         return base
     model = copy.copy(base)
@@ -77,9 +78,10 @@ def _models(instance: Instance, base: mujoco.MjModel, rotated: bool) -> mujoco.M
     return model
 
 
-def _play(instances: Sequence[Instance], actions: Sequence[np.ndarray], variant: int, shift: float) -> np.ndarray:
+def _play(
+    instances: Sequence[Instance], actions: Sequence[np.ndarray], variant: int, shift: float, base: mujoco.MjModel
+) -> np.ndarray:
     """[B] returns of the actions under perturbation ``variant`` (an index into PERTURBATIONS)."""
-    base = mujoco.MjModel.from_xml_string(load_model_xml())
     rotated = PERTURBATIONS[variant] == "slides along the start heading"
     nudge = {1: (shift, 0.0), 2: (-shift, 0.0), 3: (0.0, shift), 4: (0.0, -shift)}.get(variant, (0.0, 0.0))
     qpos0 = mujoco.mj_stateSize(base, mujoco.mjtState.mjSTATE_TIME)
@@ -99,7 +101,7 @@ def _play(instances: Sequence[Instance], actions: Sequence[np.ndarray], variant:
         clipped = np.clip(np.asarray(acts, dtype=np.float32).astype(np.float64), -1.0, 1.0)
         control[row, : len(acts) * SUBSTEPS, thrust] = np.repeat(clipped[:, 0], SUBSTEPS)
         control[row, : len(acts) * SUBSTEPS, yaw] = np.repeat(clipped[:, 1], SUBSTEPS)
-        models.append(_models(inst, base, rotated))
+        models.append(_model_for(inst, base, rotated))
     with rollout.Rollout(nthread=0) as pool:
         states, _ = pool.rollout(
             models,
@@ -137,9 +139,10 @@ def check_robust(
         raise ValueError("check_robust needs one action sequence per instance, and at least one")
     if not 0 < shift < 1e-3:
         raise ValueError(f"shift must be a displacement in (0, 1e-3) m, got {shift}")
+    base = mujoco.MjModel.from_xml_string(load_model_xml())
     table = np.zeros((len(instances), len(PERTURBATIONS)))
     for lo in range(0, len(instances), _BATCH):
         part = slice(lo, lo + _BATCH)
         for variant in range(len(PERTURBATIONS)):
-            table[part, variant] = _play(instances[part], actions[part], variant, shift)
+            table[part, variant] = _play(instances[part], actions[part], variant, shift, base)
     return [RobustCheck(inst.seed, tuple(float(r) for r in row)) for inst, row in zip(instances, table, strict=True)]
