@@ -352,6 +352,10 @@ class Grid:
             print(f"{PROG} grid: {len(result.failed)} trial(s) failed; --resume {result.out} tries them again",
                   file=sys.stderr)  # fmt: skip
             return 1
+        if result.unfinished:  # Tune stopped on Ctrl-C: its state is saved, nothing failed
+            print(f"{PROG} grid: interrupted with {len(result.unfinished)} trial(s) unfinished; "
+                  f"--resume {result.out} continues them", file=sys.stderr)  # fmt: skip
+            return 130
         return 0
 
 
@@ -593,6 +597,12 @@ def _train_defaults(argv: list[str]) -> tuple[str, str]:
     import envs
     import rl
 
+    given = [t.split("=")[0] for t in argv if t.startswith("--")]
+    if "--resume" in given and (ignored := sorted(set(given) - {"--resume", "--frames", "--help"})):
+        raise UsageError(
+            f"--resume continues a run as it was configured, so {', '.join(ignored)} would be ignored: "
+            "drop them (--frames is the one flag a resumed run takes)"
+        )
     preset_name = _flag_value(argv, "--preset") or "ppo-0.99"
     if preset_name not in rl.PRESETS:
         raise UsageError(f"unknown preset {preset_name!r}; choose one of {', '.join(rl.PRESETS)}")

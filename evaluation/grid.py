@@ -34,7 +34,7 @@ from envs._io import atomic_write
 from envs._version import combrl_version
 
 from .runner import EvaluationResult, evaluate, record_evaluation
-from .store import BestKnownStore, EpisodeRow
+from .store import BestKnownStore, EpisodeRow, StoreError
 
 __all__ = [
     "GridError",
@@ -181,7 +181,13 @@ class GridResult:
 
     @property
     def failed(self) -> tuple[TrialOutcome, ...]:
-        return tuple(t for t in self.trials if t.status != "TERMINATED")
+        """Trials that ended in an error (their workers failed ``max_failures`` times)."""
+        return tuple(t for t in self.trials if t.status == "ERROR")
+
+    @property
+    def unfinished(self) -> tuple[TrialOutcome, ...]:
+        """Trials neither finished nor failed: the driver was stopped (Ctrl-C) before they ended."""
+        return tuple(t for t in self.trials if t.status == "UNFINISHED")
 
 
 # ------------------------------------------------------------------------------ validation
@@ -381,6 +387,13 @@ class _Recorder:
     def __init__(self, store: Path, say: Callable[[str], object]) -> None:
         self.store, self.say, self.recorded = store, say, 0
         self._done: set[tuple[str, str, int]] = set()
+        # Opened once now, before Ray starts: a store that cannot be written (a folder, a file
+        # that is not a store) is refused before any trial trains, not after the whole grid.
+        try:
+            with BestKnownStore(store):
+                pass
+        except (StoreError, OSError) as error:
+            raise GridError(f"--store {store}: {error}") from None
 
     def record(self, rows: list[EpisodeRow]) -> None:
         key = (rows[0].method, rows[0].task, rows[0].train_seed)
@@ -533,11 +546,11 @@ def _fit(
     say = progress or (lambda text: None)
     # Tune warns each time a checkpoint per update makes it snapshot the experiment: expected here.
     os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
+    recorder = _Recorder(Path(store), say)
     release = _init_ray(address)
     try:
         _cluster_check(spec, address)
         ready()
-        recorder = _Recorder(Path(store), say)
         _RECORDERS[str(out)] = recorder
         trainable = tune.with_resources(_trial, {"cpu": spec.cpus_per_run, "gpu": spec.gpus_per_run})
         experiment = f"{storage_path.rstrip('/')}/{EXPERIMENT}"

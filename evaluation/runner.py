@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import hashlib
 import importlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -125,6 +126,21 @@ def _checkpoint_factory(path: Path, task: str) -> tuple[PolicyFactory, str]:
     factory = _CheckpointFactory(model, meta["controller"])
     name = "plan-following" if meta["controller"] == "plan-following" else meta["preset"]
     return factory, f"{name}@{meta['frames']}"
+
+
+def policy_identity(spec: str) -> str:
+    """What an evaluation evaluated, as the store keeps it (``policy_id``): the spec, and for a
+    checkpoint (file or run folder) the start of its file's SHA-256, so that two checkpoints
+    with one method name (``ppo-0.99@1024``, say) are never taken for the same evaluation."""
+    path = Path(spec)
+    file = path / "checkpoint.pt" if path.is_dir() else path
+    if not file.is_file():
+        return spec
+    digest = hashlib.sha256()
+    with open(file, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return f"{spec}@sha256:{digest.hexdigest()[:16]}"
 
 
 def policy_factory(spec: str, task: str) -> tuple[PolicyFactory, str]:
@@ -286,6 +302,7 @@ def evaluate(
     # The episodes of a repeated map would share keys in the store.
     distinct_maps(seeds, hint="ask for more episodes per map instead")
     factory, default_method = policy_factory(policy, task)
+    identity = policy_identity(policy)
     method = method or default_method
     instances = [envs.make_instance(task, s) for s in seeds]
     batch = [inst for inst in instances for _ in range(episodes)]  # [I * E], instance-major
@@ -307,7 +324,7 @@ def evaluate(
             instance_seed=int(map_seed or 0),
             episode=k % episodes,
             eval_seed=seed,
-            policy_id=policy,
+            policy_id=identity,
             episode_return=rec.episode_return,
             return_099=rec.discounted_return,
             length=rec.steps,

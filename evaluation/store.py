@@ -127,7 +127,7 @@ CREATE TABLE episodes (
 )
 """
 _EPISODE_KEY = ("method", "train_seed", "task", "instance_seed", "eval_seed", "episode")
-_EPISODE_EXISTS_SQL = "SELECT 1 FROM episodes WHERE " + " AND ".join(f"{c} = ?" for c in _EPISODE_KEY)
+_EPISODE_POLICY_SQL = "SELECT policy_id FROM episodes WHERE " + " AND ".join(f"{c} = ?" for c in _EPISODE_KEY)
 _RECORD_EPISODE_SQL = f"""
 INSERT OR REPLACE INTO episodes ({", ".join(_EPISODE_COLUMNS)})
 VALUES ({", ".join("?" * len(_EPISODE_COLUMNS))})
@@ -470,8 +470,9 @@ class BestKnownStore:
     def record_episodes(self, episodes: Iterable[EpisodeRow]) -> Recorded:
         """Store evaluation episodes in one transaction. An episode is keyed by method,
         training seed, task, map, evaluation seed and episode index: another evaluation seed
-        adds rows, and only the same evaluation run again replaces its own rows. Returns how
-        many rows were added and replaced."""
+        adds rows, and only the same evaluation run again (the same ``policy_id``) replaces its
+        own rows; rows of another policy under the same key are a ``StoreError``, nothing
+        written. Returns how many rows were added and replaced."""
         rows = []
         for ep in episodes:
             if not (math.isfinite(ep.episode_return) and math.isfinite(ep.return_099)):
@@ -504,7 +505,15 @@ class BestKnownStore:
             conn = self._conn
             conn.execute("BEGIN IMMEDIATE")
             try:
-                replaced = sum(conn.execute(_EPISODE_EXISTS_SQL, key).fetchone() is not None for key in keys)
+                held = [conn.execute(_EPISODE_POLICY_SQL, key).fetchone() for key in keys]
+                for row, found in zip(rows, held, strict=True):
+                    if found is not None and found[0] != row[6]:
+                        raise StoreError(
+                            f"{self.path} already holds {row[0]} (train seed {row[1]}, evaluation seed {row[4]}) "
+                            f"on {row[2]} map {row[3]} from another policy ({found[0]}, not {row[6]}); "
+                            "nothing was recorded: give this evaluation its own --method or --train-seed"
+                        )
+                replaced = sum(found is not None for found in held)
                 conn.executemany(_RECORD_EPISODE_SQL, rows)
             except BaseException:
                 _rollback(conn)

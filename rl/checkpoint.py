@@ -8,6 +8,7 @@ one), so a process killed mid-write leaves the previous checkpoint intact.
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,10 @@ from envs._io import atomic_write
 __all__ = ["FORMAT", "CheckpointError", "load_checkpoint", "load_weights", "save_checkpoint"]
 
 FORMAT = "combrl-checkpoint"
-VERSION = 1
+VERSION = 2
+"""2: the file carries the SHA-256 of its content (:func:`content_digest`), checked on load."""
+READS = (1, 2)
+"""Versions this combrl loads (1: the same content, without a digest)."""
 
 
 class CheckpointError(ValueError):
@@ -50,9 +54,37 @@ def from_plain(value: Any) -> Any:
     return value
 
 
+def content_digest(value: Any) -> str:
+    """SHA-256 of a checkpoint's content (keys, numbers, strings and every tensor's dtype, shape
+    and bytes), independent of how torch lays the file out. torch does not check its zip's CRCs,
+    so a damaged tensor would otherwise load and run."""
+    digest = hashlib.sha256()
+
+    def feed(item: Any) -> None:
+        if isinstance(item, dict):
+            digest.update(b"{%d" % len(item))
+            for key in sorted(item, key=str):
+                feed(str(key))
+                feed(item[key])
+        elif isinstance(item, list | tuple):
+            digest.update(b"[%d" % len(item))
+            for element in item:
+                feed(element)
+        elif isinstance(item, torch.Tensor):
+            flat = item.detach().contiguous().cpu().reshape(-1)
+            digest.update(f"T{item.dtype}{tuple(item.shape)}".encode())
+            digest.update(flat.view(torch.uint8).numpy().tobytes() if flat.numel() else b"")
+        else:
+            digest.update(f"{type(item).__name__}:{item!r}".encode())
+
+    feed(value)
+    return digest.hexdigest()
+
+
 def save_checkpoint(path: str | Path, payload: dict) -> Path:
-    """Write ``payload`` (plus the format marker) to ``path`` atomically."""
+    """Write ``payload`` (plus the format marker and its content digest) to ``path`` atomically."""
     data = {"format": FORMAT, "version": VERSION, **to_plain(payload)}
+    data["sha256"] = content_digest(data)
     return atomic_write(path, lambda handle: torch.save(data, handle), binary=True)
 
 
@@ -67,8 +99,15 @@ def load_checkpoint(path: str | Path, *, task: str | None = None, preset: str | 
         raise CheckpointError(f"{path} is not a readable checkpoint ({type(error).__name__}: {error})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a combrl checkpoint (no '{FORMAT}' marker)")
-    if data.get("version") != VERSION:
-        raise CheckpointError(f"{path} has checkpoint version {data.get('version')}, this combrl reads {VERSION}")
+    if data.get("version") not in READS:
+        raise CheckpointError(f"{path} has checkpoint version {data.get('version')}, this combrl reads {READS}")
+    if data["version"] >= 2:  # version 1 files were written before the digest
+        recorded = data.pop("sha256", None)
+        if recorded != content_digest(data):
+            raise CheckpointError(
+                f"{path} is damaged: its content does not match the SHA-256 recorded when it was written"
+                + ("" if recorded else " (none was recorded)")
+            )
     if task is not None and data.get("task") != task:
         raise CheckpointError(f"{path} was trained on {data.get('task')}, not {task}")
     if preset is not None and data.get("preset") != preset:

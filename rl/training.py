@@ -7,15 +7,17 @@ for the time-limit bootstrap (SPEC: a time-limit end is not terminal).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
+import fcntl
 import io
 import json
 import math
 import shutil
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -71,6 +73,8 @@ Ordered env's shaped reward (the paper's TSP-solver). The rest: the hierarchical
 (:mod:`rl.hierarchy`)."""
 
 RUN_FILES = ("checkpoint.pt", "progress.csv", "config.json", "tensorboard")
+LOCK_FILE = ".lock"
+"""The run folder's lock (:func:`_run_folder_lock`): not part of the run, never deleted."""
 """What a run writes in its folder; a folder holding any of them holds a run."""
 
 
@@ -516,21 +520,38 @@ class TrainResult:
     last: dict
 
 
-def _claim_run_folder(out: Path, overwrite: bool) -> None:
-    """A run folder belongs to one run: refuse a fresh run in a used one unless told to overwrite."""
+def _held_run_files(out: Path, overwrite: bool) -> list[str]:
+    """The files of an earlier run in ``out`` (to delete, with ``overwrite``); a fresh run in a used
+    folder without ``overwrite`` is refused. Deletes nothing: the caller does, once the new run
+    has been built and every check has passed."""
     if out.exists() and not out.is_dir():
         raise RunFolderError(f"{out} is a file, not a run folder: choose another --out")
     held = [name for name in RUN_FILES if (out / name).exists()]
-    if not held:
-        return
-    if not overwrite:
+    if held and not overwrite:
         raise RunFolderError(
             f"{out} already holds a run ({', '.join(held)}): continue it with --resume {out}, "
             f"or start afresh with --overwrite (deletes that run's checkpoint and logs)"
         )
-    for name in held:
-        path = out / name
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    return held
+
+
+@contextlib.contextmanager
+def _run_folder_lock(out: Path) -> Iterator[None]:
+    """One process trains in a run folder at a time: an advisory lock on ``out/.lock``, held for
+    the whole run (the OS drops it when the process dies, so a killed run never blocks a resume)."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / LOCK_FILE, "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise RunFolderError(
+                f"another process is training in {out} (it holds {out / LOCK_FILE}): "
+                "wait for it, or choose another --out"
+            ) from None
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def train(
@@ -567,23 +588,27 @@ def train(
     if frames < 1:
         raise ConfigError(f"frames must be >= 1, got {frames}")
     out = Path(out)
-    _claim_run_folder(out, overwrite)
+    _held_run_files(out, overwrite)  # refused here, before anything is built
     trainer = trainer_class(controller)(
         task, config, seed=seed, out=out, preset=preset_name or "custom", controller=controller
     )
     try:
         resolved = trainer.resolved_config()
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write(out / "config.json", json.dumps(resolved, indent=1) + "\n")
-        trainer.write_config_text(resolved)
-        if announce is not None:
-            levels = resolved["network"].get("parameters_per_level")
-            per_level = f" ({', '.join(f'{k} {v:,}' for k, v in levels.items())})" if levels else ""
-            announce(
-                f"{task}, {trainer.preset}, {controller}: {config.network} network, width {config.width}, "
-                f"{trainer.parameter_count:,} parameters{per_level}; run folder {out}"
-            )
-        trainer.train(frames, progress=progress, on_update=on_update)
+        # Everything is built and checked: only now may an earlier run's files go.
+        with _run_folder_lock(out):
+            for name in _held_run_files(out, overwrite):  # again under the lock: what is there now
+                path = out / name
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+            atomic_write(out / "config.json", json.dumps(resolved, indent=1) + "\n")
+            trainer.write_config_text(resolved)
+            if announce is not None:
+                levels = resolved["network"].get("parameters_per_level")
+                per_level = f" ({', '.join(f'{k} {v:,}' for k, v in levels.items())})" if levels else ""
+                announce(
+                    f"{task}, {trainer.preset}, {controller}: {config.network} network, width {config.width}, "
+                    f"{trainer.parameter_count:,} parameters{per_level}; run folder {out}"
+                )
+            trainer.train(frames, progress=progress, on_update=on_update)
         return _result(trainer)
     finally:
         trainer.close()
@@ -595,7 +620,8 @@ def resume(
     """Continue the run in ``out`` from its checkpoint, bit for bit, until ``frames`` in total."""
     trainer = Trainer.resume(out)
     try:
-        trainer.train(frames, progress=progress, on_update=on_update)
+        with _run_folder_lock(trainer.out):
+            trainer.train(frames, progress=progress, on_update=on_update)
         return _result(trainer)
     finally:
         trainer.close()

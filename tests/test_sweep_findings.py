@@ -111,3 +111,88 @@ def test_a_stored_plan_whose_actions_are_not_encoded_breaks_nothing(tmp_path, ca
     assert combrl_cli.main(["refine", "--task", "pointtsp", "--instances", "5", "--store", str(store)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "cannot be retimed" in err, err
+
+
+TINY_RUN = ["--frames", "400", "--num-envs", "4", "--steps-per-update", "400", "--minibatch-size", "200"]
+TINY_RUN += ["--epochs", "1", "--network", "small"]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A finished one-update run folder (its checkpoint is what the tests below damage or evaluate)."""
+    out = tmp_path_factory.mktemp("tiny") / "run"
+    assert combrl_cli.main(["train", "--out", str(out), *TINY_RUN]) == 0
+    return out
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [["--device", "cuda"], ["--preset", "fixed-skills", "--skill-length", "300", "--time-limit", "200"]],
+    ids=["cuda-on-cpu", "skill-longer-than-episode"],
+)
+def test_overwrite_deletes_nothing_when_the_new_run_is_refused(tiny_run, tmp_path, capsys, bad):
+    import shutil
+
+    import torch
+
+    if bad[0] == "--device" and torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: --device cuda is not an error here")
+    out = tmp_path / "run"
+    shutil.copytree(tiny_run, out)
+    before = (out / "checkpoint.pt").read_bytes()
+    assert combrl_cli.main(["train", "--out", str(out), *TINY_RUN, "--overwrite", *bad]) == 2
+    capsys.readouterr()
+    assert (out / "checkpoint.pt").read_bytes() == before and (out / "progress.csv").exists()
+
+
+def test_one_run_owns_its_folder(tmp_path):
+    from rl.training import RunFolderError, _run_folder_lock, train
+
+    out = tmp_path / "run"
+    with _run_folder_lock(out):  # another process's run, as far as the lock can tell
+        with pytest.raises(RunFolderError, match="another process is training in"):
+            train("PointTSP", "ppo-0.99", frames=400, out=out)
+    assert not (out / "config.json").exists() and not (out / "checkpoint.pt").exists()
+
+
+def test_a_damaged_checkpoint_is_refused(tiny_run, tmp_path, capsys):
+    import torch
+
+    from rl.checkpoint import CheckpointError, load_checkpoint
+
+    raw = bytearray((tiny_run / "checkpoint.pt").read_bytes())
+    data = torch.load(tiny_run / "checkpoint.pt", weights_only=True)
+    weights = max((t for t in data["model"].values() if isinstance(t, torch.Tensor)), key=lambda t: t.numel())
+    at = raw.find(weights.numpy().tobytes()[:64])  # torch stores tensors uncompressed: the bytes are there
+    assert at > 0
+    for i in range(at, at + 200):
+        raw[i] ^= 0xFF  # 200 bytes inverted, inside the weights (torch does not check its zip's CRCs)
+    damaged = tmp_path / "checkpoint.pt"
+    damaged.write_bytes(raw)
+    with pytest.raises(CheckpointError, match="damaged"):
+        load_checkpoint(damaged)
+    assert combrl_cli.main(["evaluate", "--policy", str(damaged), "--store", str(tmp_path / "s.sqlite")]) == 2
+    _one_line_error(capsys, "evaluate", "damaged")
+
+
+def test_evaluations_of_two_checkpoints_never_replace_each_other(tiny_run, tmp_path, capsys):
+    other = tmp_path / "other"
+    assert combrl_cli.main(["train", "--out", str(other), *TINY_RUN, "--seed", "1"]) == 0
+    store = tmp_path / "s.sqlite"
+    quick = ["--task", "pointtsp", "--instances", "1000000", "--episodes", "1", "--store", str(store)]
+    assert combrl_cli.main(["evaluate", "--policy", str(tiny_run), *quick]) == 0
+    capsys.readouterr()
+    assert combrl_cli.main(["evaluate", "--policy", str(tiny_run), *quick]) == 0  # the same one again: replaces
+    assert "recorded before" in capsys.readouterr().out
+    assert combrl_cli.main(["evaluate", "--policy", str(other), *quick]) == 2  # ppo-0.99@400 too, another policy
+    _one_line_error(capsys, "evaluate", "from another policy")
+    with BestKnownStore(store) as db:
+        [row] = db.episodes()
+    assert row.policy_id.startswith(str(tiny_run) + "@sha256:")
+
+
+def test_flags_given_with_resume_are_refused_not_ignored(tiny_run, capsys):
+    before = (tiny_run / "checkpoint.pt").read_bytes()
+    assert combrl_cli.main(["train", "--resume", str(tiny_run), "--frames", "800", "--seed", "3", "--epochs=2"]) == 2
+    _one_line_error(capsys, "train", "--epochs, --seed would be ignored")
+    assert (tiny_run / "checkpoint.pt").read_bytes() == before

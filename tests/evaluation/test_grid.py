@@ -107,7 +107,8 @@ def test_a_stopped_driver_resumes_without_rerunning_finished_trials(tmp_path):
             assert driver.poll() is None and time.monotonic() < deadline, "the first trial did not finish"
             time.sleep(0.5)
         driver.send_signal(signal.SIGINT)  # Ctrl-C: Tune saves the experiment's state and stops
-        driver.communicate(timeout=60)
+        output, _ = driver.communicate(timeout=60)
+        assert driver.returncode == 130 and "interrupted" in output, output  # stopped, not failed
     finally:
         driver.kill()
     finished = _results(out, first)
