@@ -33,6 +33,7 @@ from planners import (
 from planners.bound import inertial_bound
 from planners.optimise import encode_actions
 from planners.tasks import CANDIDATE_SCALES, straight_line_bound
+from planners.travel import MEASURED_ENVELOPES
 
 from .references import ensure_references
 from .runner import distinct_maps
@@ -269,4 +270,17 @@ def format_summary(scores: TaskScores) -> str:
         cells += f"| {scores.stored.mean():.3f} | {(scores.stored / scores.bounds).mean():.3f} "
     head += "| solver ms (median, max) | new best | total s |"
     cells += f"| {np.median(ms):.1f}, {ms.max():.1f} | {scores.new_best} | {scores.seconds:.1f} |"
-    return "\n".join([title + ")", head, "|" + "---|" * (head.count("|") - 1), cells])
+    return "\n".join([title + ")", head, "|" + "---|" * (head.count("|") - 1), cells, "", bound_ingredients()])
+
+
+def bound_ingredients() -> str:
+    """One line naming what the certified bound rests on that is measured, not derived, and the
+    margin of each (``combrl solve`` prints it under its table)."""
+    measured = ", ".join(
+        f"{name} {value} {unit} ({100 * (value / seen - 1):.1f} % above the largest measured, {seen})"
+        for name, value, unit, seen in MEASURED_ENVELOPES
+    )
+    return (
+        f"upper bound: derived from the model's masses, damping and force limits except {measured} "
+        "(planners.travel; tests/planners/test_bound.py measures them)"
+    )

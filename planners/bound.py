@@ -47,7 +47,7 @@ import numpy as np
 from envs import ZONE_RADIUS, Instance
 from envs.rules import COOLDOWN_STEPS, bonus_bound, entry_counts, hamming_distance, next_colour
 
-from .travel import SUBSTEP_DT, TIME_CONSTANT, LowerBoundModel, node_positions
+from .travel import ACCEL, COM_OFFSET, DECAY, SPEED, SUBSTEP_DT, LowerBoundModel, node_positions
 
 __all__ = [
     "ACCEL",
@@ -59,25 +59,6 @@ __all__ = [
 ]
 
 SUBSTEPS = 10
-DECAY = 1.0 / (1.0 + SUBSTEP_DT / TIME_CONSTANT)
-"""Velocity kept per 2 ms substep without thrust: MuJoCo's Euler integrates joint damping
-implicitly (measured 0.99616034, this 0.99616034)."""
-ACCEL = 3.01
-"""m/s²: an envelope of the centre of mass's acceleration residual |ṽ_{n+1} - a ṽ_n| / h,
-measured with a margin. Thrust alone is 0.015 N on 5.1888 g = 2.891. Two effects of the
-off-centre arrow add to it: the slide damping acts on the origin's velocity, which differs from
-the centre of mass's by ω × r_c (at most 1.927/s · 3.1 rad/s · 0.0193 m = 0.116, perpendicular
-to the thrust), and the centre of mass moves along a chord while the arrow turns (an estimated
-≤ 0.09 when the yaw rate chatters). These are estimates, not a proof; what the bound rests on is
-the measurement: the largest residual over random, bang-bang, sinusoidal and square-wave controls
-is 2.950 (first substep from rest included), and 3.01 is 2 % above it
-(``tests/planners/test_bound.py``)."""
-SPEED = 1.515
-"""m/s: an envelope of the centre of mass's speed at an entry, measured with a margin (at most
-1.4995 m/s over the same controls; nominal 1.5). The relaxed model alone would allow
-h·ACCEL/(1 - a) = 1.568, which costs ~5 steps of bound per map."""
-COM_OFFSET = 0.0193
-"""m: the centre of mass sits 0.01927 m ahead of the body origin (the arrow's mass)."""
 _RADIUS = ZONE_RADIUS + COM_OFFSET
 _MAX_LEG = 160
 """Legs longer than this (steps; 4.8 m at top speed) keep their single-leg bound."""

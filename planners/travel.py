@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -22,6 +22,10 @@ from envs import ZONE_RADIUS, Instance
 from envs.world import MAX_SPEED
 
 __all__ = [
+    "ACCEL",
+    "COM_OFFSET",
+    "MEASURED_ENVELOPES",
+    "SPEED",
     "CalibratedModel",
     "LowerBoundModel",
     "TravelModel",
@@ -36,9 +40,43 @@ SUBSTEP_DT = 0.002
 TERMINAL_SPEED = MAX_SPEED
 """Terminal speed under full thrust (m/s): the env's own constant, so the two cannot drift apart."""
 TIME_CONSTANT = 0.0051888 / 0.01  # mass / slide damping, seconds
-SPEED_MARGIN = 1.01
-"""The body's speed exceeds MAX_SPEED (1.5 m/s) by at most 0.16 % under any control we tried (the
-off-centre arrow couples yaw into translation); the bound uses 1 % to stay sound."""
+DECAY = 1.0 / (1.0 + SUBSTEP_DT / TIME_CONSTANT)
+"""Velocity kept per 2 ms substep without thrust: MuJoCo's Euler integrates joint damping
+implicitly (measured 0.99616034, this 0.99616034)."""
+
+# The certified bounds follow the robot's centre of mass p, not its body origin o: the yaw servo
+# swings the origin about p (o = p - COM_OFFSET·heading), so the origin can outrun any envelope
+# of its own (1.67x the from-rest envelope in one step, measured), while p moves only as the
+# thrust and the damping let it. Entry is decided at the origin; "o within r of a zone" gives
+# "p within r + COM_OFFSET", and between two entries p covers at least the distance of the zone
+# centres less 2r + 2·COM_OFFSET. What p can do is the relaxed model of planners.bound:
+# ṽ_{n+1} = DECAY·ṽ_n + h·u_n over the 2 ms substeps (ṽ_n = (p_n - p_{n-1}) / h), |u_n| <= ACCEL,
+# |ṽ_n| <= SPEED. COM_OFFSET is exact (the MJCF's masses); ACCEL and SPEED are measured envelopes
+# with stated margins (tests/planners/test_bound.py measures them): the two ingredients of every
+# certified bound that are not derived.
+COM_OFFSET = 0.0193
+"""m: the centre of mass sits 0.1 · m_arrow / (m_ball + m_arrow) = 0.1 · 0.001 / 0.0051888 =
+0.019272 m ahead of the body origin (densities 1, sphere r 0.1, box half-size 0.05 at x 0.1);
+rounded up."""
+ACCEL = 3.01
+"""m/s²: an envelope of the centre of mass's acceleration residual |ṽ_{n+1} - a ṽ_n| / h,
+measured with a margin. Thrust alone is 0.015 N on 5.1888 g = 2.891. Two effects of the
+off-centre arrow add to it: the slide damping acts on the origin's velocity, which differs from
+the centre of mass's by ω × r_c (at most 1.927/s · 3.1 rad/s · 0.0193 m = 0.116, perpendicular
+to the thrust), and the centre of mass moves along a chord while the arrow turns (an estimated
+≤ 0.09 when the yaw rate chatters). These are estimates, not a proof; what the bound rests on is
+the measurement: the largest residual over random, bang-bang, sinusoidal and square-wave controls
+is 2.950 (first substep from rest included), and 3.01 is 2 % above it
+(``tests/planners/test_bound.py``)."""
+SPEED = 1.515
+"""m/s: an envelope of the centre of mass's speed, measured with a margin (at most 1.4995 m/s
+over the same controls; nominal 1.5). The relaxed model alone would allow h·ACCEL/(1 - a) =
+1.568, which costs ~5 steps of bound per map."""
+MEASURED_ENVELOPES = (
+    ("ACCEL", ACCEL, "m/s²", 2.950),
+    ("SPEED", SPEED, "m/s", 1.4995),
+)
+"""(name, value, unit, largest measured): the certified bounds' measured ingredients."""
 
 
 class TravelModel(Protocol):
@@ -61,41 +99,53 @@ def node_positions(instance: Instance) -> np.ndarray:
     return np.vstack([instance.robot_xy, instance.zones])
 
 
-def _envelope_constants() -> tuple[float, float, float]:
-    """(v, a, b): speed bound, per-substep velocity decay a = 1 - dt/τ, and b = a / (1 - a)."""
-    a = 1.0 - SUBSTEP_DT / TIME_CONSTANT
-    return TERMINAL_SPEED * SPEED_MARGIN, a, a / (1.0 - a)
+def _ramp_constants() -> tuple[float, float, float, int]:
+    """(v, a, b, m): the relaxed model's terminal speed v = h·ACCEL / (1 - a), the decay a,
+    b = a / (1 - a), and m, the last substep at which the relaxed speed v(1 - a^n) is <= SPEED."""
+    a = DECAY
+    v = SUBSTEP_DT * ACCEL / (1.0 - a)
+    return v, a, a / (1.0 - a), math.floor(math.log(1.0 - SPEED / v) / math.log(a))
+
+
+def _ramp(k: np.ndarray | np.float64, v: float, a: float) -> Any:
+    # Σ_{n=1..k} h·v(1 - a^n) = h·v(k - a(1 - a^k)/(1 - a))
+    return SUBSTEP_DT * v * (k - a * (1.0 - a**k) / (1.0 - a))
 
 
 def max_distance_from_rest(steps: npt.ArrayLike) -> np.ndarray:
-    """Metres the robot can cover at most in ``steps`` env steps from rest.
+    """Metres the centre of mass can cover at most in ``steps`` env steps from rest.
 
-    MuJoCo's Euler integrator updates the velocity first, so after k substeps of 2 ms the speed is
-    at most V(1 - (1 - dt/τ)^k) (slightly above the continuous envelope V(1 - e^(-t/τ))) and the
-    position advances by dt times that speed. Real-valued ``steps`` continue the closed form.
+    From rest the relaxed model's speed after n substeps is at most min(SPEED, v(1 - a^n)),
+    v = h·ACCEL / (1 - a), and the position advances by h times that speed (ṽ is the position's
+    own difference quotient): Σ_{n=1..k} h·min(SPEED, v(1 - a^n)), which is the ramp's closed
+    form up to substep m and SPEED from there. Exact at whole substeps; real-valued ``steps``
+    continue the same formula (monotone, continuous).
     """
-    v, a, _ = _envelope_constants()
+    v, a, _, m = _ramp_constants()
     k = np.asarray(steps, dtype=np.float64) * (ENV_DT / SUBSTEP_DT)
-    # Σ_{i=1..k} dt·V(1 - a^i) = dt·V(k - a(1 - a^k)/(1 - a))
-    return SUBSTEP_DT * v * (k - a * (1.0 - a**k) / (1.0 - a))
+    return np.where(k <= m, _ramp(k, v, a), _ramp(np.float64(m), v, a) + SUBSTEP_DT * SPEED * (k - m))
 
 
 def steps_from_rest(distance: npt.ArrayLike) -> np.ndarray:
     """The inverse of :func:`max_distance_from_rest` (real-valued steps), in closed form.
 
-    With D = distance / (dt·V) and L = -ln a > 0, the forward map is k - b(1 - e^(-Lk)) = D. Put
-    u = k - D - b: then u = -b e^(-L(u + D + b)), i.e. (Lu) e^(Lu) = -Lb e^(-L(D + b)), so
+    On the ramp, with D = distance / (h·v) and L = -ln a > 0, the forward map is k - b(1 - e^(-Lk))
+    = D. Put u = k - D - b: then u = -b e^(-L(u + D + b)), i.e. (Lu) e^(Lu) = -Lb e^(-L(D + b)), so
     k = D + b + W(-Lb e^(-L(D + b))) / L with W the Lambert W function. The principal branch is
     the one: at D = 0 it gives W = -Lb, i.e. k = 0, and Lb = -(1 - x) ln(1 - x) / x < 1 for
-    x = dt/τ in (0, 1), so the argument stays above the branch point -1/e for every D >= 0 and W
+    x = h/τ in (0, 1), so the argument stays above the branch point -1/e for every D >= 0 and W
     is real. (Lb = 0.998 here: near the branch point W loses digits, about 1e-11 substeps.)
+    Past the ramp's end, each metre costs 1 / (h·SPEED) substeps.
     """
-    v, a, b = _envelope_constants()
+    v, a, b, m = _ramp_constants()
     big_l = -math.log(a)
-    d = np.maximum(np.asarray(distance, dtype=np.float64), 0.0) / (SUBSTEP_DT * v)
+    distance = np.maximum(np.asarray(distance, dtype=np.float64), 0.0)
+    d = distance / (SUBSTEP_DT * v)
     w = lambertw(-big_l * b * np.exp(-big_l * (d + b))).real
     # Clamped at 0: rounding near D = 0 must not give a negative time.
-    k = np.maximum(d + b + w / big_l, 0.0)
+    on_ramp = np.maximum(d + b + w / big_l, 0.0)
+    end = float(_ramp(np.float64(m), v, a))
+    k = np.where(distance <= end, on_ramp, m + (distance - end) / (SUBSTEP_DT * SPEED))
     return k * (SUBSTEP_DT / ENV_DT)
 
 
@@ -103,17 +153,18 @@ def steps_from_rest(distance: npt.ArrayLike) -> np.ndarray:
 class LowerBoundModel:
     """Steps between zone entries that no trajectory can beat.
 
-    Entries of zones i and j are at least max(0, d - 2r) apart in path length (r = 0.2, the robot
-    enters at the rim), r from the start point; no speed exceeds SPEED_MARGIN x MAX_SPEED (1.01 x
-    1.5 m/s), and the first leg starts from rest. Consecutive entries take at least one step.
+    Between entries of zones i and j the centre of mass covers at least max(0, d - 2r - 2c)
+    (r = 0.2, the robot enters at the rim; c = COM_OFFSET, the origin's swing about the centre of
+    mass), from the start d - r - 2c; it moves at most SPEED, and the first leg starts from rest
+    (:func:`max_distance_from_rest`). Consecutive entries take at least one step.
     """
 
     def matrix(self, instance: Instance) -> np.ndarray:
         xy = node_positions(instance)
         d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
-        gap = np.maximum(0.0, d - 2 * ZONE_RADIUS)
-        steps = gap / (TERMINAL_SPEED * SPEED_MARGIN * ENV_DT)
-        steps[0] = steps_from_rest(np.maximum(0.0, d[0] - ZONE_RADIUS))
+        gap = np.maximum(0.0, d - 2 * ZONE_RADIUS - 2 * COM_OFFSET)
+        steps = gap / (SPEED * ENV_DT)
+        steps[0] = steps_from_rest(np.maximum(0.0, d[0] - ZONE_RADIUS - 2 * COM_OFFSET))
         steps = np.maximum(steps, 1.0)
         np.fill_diagonal(steps, 0.0)
         steps[:, 0] = 0.0  # nothing returns to the start

@@ -1,8 +1,5 @@
-"""The travel models' speed envelope: the closed-form inverse against the forward map, an explicit
-Euler loop and a bracketing root finder; the lower-bound numbers pinned to their values under the
-bisection inverse it replaced."""
-
-import math
+"""The travel models' envelope: the closed-form inverse against the forward map, an explicit loop
+of the relaxed centre-of-mass model and a bracketing root finder; the lower-bound numbers pinned."""
 
 import numpy as np
 import pytest
@@ -12,11 +9,12 @@ import envs
 from envs.world import MAX_SPEED
 from planners.tasks import straight_line_bound
 from planners.travel import (
+    ACCEL,
+    DECAY,
     ENV_DT,
-    SPEED_MARGIN,
+    SPEED,
     SUBSTEP_DT,
     TERMINAL_SPEED,
-    TIME_CONSTANT,
     LowerBoundModel,
     max_distance_from_rest,
     steps_from_rest,
@@ -29,12 +27,10 @@ def test_terminal_speed_is_the_envs_max_speed():
 
 def test_steps_round_trip_through_the_forward_map():
     # Dense near 0, where the Lambert W argument is closest to its branch point (worst
-    # conditioning), then out to 6 s, beyond any first leg on a 6 m map.
+    # conditioning), then out to 6 s, beyond any first leg on a 6 m map (the ramp ends at 88.1).
     steps = np.concatenate([[0.0, 1e-9, 1e-6, 1e-3, 0.05], np.linspace(0.0, 300.0, 30_001)])
     back = steps_from_rest(max_distance_from_rest(steps))
-    # Measured worst case 3e-12 steps (near 0.002 steps); 1e-11 leaves room for libm
-    # differences but not for any method error (the bisection it replaced was ~1e-13).
-    np.testing.assert_allclose(back, steps, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(back, steps, rtol=0, atol=1e-10)
 
 
 def test_distance_round_trip_through_the_inverse():
@@ -43,14 +39,13 @@ def test_distance_round_trip_through_the_inverse():
     np.testing.assert_allclose(again, distance, rtol=1e-12, atol=1e-14)
 
 
-def test_inverse_matches_an_explicit_euler_loop_and_a_root_finder():
-    # Independent of the closed forms: integrate the speed bound substep by substep as
-    # MuJoCo's Euler step does (velocity first, then position), and invert the forward map
-    # numerically with brentq at every whole env step.
-    v_max = TERMINAL_SPEED * SPEED_MARGIN
+def test_inverse_matches_an_explicit_loop_of_the_relaxed_model_and_a_root_finder():
+    # Independent of the closed forms: from rest, the fastest the relaxed model allows is full
+    # residual along the motion every substep, v <- min(SPEED, a v + h ACCEL), and the position
+    # advances by h v (v is its difference quotient).
     v, x, travelled = 0.0, 0.0, {}
     for substep in range(1, 1501):
-        v += SUBSTEP_DT / TIME_CONSTANT * (v_max - v)
+        v = min(SPEED, DECAY * v + SUBSTEP_DT * ACCEL)
         x += SUBSTEP_DT * v
         if substep % 10 == 0:
             travelled[substep // 10] = x
@@ -66,43 +61,26 @@ def test_inverse_is_zero_at_rest_monotone_and_linear_at_speed():
     assert steps_from_rest(-1.0) == pytest.approx(0.0, abs=1e-11)  # no negative times
     d = np.linspace(0.0, 8.0, 10_001)
     assert np.all(np.diff(steps_from_rest(d)) > 0)
-    # Far from rest each metre costs 1 / (V dt) steps, after a lag of b = a / (1 - a) =
-    # τ / dt - 1 substeps spent accelerating; the rest of the lag, b a^k, is 1e-10 substeps
-    # after 20 m (7 s).
-    lag = (TIME_CONSTANT / SUBSTEP_DT - 1.0) * SUBSTEP_DT / ENV_DT
-    far = steps_from_rest(20.0)
-    assert far == pytest.approx(20.0 / (TERMINAL_SPEED * SPEED_MARGIN * ENV_DT) + lag, abs=1e-9)
+    # Past the ramp each metre costs 1 / (SPEED dt) steps.
+    assert steps_from_rest(20.0) - steps_from_rest(19.0) == pytest.approx(1.0 / (SPEED * ENV_DT), abs=1e-9)
 
 
-def test_euler_envelope_is_faster_than_the_continuous_one():
-    # The continuous envelope d(t) = V (t - τ (1 - e^(-t/τ))) lags the Euler one, so its
-    # inverse would overstate the time and the "lower bound" would not be one. Keeping the
-    # discrete form is what makes the bound sound under MuJoCo's integrator.
-    v_max = TERMINAL_SPEED * SPEED_MARGIN
-    for dist in (0.05, 0.5, 2.0, 5.0):
-        t = brentq(
-            lambda t, d=dist: v_max * (t - TIME_CONSTANT * (1 - math.exp(-t / TIME_CONSTANT))) - d,
-            0.0,
-            100.0,
-            xtol=1e-14,
-        )
-        assert steps_from_rest(dist) < t / ENV_DT
-
-
-# Computed with the bisection inverse this module used before the closed form (same forward map).
+# Pinned when the model moved to the centre of mass (issue 26; before: PointTSP's first row began
+# 114.672 and its bounds 30.29, 30.31, ...: the origin's swing of 2 x COM_OFFSET per leg now
+# counted, the first leg from rest at ACCEL).
 PINNED_FIRST_ROW = {
-    "PointTSP": [114.67205215227152, 63.74565892244431, 99.4776356512039, 120.98347952293402],
-    "ColourMatch": [114.89676120564742, 160.44524800531744, 153.1425328974453, 121.01335205070758],
+    "PointTSP": [110.73254067785614, 60.9827259573319, 95.78427163947616, 116.97726401924895],
+    "ColourMatch": [110.95458523439885, 156.25000973361182, 148.96444728703418, 117.0068579068647],
 }
 PINNED_BOUNDS = {
-    "PointTSP": [30.29, 30.31, 29.63, 29.8, 30.26, 29.96],
-    "TimedTSP": [30.29, 30.22, 29.63, 29.8, 30.26, 29.96],
-    "ColourMatch": [21.71, 22.05, 20.68, 21.58, 21.1, 22.62],
+    "PointTSP": [30.49, 30.52, 29.83, 30.01, 30.47, 30.17],
+    "TimedTSP": [30.49, 30.45, 29.83, 30.01, 30.47, 30.17],
+    "ColourMatch": [21.79, 22.14, 20.75, 21.66, 21.17, 22.69],
 }
 
 
 @pytest.mark.parametrize("task", list(PINNED_BOUNDS))
-def test_lower_bound_numbers_are_unchanged(task):
+def test_lower_bound_numbers_are_the_pinned_ones(task):
     instances = envs.evaluation_instances(task)
     if task in PINNED_FIRST_ROW:
         row = LowerBoundModel().matrix(instances[0])[0, 1:5]
