@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -219,3 +220,64 @@ def _csv(path: Path) -> list[dict]:
 
     with open(path, newline="") as handle:
         return list(csv.DictReader(handle))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _raylet_pid(node_manager_port: int) -> int | None:
+    """The pid of the raylet that serves ``node_manager_port`` (one node of the cluster)."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            args = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if args and args[0].endswith(b"raylet") and f"--node_manager_port={node_manager_port}".encode() in args:
+            return int(entry.name)
+    return None
+
+
+@pytest.mark.slow
+def test_a_two_node_cluster_finishes_a_trial_whose_node_died(tmp_path):
+    """The README's cluster commands: a head and a second node on this machine (one CPU each),
+    a grid of two trials (one lands on each node), the second node's raylet killed while both
+    run; the trial that was on it is tried again where there is room, and every trial's
+    evaluation is recorded once."""
+    ray_bin = Path(sys.executable).with_name("ray")
+    port, node_port = _free_port(), _free_port()
+    common = ["--num-cpus", "1", "--disable-usage-stats"]
+    env = {**os.environ, "RAY_ENABLE_UV_RUN_RUNTIME_ENV": "0"}
+    subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--include-dashboard=false", *common],
+                   check=True, capture_output=True, env=env, timeout=120)  # fmt: skip
+    try:
+        subprocess.run([str(ray_bin), "start", "--address", f"127.0.0.1:{port}", "--node-manager-port", str(node_port),
+                        *common], check=True, capture_output=True, env=env, timeout=120)  # fmt: skip
+        out, store, storage = tmp_path / "grid", tmp_path / "store.sqlite", tmp_path / "storage"
+        args = ["--presets", "ppo-0.99", "--tasks", "pointtsp", "--seeds", "0,1", "--frames", "8000",
+                "--eval-episodes", "1", "--eval-maps", "1", "--address", f"127.0.0.1:{port}",
+                "--storage", str(storage), "--out", str(out), "--store", str(store), "--set", *TINY]  # fmt: skip
+        driver = subprocess.Popen(_cli(*args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        trials = [f"PointTSP_{trial_method('ppo-0.99', parse_overrides(TINY))}_seed{s}" for s in (0, 1)]
+        deadline = time.monotonic() + 300
+        try:
+            # Both trials running (one on each node): kill the second node's raylet.
+            while not all(_results(storage, t) for t in trials):
+                assert driver.poll() is None and time.monotonic() < deadline, "the trials did not start"
+                time.sleep(0.5)
+            pid = _raylet_pid(node_port)
+            assert pid is not None, "the second node's raylet was not found"
+            os.kill(pid, signal.SIGKILL)
+            output, _ = driver.communicate(timeout=600)
+        finally:
+            driver.kill()
+        assert driver.returncode == 0, output
+        with BestKnownStore(store) as s:
+            rows = [(row.train_seed, row.instance_seed) for row in s.episodes(task="PointTSP")]
+        assert sorted(rows) == [(0, 1_000_000), (1, 1_000_000)], output  # each trial recorded once
+    finally:
+        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=120)

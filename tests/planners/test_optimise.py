@@ -98,6 +98,7 @@ def test_the_scripted_start_matches_the_scripted_controller_up_to_float32_action
     assert abs(episode.episode_return - scripted.episode_return) <= 0.05
 
 
+@pytest.mark.slow
 def test_timedtsp_a_map_the_default_plan_loses_is_won_from_a_candidate_plan():
     # Map 1000036: the default plan predicts that only 8 zones beat their deadlines, and the
     # scripted controller ends there (return 8); a plan under a faster model enters all 15.

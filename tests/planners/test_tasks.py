@@ -10,6 +10,7 @@ from planners.tasks import candidate_plans, plan_instance, straight_line_bound
 from planners.travel import LowerBoundModel, max_distance_from_rest, steps_from_rest
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", list(envs.TASKS))
 def test_straight_line_bound_beats_every_scripted_return_on_the_eval_maps(task):
     instances = envs.evaluation_instances(task)

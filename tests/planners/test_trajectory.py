@@ -79,6 +79,7 @@ def scripted_pointtsp():
     return instance, episode
 
 
+@pytest.mark.slow  # the fast suite retimes end to end in tests/test_cli.py
 def test_a_retimed_episode_is_faster_replays_and_stays_bounded(scripted_pointtsp):
     instance, scripted = scripted_pointtsp
     # Fewer steps than the defaults, to keep the suite quick (combrl refine's test runs those).

@@ -341,7 +341,10 @@ def test_four_updates_equal_two_then_resume_then_two_bit_for_bit(name, tmp_path)
 
 
 # ----------------------------------------------------------------------------- evaluation
-@pytest.mark.parametrize("name", HRL_PRESETS)
+# Two methods in the fast suite (a fixed-length skill and a goal-choosing high level), all in make test-slow.
+@pytest.mark.parametrize(
+    "name", [n if n in ("fixed-skills", "zone-goals") else pytest.param(n, marks=pytest.mark.slow) for n in HRL_PRESETS]
+)
 def test_a_checkpoint_of_any_method_is_a_policy_recorded_under_its_method_name(name, tmp_path):
     from evaluation.store import BestKnownStore
 

@@ -120,7 +120,9 @@ def test_paper_presets():
     assert PRESETS["ppo-1"].gamma == 1.0 and PRESETS["ppo-0.9975"].minibatch_size == 1600
 
 
-@pytest.mark.parametrize("task", list(envs.TASKS))
+@pytest.mark.parametrize(
+    "task", [t if t == "PointTSP" else pytest.param(t, marks=pytest.mark.slow) for t in envs.TASKS]
+)
 def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path, task):
     from evaluation.runner import evaluate
 
