@@ -250,18 +250,21 @@ def test_a_two_node_cluster_finishes_a_trial_whose_node_died(tmp_path):
     evaluation is recorded once."""
     ray_bin = Path(sys.executable).with_name("ray")
     port, node_port = _free_port(), _free_port()
-    common = ["--num-cpus", "1", "--disable-usage-stats"]
-    env = {**os.environ, "RAY_ENABLE_UV_RUN_RUNTIME_ENV": "0"}
+    # Loopback only, and Ray's token authentication on every process (the head makes the token).
+    common = ["--node-ip-address", "127.0.0.1", "--num-cpus", "1", "--disable-usage-stats"]
+    env = {**os.environ, "RAY_AUTH_MODE": "token"}
     subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--include-dashboard=false", *common],
                    check=True, capture_output=True, env=env, timeout=120)  # fmt: skip
     try:
         subprocess.run([str(ray_bin), "start", "--address", f"127.0.0.1:{port}", "--node-manager-port", str(node_port),
                         *common], check=True, capture_output=True, env=env, timeout=120)  # fmt: skip
         out, store, storage = tmp_path / "grid", tmp_path / "store.sqlite", tmp_path / "storage"
-        args = ["--presets", "ppo-0.99", "--tasks", "pointtsp", "--seeds", "0,1", "--frames", "8000",
-                "--eval-episodes", "1", "--eval-maps", "1", "--address", f"127.0.0.1:{port}",
+        args = ["--presets", "ppo-0.99", "--tasks", "pointtsp", "--seeds", "0,1", "--frames", "40000",
+                "--cpus-per-run", "1", "--eval-episodes", "1", "--eval-maps", "1", "--address", f"127.0.0.1:{port}",
                 "--storage", str(storage), "--out", str(out), "--store", str(store), "--set", *TINY]  # fmt: skip
-        driver = subprocess.Popen(_cli(*args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        driver = subprocess.Popen(
+            _cli(*args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+        )
         trials = [f"PointTSP_{trial_method('ppo-0.99', parse_overrides(TINY))}_seed{s}" for s in (0, 1)]
         deadline = time.monotonic() + 300
         try:
@@ -276,8 +279,12 @@ def test_a_two_node_cluster_finishes_a_trial_whose_node_died(tmp_path):
         finally:
             driver.kill()
         assert driver.returncode == 0, output
+        # The trial that was on the dead node was restored from its checkpoint and finished.
+        restored = [t for t in trials if any(r["iterations_since_restore"] < r["training_iteration"]
+                                             for r in _results(storage, t))]  # fmt: skip
+        assert len(restored) == 1, output
         with BestKnownStore(store) as s:
             rows = [(row.train_seed, row.instance_seed) for row in s.episodes(task="PointTSP")]
         assert sorted(rows) == [(0, 1_000_000), (1, 1_000_000)], output  # each trial recorded once
     finally:
-        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=120)
+        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, env=env, timeout=120)
