@@ -288,3 +288,14 @@ def test_a_two_node_cluster_finishes_a_trial_whose_node_died(tmp_path):
         assert sorted(rows) == [(0, 1_000_000), (1, 1_000_000)], output  # each trial recorded once
     finally:
         subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, env=env, timeout=120)
+
+
+@pytest.mark.slow
+def test_a_storage_ray_refuses_leaves_nothing_that_blocks_the_folder(tmp_path):
+    out, store = tmp_path / "grid", tmp_path / "store.sqlite"
+    base = ["--presets", "ppo-0.99", "--tasks", "pointtsp", "--seeds", "0", "--frames", "400", "--eval-episodes", "1",
+            "--eval-maps", "1", "--out", str(out), "--store", str(store), "--set", *TINY]  # fmt: skip
+    bad = subprocess.run(_cli(*base, "--storage", "nonsense://nowhere/grid"), cwd=ROOT, capture_output=True, text=True)
+    assert bad.returncode != 0 and not (out / "grid.json").exists(), bad.stdout + bad.stderr
+    again = subprocess.run(_cli(*base), cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert again.returncode == 0, again.stdout + again.stderr
