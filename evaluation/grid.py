@@ -500,26 +500,7 @@ def run_grid(
         record = {"spec": spec.to_json(), "storage": storage_path}
         atomic_write(out / SPEC_FILE, json.dumps(record, indent=1) + "\n")
 
-    try:
-        return _fit(
-            spec, out, storage_path, store=store, address=address, restore=False, progress=progress, ready=claim
-        )
-    except BaseException:
-        # A grid that never began (Ray refused its --storage, say) must not leave a grid.json
-        # that blocks this folder for a new start while holding nothing its --resume could use.
-        if (out / SPEC_FILE).exists() and not _restorable(storage_path):
-            (out / SPEC_FILE).unlink()
-        raise
-
-
-def _restorable(storage_path: str) -> bool:
-    """Whether Tune has saved an experiment under ``storage_path`` that a resume can continue."""
-    from ray import tune
-
-    try:
-        return bool(tune.Tuner.can_restore(f"{storage_path.rstrip('/')}/{EXPERIMENT}"))
-    except Exception:  # a storage Tune cannot even read holds nothing to resume
-        return False
+    return _fit(spec, out, storage_path, store=store, address=address, restore=False, progress=progress, ready=claim)
 
 
 def resume_grid(

@@ -242,6 +242,24 @@ def _raylet_pid(node_manager_port: int) -> int | None:
     return None
 
 
+def _stop_cluster(port: int) -> None:
+    """Kill this test's cluster only (every process whose command line names its GCS port):
+    ``ray stop`` would kill every Ray on the machine, this process's own session included."""
+    marks = (f":{port}".encode(), f"={port}".encode())
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            args = (entry / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if any(m + b"\0" in args or m + b" " in args or args.endswith(m) for m in marks):
+            try:
+                os.kill(int(entry.name), signal.SIGKILL)
+            except OSError:
+                pass
+
+
 @pytest.mark.slow
 def test_a_two_node_cluster_finishes_a_trial_whose_node_died(tmp_path):
     """The README's cluster commands: a head and a second node on this machine (one CPU each),
@@ -287,15 +305,4 @@ def test_a_two_node_cluster_finishes_a_trial_whose_node_died(tmp_path):
             rows = [(row.train_seed, row.instance_seed) for row in s.episodes(task="PointTSP")]
         assert sorted(rows) == [(0, 1_000_000), (1, 1_000_000)], output  # each trial recorded once
     finally:
-        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, env=env, timeout=120)
-
-
-@pytest.mark.slow
-def test_a_storage_ray_refuses_leaves_nothing_that_blocks_the_folder(tmp_path):
-    out, store = tmp_path / "grid", tmp_path / "store.sqlite"
-    base = ["--presets", "ppo-0.99", "--tasks", "pointtsp", "--seeds", "0", "--frames", "400", "--eval-episodes", "1",
-            "--eval-maps", "1", "--out", str(out), "--store", str(store), "--set", *TINY]  # fmt: skip
-    bad = subprocess.run(_cli(*base, "--storage", "nonsense://nowhere/grid"), cwd=ROOT, capture_output=True, text=True)
-    assert bad.returncode != 0 and not (out / "grid.json").exists(), bad.stdout + bad.stderr
-    again = subprocess.run(_cli(*base), cwd=ROOT, capture_output=True, text=True, timeout=240)
-    assert again.returncode == 0, again.stdout + again.stderr
+        _stop_cluster(port)
