@@ -450,7 +450,16 @@ def _init_ray(address: str | None) -> Callable[[], None]:
     if ray.is_initialized():  # the caller's session (a notebook, a test): use it, leave it up
         return lambda: None
     if address is None:
-        ray.init(include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False, configure_logging=False)
+        # "local", not None: with None Ray first joins the cluster named in /tmp/ray/ray_current_cluster,
+        # and a cluster that died without `ray stop` leaves that file behind; ray.init then waits on its
+        # dead address for minutes. No --address means a Ray of this grid's own, always.
+        ray.init(
+            address="local",
+            include_dashboard=False,
+            logging_level=logging.ERROR,
+            log_to_driver=False,
+            configure_logging=False,
+        )
     else:
         ray.init(address=address, logging_level=logging.ERROR, log_to_driver=False, configure_logging=False)
     return ray.shutdown

@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -82,11 +85,21 @@ def test_bad_input_is_one_line_before_any_trial_starts(tmp_path, capsys, args, m
 
 def test_the_grid_command_runs_one_trial_end_to_end(tmp_path):
     """The fast suite's one real grid: the CLI starts Ray, trains one tiny trial, evaluates it and
-    records its episodes (the longer grids, resumes and kills are in make test-slow)."""
+    records its episodes (the longer grids, resumes and kills are in make test-slow).
+
+    Ray's temp folder names a cluster that died without ``ray stop`` (what a killed ``ray start``
+    leaves): the grid starts a Ray of its own instead of waiting on the dead address."""
     out, store = tmp_path / "grid", tmp_path / "store.sqlite"
-    args = ["--presets", "ppo-0.99", "--tasks", "pointtsp", "--seeds", "0", "--frames", "400", "--eval-episodes", "1",
-            "--eval-maps", "1", "--out", str(out), "--store", str(store), "--set", *TINY]  # fmt: skip
-    done = subprocess.run(_cli(*args), cwd=ROOT, capture_output=True, text=True, timeout=240)
+    ray_tmp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    try:
+        Path(ray_tmp, "ray").mkdir()
+        Path(ray_tmp, "ray", "ray_current_cluster").write_text(f"127.0.0.1:{_free_port()}")
+        args = ["--presets", "ppo-0.99", "--tasks", "pointtsp", "--seeds", "0", "--frames", "400",
+                "--eval-episodes", "1", "--eval-maps", "1", "--out", str(out), "--store", str(store), "--set", *TINY]  # fmt: skip
+        env = {**os.environ, "RAY_TMPDIR": ray_tmp}
+        done = subprocess.run(_cli(*args), cwd=ROOT, capture_output=True, text=True, timeout=180, env=env)
+    finally:
+        shutil.rmtree(ray_tmp, ignore_errors=True)
     assert done.returncode == 0, done.stdout + done.stderr
     with BestKnownStore(store) as s:
         assert {(row.train_seed, row.instance_seed) for row in s.episodes(task="PointTSP")} == {(0, 1_000_000)}
@@ -270,7 +283,10 @@ def test_a_two_node_cluster_finishes_a_trial_whose_node_died(tmp_path):
     port, node_port = _free_port(), _free_port()
     # Loopback only, and Ray's token authentication on every process (the head makes the token).
     common = ["--node-ip-address", "127.0.0.1", "--num-cpus", "1", "--disable-usage-stats"]
-    env = {**os.environ, "RAY_AUTH_MODE": "token"}
+    # The token and Ray's temp folder are the test's own: `ray start` would otherwise leave
+    # ~/.ray/auth_token and /tmp/ray/ray_current_cluster behind for every later Ray on the machine.
+    ray_tmp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32), "RAY_TMPDIR": ray_tmp}
     subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--include-dashboard=false", *common],
                    check=True, capture_output=True, env=env, timeout=120)  # fmt: skip
     try:
@@ -306,3 +322,4 @@ def test_a_two_node_cluster_finishes_a_trial_whose_node_died(tmp_path):
         assert sorted(rows) == [(0, 1_000_000), (1, 1_000_000)], output  # each trial recorded once
     finally:
         _stop_cluster(port)
+        shutil.rmtree(ray_tmp, ignore_errors=True)
