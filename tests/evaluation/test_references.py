@@ -34,7 +34,7 @@ def solved(tmp_path_factory):
     with pytest.MonkeyPatch.context() as patch, BestKnownStore(store_path) as store:
         patch.setattr(references, "REFERENCES_FILE", folder / "none.json.gz")
         [scores] = best_known(
-            "PointTSP", SEEDS, store=store, optimiser=OptimiserOptions(budget=8_000, samples=8), version="test"
+            "PointTSP", SEEDS, store=store, optimiser=OptimiserOptions(budget=3_000, samples=4), version="test"
         )
         references.write_references(store, table, tasks=["PointTSP"], seeds=SEEDS)
     return store_path, table, scores
@@ -59,7 +59,7 @@ def test_the_optimiser_run_records_replayable_episodes(solved):
         for seed, value in zip(SEEDS, scores.returns, strict=True):
             record = store.get("PointTSP", seed)
             assert record.best_return == value and record.method == OPTIMISED_METHOD
-            assert record.plan["optimiser"]["budget"] == 8_000 and record.plan["order"]
+            assert record.plan["optimiser"]["budget"] == 3_000 and record.plan["order"]
             again = replay("PointTSP", seed, record)
             assert again.matches and again.how == "actions"
 

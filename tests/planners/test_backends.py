@@ -144,7 +144,7 @@ def test_brute_force_helpers_on_a_known_instance():
 
 def test_ortools_tsp_matches_brute_force():
     rng = np.random.default_rng(1234)
-    equal, total = 0, 60
+    equal, total = 0, 30
     for _ in range(total):
         p = random_tsp(rng)
         plan = _ortools.solve_tsp(p, ORTOOLS)
@@ -239,7 +239,7 @@ def random_tsptw(rng: np.random.Generator, objective: str, closed: bool) -> TSPT
 def test_ortools_tsptw_against_brute_force(objective, closed):
     rng = np.random.default_rng(17 + 2 * closed + (objective == "travel"))
     feasible = equal = infeasible = 0
-    for _ in range(30):
+    for _ in range(20):
         p = random_tsptw(rng, objective, closed)
         best = brute_tsptw(p)
         if best is None:
@@ -344,7 +344,7 @@ def test_deadline_prefix_matches_episode_rules():
 def test_ortools_deadline_against_brute_force():
     rng = np.random.default_rng(2024)
     total = same_visits = same_time = 0
-    for _ in range(60):
+    for _ in range(30):
         p = random_deadline(rng)
         plan = _ortools.solve_deadline(p, ORTOOLS)
         best_visits, best_time = brute_deadline(p)

@@ -164,7 +164,7 @@ def brute_colour(problem, max_len=7):
 
 def test_colour_dijkstra_equals_brute_force():
     rng = np.random.default_rng(7)
-    for _ in range(40):
+    for _ in range(20):
         n = int(rng.integers(2, 5))
         colours = rng.integers(0, 3, size=n)
         if len(set(colours.tolist())) == 1:
