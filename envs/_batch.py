@@ -172,6 +172,12 @@ class TaskBatch:
             self.instances[row] = inst
             self._instance_seeds[row] = -1 if inst.seed is None else inst.seed
 
+    def start_late(self, elapsed: np.ndarray) -> None:
+        """Every row's episode has ``elapsed`` [B] steps of the horizon behind it already (a fresh
+        reset's rows, before their first step): its clock, and so its time left, move on."""
+        state = self._require_state("moving its clocks")
+        self.state = dataclasses.replace(state, t=state.t + elapsed.astype(state.t.dtype))
+
     def check_actions(self, actions: npt.ArrayLike) -> np.ndarray:
         """[B, 2] actions as float64 clipped to [-1, 1]; a wrong shape or a non-finite value raises."""
         try:

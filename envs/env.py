@@ -260,8 +260,11 @@ class TaskVectorEnv(VectorEnv):
     )
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
-    reset_options: tuple[str, ...] = ("instances",)
-    """The keys ``reset(options=...)`` reads; any other key is an error."""
+    reset_options: tuple[str, ...] = ("instances", "elapsed")
+    """The keys ``reset(options=...)`` reads; any other key is an error. ``instances``: one Instance
+    or seed per sub-env; ``elapsed``: per sub-env, the steps of the horizon already gone when its
+    first episode starts (0 ≤ elapsed < the time limit), so that sub-envs reset together do not
+    all end their episodes at the same step (a learner's staggered starts)."""
 
     def __init__(
         self,
@@ -374,8 +377,10 @@ class TaskVectorEnv(VectorEnv):
             options,
             self.reset_options,
             type(self).__name__,
-            "the vector env takes options={'instances': [one Instance or seed per sub-env]}",
+            "the vector env takes options={'instances': [one Instance or seed per sub-env], "
+            "'elapsed': [steps already gone per sub-env]}",
         )
+        elapsed = self._check_elapsed(chosen["elapsed"]) if "elapsed" in chosen else None
         if "instances" in chosen:
             given = chosen["instances"]
             if not _is_sequence(given):
@@ -390,8 +395,23 @@ class TaskVectorEnv(VectorEnv):
         else:
             instances = self._draw_instances(rows)
         self._batch.reset_rows(rows, instances)
+        if elapsed is not None:
+            self._batch.start_late(elapsed)
         self._needs_reset[:] = False
         return self._batch.observation(), self._with_masks(self._batch.reset_info())
+
+    def _check_elapsed(self, given: Any) -> np.ndarray:
+        """``options['elapsed']`` as [B] int64, or a ValueError naming what is wrong."""
+        try:
+            elapsed = np.asarray(given)
+        except (TypeError, ValueError):
+            elapsed = np.asarray(None)
+        if elapsed.shape != (self.num_envs,) or not np.issubdtype(elapsed.dtype, np.integer):
+            raise ValueError(f"options['elapsed'] must be {self.num_envs} integers, one per sub-env, got {given!r}")
+        limit = self._batch.time_limit
+        if elapsed.min() < 0 or elapsed.max() >= limit:
+            raise ValueError(f"options['elapsed'] must lie in [0, {limit}) (the time limit), got {elapsed.tolist()}")
+        return elapsed.astype(np.int64)
 
     def step(
         self, actions: npt.ArrayLike

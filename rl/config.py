@@ -13,6 +13,7 @@ from typing import Any, Literal
 
 __all__ = [
     "HRL_CONTROLLERS",
+    "EARLIER_LEARNER",
     "LEGACY_FIELDS",
     "PRESETS",
     "PRESET_CONTROLLERS",
@@ -98,7 +99,26 @@ class PPOConfig:
     """Adam's epsilon (the reference keeps PyTorch's 1e-8)."""
     clip_value: bool = True
     """Clip the value update to ±clip_epsilon around the rollout's value, as the reference does
-    (PPO-VD: its mean)."""
+    for PPO (its PPO-VD does not clip: the PPO-VD presets set this False)."""
+    entropy: Literal["mean", "sum"] = "mean"
+    """How the Gaussian policy's entropy reduces over action dimensions in the bonus: mean (the
+    reference's ``dist.entropy().mean()`` over [batch, action dim]); sum (the toolkit's earlier
+    learner: 2× the bonus for 2-D actions, 3× for the options low level)."""
+    horizon_end: Literal["terminal", "bootstrap"] = "terminal"
+    """The end of an episode at the horizon H: terminal (the reference: the observation holds the
+    time left, so the value there is 0 by definition) or bootstrapped from V(s_H) as a time limit
+    is (the toolkit's earlier learner). A time_limit below H always bootstraps."""
+    init: Literal["reference", "pytorch"] = "reference"
+    """Initialisation of every Linear: reference (weights N(0, 1), each row scaled to unit norm,
+    biases 0: the reference's ``init_params``) or pytorch (PyTorch's default)."""
+    value_std_beta: float = 0.3
+    """PPO-VD: β of the softplus on the critic's standard-deviation head (the reference's 0.3)."""
+    stagger_starts: bool = True
+    """Each env's first episode starts with part of the horizon already elapsed (spread evenly over
+    the envs, the observation's time left says so), so that a rollout shorter than an episode
+    holds every phase of the horizon; without it, envs that reset together end every episode in
+    the same update and each batch sees one slice of the horizon. (The reference's 16 × 4 000
+    rollouts hold whole episodes instead.)"""
     threads: int = 2
     """torch CPU threads (fixed, so that training is reproducible)."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
@@ -155,6 +175,8 @@ class PPOConfig:
             raise ConfigError("the small network has free heads only; reference heads need network paper")
         if not self.adam_eps > 0:
             raise ConfigError(f"adam_eps must be > 0, got {self.adam_eps}")
+        if not self.value_std_beta > 0:
+            raise ConfigError(f"value_std_beta must be > 0, got {self.value_std_beta}")
         for name in (
             "steps_per_update",
             "num_envs",
@@ -231,19 +253,41 @@ class PPOConfig:
             value_distribution=self.value_distribution,
             init_log_std=self.init_log_std,
             action_dim=action_dim,
+            value_std_beta=self.value_std_beta,
+            init=self.init,
         )
 
     @property
     def rollout_length(self) -> int:
         return self.steps_per_update // self.num_envs
 
+    @property
+    def learner(self) -> str:
+        """``reference`` when this configuration trains the reference code's learner (SPEC §8: its
+        network and heads, loss, initialisation, horizon end and optimiser settings, on batches
+        that hold every phase of the horizon), ``custom`` otherwise. Results tables carry it."""
+        reference = (
+            self.network == "paper"
+            and self.policy_heads == "reference"
+            and self.entropy == "mean"
+            and self.horizon_end == "terminal"
+            and self.init == "reference"
+            and not self.normalize_advantages
+            and self.adam_eps == 1e-8
+            and self.clip_value == (not self.value_distribution)
+            and (not self.value_distribution or self.value_std_beta == 0.3)
+            and (self.stagger_starts or self.rollout_length >= self.time_limit)
+        )
+        return "reference" if reference else "custom"
+
 
 PRESETS: dict[str, PPOConfig] = {
     "ppo-0.99": PPOConfig(gamma=0.99),
     "ppo-0.9975": PPOConfig(gamma=0.9975),
     "ppo-1": PPOConfig(gamma=1.0),
-    "ppo-vd-0.99": PPOConfig(gamma=0.99, value_distribution=True, value_coef=0.005),
-    "ppo-vd-1": PPOConfig(gamma=1.0, value_distribution=True, value_coef=0.005),
+    # PPO-VD: the Gaussian NLL of the targets, without value clipping (ref).
+    "ppo-vd-0.99": PPOConfig(gamma=0.99, value_distribution=True, value_coef=0.005, clip_value=False),
+    "ppo-vd-1": PPOConfig(gamma=1.0, value_distribution=True, value_coef=0.005, clip_value=False),
 }
 """The paper's flat baselines (Table 2) and its hierarchical ones (Table 3; SPEC §9)."""
 
@@ -277,11 +321,26 @@ LEGACY_FIELDS = {"network": "small", "normalize_advantages": True, "adam_eps": 1
 """What a configuration saved before these fields existed meant: the small network, per-minibatch
 advantage normalisation, Adam eps 1e-5, no value clipping."""
 
+EARLIER_LEARNER = {
+    "entropy": "sum",
+    "horizon_end": "bootstrap",
+    "init": "pytorch",
+    "value_std_beta": 1.0,
+    "stagger_starts": False,
+}
+"""What a configuration saved before the toolkit took up the reference's learner meant. Its value loss
+also had a factor ½, which :func:`config_from_dict` carries over exactly by halving value_coef
+(both are scalings by a power of two)."""
+
 
 def config_from_dict(values: dict) -> PPOConfig:
-    """A saved configuration (a checkpoint's, a config.json's); older ones get LEGACY_FIELDS."""
+    """A saved configuration (a checkpoint's, a config.json's); older ones get LEGACY_FIELDS and
+    EARLIER_LEARNER, so that they resume and evaluate as they were trained."""
     if "network" not in values:
         values = {**LEGACY_FIELDS, **values}
+    if "entropy" not in values:
+        values = {**EARLIER_LEARNER, **values, "value_coef": values.get("value_coef", 0.5) / 2}
+        values["high_value_coef"] = values.get("high_value_coef", 0.5) / 2
     return PPOConfig(**values)
 
 

@@ -49,9 +49,9 @@ from torch.nn import functional as F
 
 from .checkpoint import CheckpointError, load_checkpoint, load_weights
 from .config import HRL_CONTROLLERS, ConfigError, PPOConfig, config_from_dict, resolve_device
-from .networks import PaperActorCritic, PaperEncoder
+from .networks import PaperActorCritic, PaperEncoder, reference_init
 from .ppo import gae, ppo_epochs
-from .training import SCALARS, Trainer, episode_summary, final_observations
+from .training import SCALARS, Trainer, episode_summary, final_observations, reduce_entropy
 
 if TYPE_CHECKING:
     from envs import TaskVectorEnv
@@ -118,6 +118,7 @@ class HighLevelNetwork(nn.Module):
             self.score_embedding = nn.Linear(hidden, hidden)
             self.score_zone = nn.Linear(zone_dim, hidden, bias=False)
             self.score_out = nn.Linear(hidden, 1)
+            self.split_layers = (("score_embedding", "score_zone"),)  # for reference_init
             return
         heads = "reference" if decision == "xy" else "none"
         self.body = PaperActorCritic(agent_dim, zone_dim, 2, hidden, heads=heads)
@@ -202,6 +203,10 @@ def build_levels(
     context = config.skills if controller in SKILLS else 2
     low = config.build_network(agent_dim + context, zone_dim, action_dim=3 if controller == "options" else 2)
     disc = Discriminator(agent_dim, zone_dim, config.width, config.skills) if controller == "diayn" else None
+    if config.init == "reference":  # every model of the reference is initialised so (low: by build_network)
+        reference_init(high)
+        if disc is not None:
+            reference_init(disc)
     return high, low, disc
 
 
@@ -446,6 +451,7 @@ class HierarchicalTrainer(Trainer):
                     buf["goal_mask"][t] = mask
                 buf["actions"][t], buf["logp"][t], buf["values"][t] = action, logp, value
                 obs, reward, terminated, truncated, info = self.env.step(action[:, :2].cpu().numpy())
+                terminated, truncated = self.learner_ends(terminated, truncated)
                 task_reward = info.get("task_reward", reward)
                 buf["task_rewards"][t] = torch.from_numpy(task_reward).float()
                 buf["rewards"][t] = torch.from_numpy(reward).float()
@@ -549,7 +555,11 @@ class HierarchicalTrainer(Trainer):
         def evaluate(idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
             mask = picked["goal_mask"][idx] if "goal_mask" in picked else None
             dist, value = high(picked["agent"][idx], picked["zones"][idx], mask)
-            return _log_prob(dist, picked["high_actions"][idx]), dist.entropy(), value, None
+            if isinstance(dist, torch.distributions.Independent):  # xy-goals: per goal coordinate
+                entropy = reduce_entropy(dist.base_dist.entropy(), self.config.entropy)
+            else:
+                entropy = dist.entropy()
+            return _log_prob(dist, picked["high_actions"][idx]), entropy, value, None
 
         return ppo_epochs(
             evaluate,
@@ -569,8 +579,9 @@ class HierarchicalTrainer(Trainer):
 
     def _diayn_rewards(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The diversity reward α(log q(z | s′) − log p(z)) [T, B] under the discriminator as it
-        acted (it is trained after the low level), and p: the empirical distribution of the skills
-        in the rollout's segments (its decisions, and the skills running when it began)."""
+        acted (it is trained after the low level), 0 on every episode's final step, and p: the
+        empirical distribution of the skills in the rollout's segments (its decisions, and the
+        skills running when it began)."""
         buf, disc = self.buf, self.discriminator
         assert disc is not None
         skills = self._skills_of_rollout()
@@ -580,8 +591,10 @@ class HierarchicalTrainer(Trainer):
         n = self.config.steps_per_update
         with torch.no_grad():
             logits = disc(buf["next_agent"].reshape(n, -1), buf["next_zones"].reshape(n, *buf["next_zones"].shape[2:]))
-        bonus = diayn_bonus(logits, skills.reshape(n), prior, self.config.diayn_alpha)
-        return bonus.reshape(skills.shape), prior
+        bonus = diayn_bonus(logits, skills.reshape(n), prior, self.config.diayn_alpha).reshape(skills.shape)
+        # 0 on an episode's final step (the reference multiplies it by the mask of not done).
+        ended = buf["terminated"] | buf["truncated"]
+        return bonus.masked_fill(ended, 0.0), prior
 
     def _train_discriminator(self) -> dict:
         """One epoch of cross-entropy on (s′, z), in the low level's minibatches."""

@@ -32,6 +32,7 @@ __all__ = [
     "SmallActorCritic",
     "build_network",
     "default_width",
+    "reference_init",
 ]
 
 
@@ -50,15 +51,48 @@ def _gaussian(mean: torch.Tensor, std: torch.Tensor) -> torch.distributions.Norm
     return torch.distributions.Normal(mean, std)
 
 
-def _outputs(mean: torch.Tensor, std: torch.Tensor, critic: torch.Tensor) -> Outputs:
-    """Outputs from the critic's [B, 1] (value) or [B, 2] (PPO-VD: mean, softplus std) head."""
-    value_std = F.softplus(critic[:, 1]) + 1e-3 if critic.shape[1] == 2 else None
+def _outputs(mean: torch.Tensor, std: torch.Tensor, critic: torch.Tensor, beta: float) -> Outputs:
+    """Outputs from the critic's [B, 1] (value) or [B, 2] (PPO-VD: mean, softplus std) head;
+    ``beta``: the softplus's β (the reference's 0.3)."""
+    value_std = F.softplus(critic[:, 1], beta=beta) + 1e-3 if critic.shape[1] == 2 else None
     return Outputs(mean, std, critic[:, 0], value_std)
+
+
+def _unit_rows(weight: torch.Tensor) -> None:
+    """Weights N(0, 1), each row then scaled to unit L2 norm (in place)."""
+    weight.normal_(0.0, 1.0)
+    weight /= weight.square().sum(dim=1, keepdim=True).sqrt()
+
+
+def reference_init(module: nn.Module) -> nn.Module:
+    """The reference's ``init_params`` on every Linear of ``module``: weights N(0, 1) with each row
+    scaled to unit norm, biases 0.
+
+    A module's ``split_layers`` names pairs of Linears that stand for one Linear of the reference
+    on a concatenation, split so that each half is computed once where it can be (f's first layer
+    on concat(x, z_i) is f_agent(x) + f_zone(z_i)); each pair is initialised as that one Linear:
+    every row unit-norm over both halves."""
+    with torch.no_grad():
+        for layer in module.modules():
+            if isinstance(layer, nn.Linear):
+                _unit_rows(layer.weight)
+                if layer.bias is not None:
+                    layer.bias.zero_()
+        for owner in module.modules():
+            for first, second in getattr(owner, "split_layers", ()):
+                a, b = getattr(owner, first).weight, getattr(owner, second).weight
+                joint = torch.cat([a, b], dim=1)
+                _unit_rows(joint)
+                a.copy_(joint[:, : a.shape[1]])
+                b.copy_(joint[:, a.shape[1] :])
+    return module
 
 
 class OrderInvariantEncoder(nn.Module):
     """The small network's encoder: w1 = mean_i f(concat(x, z_i)), f two hidden ReLU layers;
     w2 = ReLU(g(concat(w1, x))). The mean over zones makes it invariant to the zones' order."""
+
+    split_layers = (("f_agent", "f_zone"),)
 
     def __init__(self, agent_dim: int, zone_dim: int, hidden: int) -> None:
         super().__init__()
@@ -88,8 +122,10 @@ class SmallActorCritic(nn.Module):
         hidden: int = 64,
         value_distribution: bool = False,
         init_log_std: float = -0.5,
+        value_std_beta: float = 0.3,
     ) -> None:
         super().__init__()
+        self.value_std_beta = value_std_beta
         self.encoder = OrderInvariantEncoder(agent_dim, zone_dim, hidden)
         self.actor = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, action_dim))
         self.value_distribution = value_distribution
@@ -103,7 +139,7 @@ class SmallActorCritic(nn.Module):
         critic = self.critic(h)
         mean = self.actor(h)
         std = self.log_std.exp().expand_as(mean)
-        return _outputs(mean, std, critic)
+        return _outputs(mean, std, critic, self.value_std_beta)
 
     distribution = staticmethod(_gaussian)
 
@@ -121,6 +157,8 @@ class PaperEncoder(nn.Module):
     last layer, being linear, is applied after the (linear) mean: mean_i(W h_i + b) =
     W mean_i(h_i) + b, once per observation instead of N times (about 40 % of the FLOPs at N = 15).
     """
+
+    split_layers = (("f_agent", "f_zone"),)
 
     def __init__(self, agent_dim: int, zone_dim: int, hidden: int) -> None:
         super().__init__()
@@ -168,8 +206,10 @@ class PaperActorCritic(PaperEncoder):
         value_distribution: bool = False,
         heads: str = "reference",
         init_log_std: float = -0.5,
+        value_std_beta: float = 0.3,
     ) -> None:
         super().__init__(agent_dim, zone_dim, hidden)
+        self.value_std_beta = value_std_beta
         if heads not in (*HEADS, "none"):
             raise ValueError(f"unknown heads {heads!r}; choose one of {', '.join(HEADS)}")
         self.actor_hidden = nn.Linear(hidden, hidden)
@@ -214,7 +254,7 @@ class PaperActorCritic(PaperEncoder):
     def forward(self, agent: torch.Tensor, zones: torch.Tensor) -> Outputs:
         a, c = self.features(agent, zones)
         mean, std = self.gaussian(a)
-        return _outputs(mean, std, self.critic_out(c))
+        return _outputs(mean, std, self.critic_out(c), self.value_std_beta)
 
     distribution = staticmethod(_gaussian)
 
@@ -239,16 +279,33 @@ def build_network(
     value_distribution: bool = False,
     init_log_std: float = -0.5,
     action_dim: int = 2,
+    value_std_beta: float = 0.3,
+    init: str = "pytorch",
 ) -> PaperActorCritic | SmallActorCritic:
     """The actor-critic named ``network`` (``paper`` or ``small``). ``heads``: None for the
-    network's own (paper: reference, small: free); ``init_log_std`` is free heads' start."""
+    network's own (paper: reference, small: free); ``init_log_std`` is free heads' start;
+    ``init``: ``reference`` (:func:`reference_init`) or ``pytorch`` (PyTorch's default)."""
+    if init not in ("reference", "pytorch"):
+        raise ValueError(f"unknown init {init!r}; choose reference or pytorch")
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; choose one of {', '.join(NETWORKS)}")
     width = default_width(network) if hidden is None else hidden
+    model: PaperActorCritic | SmallActorCritic
     if network == "paper":
-        return PaperActorCritic(
-            agent_dim, zone_dim, action_dim, width, value_distribution, heads or "reference", init_log_std
+        model = PaperActorCritic(
+            agent_dim,
+            zone_dim,
+            action_dim,
+            width,
+            value_distribution,
+            heads or "reference",
+            init_log_std,
+            value_std_beta,
         )
-    if heads not in (None, "free"):
-        raise ValueError(f"the small network has free heads only, not {heads!r}")
-    return SmallActorCritic(agent_dim, zone_dim, action_dim, width, value_distribution, init_log_std)
+    else:
+        if heads not in (None, "free"):
+            raise ValueError(f"the small network has free heads only, not {heads!r}")
+        model = SmallActorCritic(
+            agent_dim, zone_dim, action_dim, width, value_distribution, init_log_std, value_std_beta
+        )
+    return reference_init(model) if init == "reference" else model

@@ -53,13 +53,16 @@ def ppo_epochs(
     generator: torch.Generator,
 ) -> dict[str, float]:
     """PPO's update on a batch of n samples ([n] tensors): ``settings.epochs`` passes, each
-    shuffled and cut into minibatches of ``settings.minibatch_size`` (a remainder smaller than
-    that is left out of the pass; a batch smaller than one minibatch is one minibatch). Returns
-    the means of the losses, entropy, approximate KL and clip fraction over the gradient steps."""
+    shuffled and cut into minibatches of ``settings.minibatch_size``; every minibatch is used,
+    the last, smaller one too (the reference's ``range(0, n, size)``). Returns the means of the
+    losses, entropy, approximate KL and clip fraction over the gradient steps.
+
+    The loss of a minibatch is the reference's: policy loss + value_coef · value loss −
+    entropy_coef · mean entropy, where ``evaluate`` gives each sample's entropy already reduced
+    over the action dimensions as the learner chose (the reference: their mean)."""
     n, size = old_logp.shape[0], settings.minibatch_size
     parameters = list(parameters)
-    starts = range(0, n - size + 1, size) if n >= size else range(1 if n else 0)
-    size = min(size, n)
+    starts = range(0, n, size)
     stats: dict[str, list[float]] = {
         k: [] for k in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "value_std_mean")
     }
@@ -147,13 +150,14 @@ def value_loss(
     old_value: torch.Tensor | None = None,
     clip_epsilon: float = 0.2,
 ) -> torch.Tensor:
-    """The critic's loss on [M] tensors: 0.5·(V − target)², or PPO-VD's Gaussian NLL when
-    ``value_std`` is given. With ``old_value`` (the rollout's V), the update is clipped as in the
-    reference: V_clip = old + clamp(V − old, ±ε), and the larger (pessimistic) of the clipped and
-    unclipped losses counts, so the value cannot move far from the rollout's in one update."""
+    """The critic's loss on [M] tensors: (V − target)² (the reference's, no factor ½), or PPO-VD's
+    Gaussian NLL when ``value_std`` is given. With ``old_value`` (the rollout's V), the update is
+    clipped as in the reference: V_clip = old + clamp(V − old, ±ε), and the larger (pessimistic)
+    of the clipped and unclipped losses counts, so the value cannot move far from the rollout's
+    in one update (the reference clips PPO's critic, not PPO-VD's)."""
 
     def loss(v: torch.Tensor) -> torch.Tensor:
-        return 0.5 * (v - target).square() if value_std is None else _nll_terms(v, value_std, target)
+        return (v - target).square() if value_std is None else _nll_terms(v, value_std, target)
 
     if old_value is None:
         return loss(value).mean()

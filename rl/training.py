@@ -1,8 +1,11 @@
 """The training loop: collect from the batched env into preallocated storage, update with PPO,
 log (TensorBoard + CSV), checkpoint atomically, resume exactly.
 
-Collection uses SAME_STEP autoreset, so the final observation of a truncated episode is at hand
-for the time-limit bootstrap (SPEC: a time-limit end is not terminal).
+The learner is the reference's (SPEC §8) unless the configuration says otherwise: the horizon's
+end is terminal (the observation holds the time left), a time limit below the horizon is a cut
+that bootstraps from the episode's final observation (SAME_STEP autoreset keeps it at hand), and
+with staggered starts each env's first episode begins part-way through the horizon, so that a
+rollout of 250 steps per env holds every phase of the 2 000-step episode.
 """
 
 from __future__ import annotations
@@ -154,7 +157,12 @@ class Trainer:
             integrator=config.integrator,
             max_episode_steps=config.time_limit,
         )
-        self.obs, _ = self.env.reset(seed=self.seed)
+        elapsed = staggered_starts(config)
+        options = None if elapsed is None else {"elapsed": elapsed}
+        self.obs, _ = self.env.reset(seed=self.seed, options=options)
+        # The staggered first episodes are shorter than the rest: their returns are not logged.
+        self.partial_episode = np.zeros(config.num_envs, dtype=bool) if elapsed is None else elapsed > 0
+        self.horizon_is_terminal = config.horizon_end == "terminal" and config.time_limit == envs.HORIZON
         spec = envs.task_spec(self.task)
         agent_dim = obs_tensors(self.obs)[0].shape[1]
         zone_dim = int(self.obs["zones"].shape[-1])  # d of the [B, N, d] zone rows
@@ -202,6 +210,8 @@ class Trainer:
                 action = mean + std * torch.randn(mean.shape, generator=self.generator, device=self.device)
                 logp = model.distribution(mean, std).log_prob(action).sum(-1)
                 obs, reward, terminated, truncated, info = self.env.step(action.cpu().numpy())
+                episode_ended = terminated | truncated
+                terminated, truncated = self.learner_ends(terminated, truncated)
                 buf["agent"][t], buf["zones"][t] = agent, zones
                 buf["actions"][t], buf["logp"][t], buf["values"][t] = action, logp, value
                 buf["rewards"][t] = torch.from_numpy(reward).float()
@@ -214,7 +224,7 @@ class Trainer:
                     final = final_observations(info, rows)
                     next_value[torch.from_numpy(rows).to(self.device)] = model(*self._tensors(final)).value
                 buf["next_values"][t] = next_value
-                self._tally_episodes(info.get("task_reward", reward), terminated | truncated, info, finished)
+                self._tally_episodes(info.get("task_reward", reward), episode_ended, info, finished)
                 self.obs = obs
         self.frames += cfg.steps_per_update
         return episode_summary(finished)
@@ -227,8 +237,18 @@ class Trainer:
         ``done`` [B] ended to ``finished``."""
         self.episode_return += task_reward
         for r in np.flatnonzero(done):
-            finished.append((float(self.episode_return[r]), bool(info["final_info"]["is_success"][r])))
+            if not self.partial_episode[r]:
+                finished.append((float(self.episode_return[r]), bool(info["final_info"]["is_success"][r])))
         self.episode_return[done] = 0.0
+        self.partial_episode[done] = False
+
+    def learner_ends(self, terminated: np.ndarray, truncated: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The env's episode ends as the learner reads them: (terminal, bootstrapped cut) [B]. With
+        a terminal horizon (the reference) the time limit's truncation at H is terminal; a time
+        limit below H (or ``horizon_end="bootstrap"``) is a cut that bootstraps."""
+        if self.horizon_is_terminal:
+            return terminated | truncated, np.zeros_like(truncated)
+        return terminated, truncated
 
     def _tensors(self, obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """:func:`obs_tensors` on the run's device (no copy on the CPU)."""
@@ -265,7 +285,8 @@ class Trainer:
         def evaluate(idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
             mean, std, value, value_std = model(*self._policy_inputs(flat, idx))
             dist = model.distribution(mean, std)
-            return dist.log_prob(flat["actions"][idx]).sum(-1), dist.entropy().sum(-1), value, value_std
+            entropy = reduce_entropy(dist.entropy(), cfg.entropy)
+            return dist.log_prob(flat["actions"][idx]).sum(-1), entropy, value, value_std
 
         return ppo_epochs(
             evaluate,
@@ -425,6 +446,7 @@ class Trainer:
             "env": self.env.snapshot(),
             "obs": self.obs,
             "episode_return": self.episode_return,
+            "partial_episode": self.partial_episode,
         }
 
     def load_state(self, data: dict) -> None:
@@ -436,6 +458,8 @@ class Trainer:
         self.env.restore(data["env"])
         self.obs = data["obs"]
         self.episode_return = np.array(data["episode_return"], dtype=np.float64)
+        # A checkpoint from before staggered starts had none.
+        self.partial_episode = np.array(data.get("partial_episode", np.zeros(len(self.episode_return))), dtype=bool)
         self.frames, self.updates = int(data["frames"]), int(data["updates"])
 
     @classmethod
@@ -482,6 +506,22 @@ def trainer_class(controller: str) -> type[Trainer]:
 
         return HierarchicalTrainer
     return Trainer
+
+
+def staggered_starts(config: PPOConfig) -> np.ndarray | None:
+    """The steps already elapsed in each env's first episode under ``config.stagger_starts``:
+    env b of B starts ⌊b · time_limit / B⌋ steps in, so the B episodes end at evenly spread
+    phases of the rollout; None when nothing is staggered (the option is off, or a rollout holds
+    a whole episode per env anyway, as the reference's 16 × 4 000 does)."""
+    if not config.stagger_starts or config.rollout_length >= config.time_limit:
+        return None
+    return np.arange(config.num_envs, dtype=np.int64) * config.time_limit // config.num_envs
+
+
+def reduce_entropy(per_dimension: torch.Tensor, how: str) -> torch.Tensor:
+    """Entropies [M, A] of a factorised Gaussian per action dimension -> [M]: their ``mean`` (the
+    reference's ``dist.entropy().mean()``) or their ``sum`` (the joint distribution's entropy)."""
+    return per_dimension.mean(-1) if how == "mean" else per_dimension.sum(-1)
 
 
 def final_observations(info: dict, rows: np.ndarray) -> dict[str, np.ndarray]:

@@ -95,7 +95,8 @@ def test_the_grid_command_runs_one_trial_end_to_end(tmp_path):
         Path(ray_tmp, "ray").mkdir()
         Path(ray_tmp, "ray", "ray_current_cluster").write_text(f"127.0.0.1:{_free_port()}")
         args = ["--presets", "ppo-0.99", "--tasks", "pointtsp", "--seeds", "0", "--frames", "400",
-                "--eval-episodes", "1", "--eval-maps", "1", "--out", str(out), "--store", str(store), "--set", *TINY]  # fmt: skip
+                "--eval-episodes", "1", "--eval-maps", "1", "--out", str(out), "--store", str(store),
+                "--set", *TINY]  # fmt: skip
         env = {**os.environ, "RAY_TMPDIR": ray_tmp}
         done = subprocess.run(_cli(*args), cwd=ROOT, capture_output=True, text=True, timeout=180, env=env)
     finally:

@@ -40,7 +40,8 @@ class LiteralReference(nn.Module):
         mean = 2 * (torch.sigmoid(self.mean_head(a)) - 0.5)
         std = torch.sigmoid(self.std_head(a)) + 1e-3
         critic = self.critic(w)
-        value_std = F.softplus(critic[:, 1]) + 1e-3 if self.value_distribution else None
+        # The reference's nn.Softplus(beta=0.3) on the std head, + 1e-3.
+        value_std = F.softplus(critic[:, 1], beta=0.3) + 1e-3 if self.value_distribution else None
         return mean, std, critic[:, 0], value_std
 
     def copy_into(self, net: PaperActorCritic) -> None:
@@ -152,10 +153,10 @@ def test_value_clipping_by_hand():
     value = torch.tensor([1.0, 1.0, 0.0])
     old = torch.tensor([0.5, 1.2, 0.0])
     target = torch.tensor([2.0, 0.0, 1.0])
-    # Clipped values with ε = 0.2: 0.7, 1.0, 0.0. Unclipped losses 0.5·(1, 1, 1); clipped
-    # 0.5·(1.69, 1, 1). The larger counts: 0.845, 0.5, 0.5 -> mean 0.615.
-    assert value_loss(value, None, target, old, 0.2).item() == pytest.approx((0.845 + 0.5 + 0.5) / 3)
-    assert value_loss(value, None, target).item() == pytest.approx(0.5)
+    # Clipped values with ε = 0.2: 0.7, 1.0, 0.0. Unclipped losses (1, 1, 1); clipped (1.69, 1, 1)
+    # (the reference's squares, no factor ½). The larger counts: 1.69, 1, 1 -> mean 1.23.
+    assert value_loss(value, None, target, old, 0.2).item() == pytest.approx((1.69 + 1 + 1) / 3)
+    assert value_loss(value, None, target).item() == pytest.approx(1.0)
     std = torch.tensor([1.0, 2.0, 1.0])
     nll = lambda v: 0.5 * (torch.log(std**2) + (target - v) ** 2 / std**2)  # noqa: E731
     clipped = torch.tensor([0.7, 1.0, 0.0])
