@@ -523,7 +523,8 @@ def _train_command(default_preset: str, default_task: str) -> type[Any]:
 
         preset: str = default_preset
         """The paper's hyperparameters: Table 2's ppo-0.99, ppo-0.9975, ppo-1, ppo-vd-0.99,
-        ppo-vd-1; Table 3's fixed-skills, diayn, options, xy-goals, zone-goals, tsp-solver."""
+        ppo-vd-1; Table 3's fixed-skills, diayn, options, xy-goals, zone-goals, tsp-solver (and
+        tsp-solver-exact: the exact planner's order instead of OR-Tools')."""
         task: str = default_task
         """pointtsp, timedtsp or colourmatch."""
         frames: int = 1_000_000
@@ -538,13 +539,24 @@ def _train_command(default_preset: str, default_task: str) -> type[Any]:
         overwrite: bool = False
         """Start afresh in an --out folder that already holds a run, deleting that run."""
         controller: (
-            Literal["flat", "plan-following", "ordered", "fixed-skills", "diayn", "options", "xy-goals", "zone-goals"]
+            Literal[
+                "flat",
+                "plan-following",
+                "ordered",
+                "ordered-exact",
+                "fixed-skills",
+                "diayn",
+                "options",
+                "xy-goals",
+                "zone-goals",
+            ]
             | None
         ) = None
         """What to train; default: the preset's. flat: a policy on the task env (the PPO
         presets); plan-following: a goal-conditioned low level on the shaped reward while the
-        exact planner picks goals; ordered: a flat policy on the Ordered env's shaped reward
-        (tsp-solver); the hierarchical agents of SPEC §9 (their presets)."""
+        exact planner picks goals; ordered: a flat policy on the Ordered env's shaped reward, zones
+        in OR-Tools' order (tsp-solver, TSP tasks); ordered-exact: the exact planner's order
+        (tsp-solver-exact); the hierarchical agents of SPEC §9 (their presets)."""
         config: tyro.conf.OmitArgPrefixes[rl.PPOConfig] = dataclasses.field(
             default_factory=lambda: rl.preset(default_preset, default_task)
         )

@@ -17,7 +17,7 @@ exact planner (``zone_order``) as their default when this package is imported.
 from .bound import InertialBound, inertial_bound
 from .controller import ControllerParams, PlanFollower, run_plans, steer
 from .files import FormatError, read_problem, read_tsplib, read_tsptw
-from .guided import register_guided_envs, zone_order
+from .guided import ortools_zone_order, register_guided_envs, zone_order
 from .optimise import OptimisedEpisode, OptimiserOptions, ReplayMismatch, optimise_episodes, replay_actions
 from .problems import (
     ColourProblem,
@@ -64,6 +64,7 @@ __all__ = [
     "steer",
     "straight_line_bound",
     "upper_bound",
+    "ortools_zone_order",
     "zone_order",
 ]
 

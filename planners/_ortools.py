@@ -260,10 +260,16 @@ def _model(n: int, start: int, closed: bool):
     return manager, pywrapcp.RoutingModel(manager)
 
 
-def _search_parameters(time_limit_s: float):
+_METAHEURISTICS = {
+    "guided-local-search": routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH,
+    "greedy-descent": routing_enums_pb2.LocalSearchMetaheuristic.GREEDY_DESCENT,
+}
+
+
+def _search_parameters(time_limit_s: float, search: str = "guided-local-search"):
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
-    params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+    params.local_search_metaheuristic = _METAHEURISTICS[search]
     # Without an explicit limit guided local search runs forever. SolverOptions caps the limit
     # at 24 h, well inside the int64 milliseconds OR-Tools takes.
     params.time_limit.FromMilliseconds(max(1, int(round(time_limit_s * 1000))))
@@ -375,7 +381,7 @@ def _stagnation_s(options: SolverOptions, n: int) -> float:
 
 def _solve(routing, options: SolverOptions, n: int, interrupt: _Interrupt, time_limit_s: float | None = None):
     """Run the search under `_Watch`; the best assignment, or None if none was found."""
-    params = _search_parameters(options.time_limit_s if time_limit_s is None else time_limit_s)
+    params = _search_parameters(options.time_limit_s if time_limit_s is None else time_limit_s, options.ortools_search)
     watch = _Watch(routing, _stagnation_s(options, n), interrupt)  # alive until the search ends
     solution = routing.SolveWithParameters(params)
     watch.stop = True  # the search is over; this model is not solved again

@@ -8,13 +8,32 @@ nothing above it; this module, one layer up, registers the ids ``combrl/<Task>-O
 from __future__ import annotations
 
 import gymnasium
+import numpy as np
 
 from envs import HORIZON, TASKS, Instance
 from envs.variants import VARIANTS, variant_id
 
+from .problems import SolverOptions, TSPProblem
+from .solve import solve
 from .tasks import plan_instance
 
-__all__ = ["register_guided_envs", "zone_order"]
+__all__ = ["ortools_zone_order", "register_guided_envs", "zone_order"]
+
+REFERENCE_ORTOOLS = SolverOptions(method="ortools", ortools_search="greedy-descent")
+"""The reference's OR-Tools settings: PATH_CHEAPEST_ARC, then its default local search."""
+
+
+def ortools_zone_order(instance: Instance) -> list[int]:
+    """The paper's TSP-solver order (its reference ``get_optim_route``): OR-Tools on the closed
+    tour from the robot's start through every zone and back, on straight-line distances, with
+    the reference's search (:data:`REFERENCE_ORTOOLS`). TSP tasks only; on TimedTSP the deadlines
+    are ignored, as the reference's solver would ignore them."""
+    if instance.colours is not None:
+        raise ValueError("the OR-Tools zone order is a tour for the TSP tasks; ColourMatch has no tour to order")
+    points = np.vstack([instance.robot_xy, instance.zones])
+    distances = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
+    plan = solve(TSPProblem(distances, start=0, closed=True), REFERENCE_ORTOOLS)
+    return list(plan.zone_order)
 
 
 def zone_order(instance: Instance) -> list[int]:

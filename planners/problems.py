@@ -258,6 +258,10 @@ class SolverOptions:
     overflow is refused."""
     auto_scale: bool = True
     """Choose OR-Tools' integer scale from the data (the default); False: use ``cost_scale`` as is."""
+    ortools_search: Literal["guided-local-search", "greedy-descent"] = "guided-local-search"
+    """OR-Tools' search after its first solution (PATH_CHEAPEST_ARC): guided local search until the
+    time limit or a stall (the default), or greedy descent to the first local optimum, which ends
+    by itself in milliseconds (the paper's reference code: OR-Tools' default search)."""
     stagnation_s: float | None = None
     """OR-Tools stops early once its best objective has not improved for this many seconds (it
     never runs past ``time_limit_s``). None: ``max(1 s, n / 25 s)`` for ``n`` nodes, the measured
@@ -283,6 +287,10 @@ class SolverOptions:
         if self.method not in ("exact", "ortools", "python-tsp", "python-tsp-heuristic"):
             raise PlanError(
                 f"unknown method {self.method!r}; choose exact, ortools, python-tsp or python-tsp-heuristic"
+            )
+        if self.ortools_search not in ("guided-local-search", "greedy-descent"):
+            raise PlanError(
+                f"unknown ortools_search {self.ortools_search!r}; choose guided-local-search or greedy-descent"
             )
         limit = self.MAX_TIME_LIMIT_S
         hint = (

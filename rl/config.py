@@ -296,10 +296,15 @@ PRESETS: dict[str, PPOConfig] = {
 _HRL = PPOConfig(gamma=0.99, clip_epsilon=0.1, hidden=128, num_envs=16)
 PRESETS.update({name: _HRL for name in HRL_CONTROLLERS})
 # The paper's TSP-solver: flat PPO (h = 185, one network) on the Ordered env's shaped reward,
-# with Table 3's clip range.
+# with Table 3's clip range; the zones in OR-Tools' order (ref). tsp-solver-exact: the same
+# learner on the exact planner's order (the toolkit's variant, also for ColourMatch).
 PRESETS["tsp-solver"] = PPOConfig(gamma=0.99, clip_epsilon=0.1)
+PRESETS["tsp-solver-exact"] = PRESETS["tsp-solver"]
 
-PRESET_CONTROLLERS: dict[str, str] = {name: name for name in HRL_CONTROLLERS} | {"tsp-solver": "ordered"}
+PRESET_CONTROLLERS: dict[str, str] = {name: name for name in HRL_CONTROLLERS} | {
+    "tsp-solver": "ordered",
+    "tsp-solver-exact": "ordered-exact",
+}
 """What a preset trains when no controller is named: a hierarchical preset its agent, the
 TSP-solver the Ordered env's flat policy, every other preset a flat policy on the task env."""
 

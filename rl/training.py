@@ -68,11 +68,13 @@ SCALARS = [
 ]
 
 
-CONTROLLERS = ("flat", "plan-following", "ordered", *HRL_CONTROLLERS)
+CONTROLLERS = ("flat", "plan-following", "ordered", "ordered-exact", *HRL_CONTROLLERS)
 """What a run trains. ``flat``: a policy on the task env (the paper's PPO baselines).
 ``plan-following``: a goal-conditioned low-level policy on the goal env (SPEC §5), trained on the
 shaped reward while the exact planner picks each next goal. ``ordered``: a flat policy on the
-Ordered env's shaped reward (the paper's TSP-solver). The rest: the hierarchical agents of SPEC §9
+Ordered env's shaped reward, the zones ordered by OR-Tools as in the reference (the paper's
+TSP-solver, TSP tasks); ``ordered-exact``: the same with the exact planner's order under the
+calibrated travel model (any task). The rest: the hierarchical agents of SPEC §9
 (:mod:`rl.hierarchy`)."""
 
 RUN_FILES = ("checkpoint.pt", "progress.csv", "config.json", "tensorboard")
@@ -86,8 +88,11 @@ class RunFolderError(ValueError):
 
 
 def controller_of(data: dict) -> str:
-    """The controller a checkpoint trained (checkpoints before the rename said ``env_kind``)."""
+    """The controller a checkpoint trained (checkpoints before the rename said ``env_kind``; an
+    ``ordered`` one from before the reference's learner followed the exact planner's order)."""
     if "controller" in data:
+        if data["controller"] == "ordered" and "entropy" not in data.get("config", {}):
+            return "ordered-exact"
         return data["controller"]
     return "plan-following" if data.get("env_kind") == "goal" else "flat"
 
@@ -105,11 +110,17 @@ def make_env(
         from planners import zone_order
 
         return GoalVectorEnv(task, num_envs, reward=reward, planner=zone_order, **kwargs)
-    if controller == "ordered":
+    if controller in ("ordered", "ordered-exact"):
         from envs.variants import OrderedVectorEnv
-        from planners import zone_order
+        from planners import ortools_zone_order, zone_order
 
-        return OrderedVectorEnv(task, num_envs, reward=reward, planner=zone_order, **kwargs)
+        if controller == "ordered" and envs.task_spec(task).has_colours:
+            raise ConfigError(
+                f"the TSP-solver's OR-Tools order is a tour of the TSP tasks; {task} has none: train "
+                "controller ordered-exact (preset tsp-solver-exact: the exact planner's order)"
+            )
+        planner = ortools_zone_order if controller == "ordered" else zone_order
+        return OrderedVectorEnv(task, num_envs, reward=reward, planner=planner, **kwargs)
     if controller == "zone-goals":  # the high level sets the goals
         from envs.variants import GoalVectorEnv
 

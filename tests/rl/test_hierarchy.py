@@ -30,7 +30,7 @@ from rl.hierarchy import (
 )
 
 TASKS = ("PointTSP", "TimedTSP", "ColourMatch")
-HRL_PRESETS = (*rl.HRL_CONTROLLERS, "tsp-solver")
+HRL_PRESETS = (*rl.HRL_CONTROLLERS, "tsp-solver", "tsp-solver-exact")
 # Small enough for the default suite: 4 envs × 100 steps per update, 20-step skills.
 TINY = dict(
     num_envs=4,
@@ -289,6 +289,10 @@ def test_options_terminate_at_the_rate_sigmoid_4a2_minus_3_and_at_every_episode_
 @pytest.mark.parametrize("task", TASKS)
 @pytest.mark.parametrize("name", HRL_PRESETS)
 def test_every_hierarchical_preset_trains_two_updates_with_finite_logged_scalars(name, task, tmp_path):
+    if (name, task) == ("tsp-solver", "ColourMatch"):  # OR-Tools' tour orders TSP zones only
+        with pytest.raises(rl.ConfigError, match="tsp-solver-exact"):
+            rl.train(task, preset(name, task, **TINY), frames=800, out=tmp_path, preset_name=name)
+        return
     result = rl.train(task, preset(name, task, **TINY), frames=800, out=tmp_path, preset_name=name)
     assert result.updates == 2
     rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
@@ -300,7 +304,7 @@ def test_every_hierarchical_preset_trains_two_updates_with_finite_logged_scalars
                 continue
             assert math.isfinite(float(value)), (name, key, value)
     header = rows[0].keys()
-    if name != "tsp-solver":
+    if not name.startswith("tsp-solver"):
         assert {"high_policy_loss", "high_entropy", "high_approx_kl", "segment_length"} <= header
     if name == "diayn":
         assert "discriminator_accuracy" in header

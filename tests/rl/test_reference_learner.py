@@ -302,3 +302,30 @@ def test_the_diayn_bonus_is_zero_on_an_episodes_final_step(tmp_path):
     assert done.any()
     torch.testing.assert_close(bonus, expected)
     assert not bonus[done].any()
+
+
+# ------------------------------------------------------------------------------ the TSP-solver
+def test_the_tsp_solvers_order_is_or_tools_closed_tour_from_the_start():
+    from planners import SolverOptions, TSPProblem, ortools_zone_order, solve
+    from rl.training import make_env
+
+    ratios = []
+    for seed in range(1_000_000, 1_000_020):
+        instance = envs.make_instance("PointTSP", seed)
+        order = ortools_zone_order(instance)
+        assert sorted(order) == list(range(instance.n_zones))
+        # The reference's problem: a closed tour start -> zones -> start on straight-line
+        # distances. OR-Tools' first solution and descent stop at a local optimum: on the 100
+        # evaluation maps 0.9 % above the exact optimum on average, 7 % at most, optimal on 58.
+        points = np.vstack([instance.robot_xy, instance.zones])
+        distances = np.linalg.norm(points[:, None] - points[None], axis=-1)
+        tour = [0, *(z + 1 for z in order), 0]
+        length = sum(distances[a, b] for a, b in zip(tour, tour[1:], strict=False))
+        best = solve(TSPProblem(distances, closed=True), SolverOptions(method="exact")).cost
+        ratios.append(length / best)
+    ratios = np.array(ratios)
+    assert ratios.min() >= 1 - 1e-9 and ratios.max() <= 1.1 and ratios.mean() <= 1.03
+    assert (ratios <= 1 + 1e-9).mean() >= 0.4  # a descent, not a random order
+    env = make_env("PointTSP", 1, "ordered")
+    assert env._batch._planner is ortools_zone_order
+    env.close()
