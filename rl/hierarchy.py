@@ -430,6 +430,7 @@ class HierarchicalTrainer(Trainer):
         lengths: list[torch.Tensor] = []
         buf["decide"].zero_()
         buf["high_final_values"].zero_()
+        std_sum = torch.zeros((), device=self.device)
         with torch.inference_mode():
             agent, zones, mask = self._task_tensors(self.obs)
             for t in range(cfg.rollout_length):
@@ -444,6 +445,7 @@ class HierarchicalTrainer(Trainer):
                     buf["high_values"][t, rows] = h_value
                 context = hierarchy.context(self.obs)
                 mean, std, value, _ = low(torch.cat([agent, context], dim=-1), zones)
+                std_sum += std[:, :2].mean()  # the motion's σ (options' a₂ aside)
                 action = mean + std * torch.randn(mean.shape, generator=gen, device=self.device)
                 logp = low.distribution(mean, std).log_prob(action).sum(-1)
                 buf["agent"][t], buf["zones"][t], buf["context"][t] = agent, zones, context
@@ -501,6 +503,7 @@ class HierarchicalTrainer(Trainer):
         self.frames += cfg.steps_per_update
         ended_lengths = torch.cat(lengths) if lengths else torch.zeros(0)
         return episode_summary(finished) | {
+            "policy_std": float(std_sum) / cfg.rollout_length,
             "decisions": int(buf["decide"].sum()),
             "segment_length": float(ended_lengths.float().mean()) if len(ended_lengths) else math.nan,
         }

@@ -62,6 +62,7 @@ SCALARS = [
     "approx_kl",
     "clip_fraction",
     "value_std_mean",
+    "policy_std",
     "frames_per_s",
     "collect_s",
     "update_s",
@@ -214,10 +215,12 @@ class Trainer:
         """Fill the rollout storage with ``steps_per_update`` env steps."""
         cfg, buf, model = self.config, self.buf, self.model
         finished: list[tuple[float, bool]] = []
+        std_sum = torch.zeros((), device=self.device)
         with torch.inference_mode():
             agent, zones = self._tensors(self.obs)
             for t in range(cfg.rollout_length):
                 mean, std, value, _ = model(agent, zones)
+                std_sum += std.mean()
                 action = mean + std * torch.randn(mean.shape, generator=self.generator, device=self.device)
                 logp = model.distribution(mean, std).log_prob(action).sum(-1)
                 obs, reward, terminated, truncated, info = self.env.step(action.cpu().numpy())
@@ -238,7 +241,7 @@ class Trainer:
                 self._tally_episodes(info.get("task_reward", reward), episode_ended, info, finished)
                 self.obs = obs
         self.frames += cfg.steps_per_update
-        return episode_summary(finished)
+        return episode_summary(finished) | {"policy_std": float(std_sum) / cfg.rollout_length}
 
     def _tally_episodes(
         self, task_reward: np.ndarray, done: np.ndarray, info: dict, finished: list[tuple[float, bool]]
