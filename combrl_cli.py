@@ -379,6 +379,10 @@ class Evaluate:
     """Training seed of a learned policy."""
     store: str = DEFAULT_STORE
     """Best-known SQLite file (created if missing)."""
+    high_level: Literal["learned", "uniform", "nearest", "earliest-deadline"] = "learned"
+    """A Zone-goals checkpoint: its learned high level picks the goals, or a rule does with the same
+    low level (uniformly among the valid goals, the nearest one, the earliest deadline on
+    TimedTSP), recorded as <method>[<rule>]: an ablation of the high level."""
 
     def run(self) -> int:
         from envs._version import combrl_version
@@ -400,6 +404,7 @@ class Evaluate:
                     train_seed=self.train_seed,
                     version=combrl_version(),
                     progress=True,
+                    high_level=self.high_level,
                 )
                 print(
                     f"{result.method} on {task}: {result.returns.size} episodes, mean return "

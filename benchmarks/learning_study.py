@@ -1,154 +1,279 @@
-"""The learning study: one task, one seed per method, mean undiscounted return on the 100
-evaluation maps at given frame counts, by default on the store's protocol (SPEC §7: 5 stochastic
-episodes per map; the CSV's ``episodes`` column says how many each point used); CSV + PNG.
+"""The learning study on the reference's learner: methods × training seeds × frame counts on one
+task, each point evaluated on the store's protocol (SPEC §7: the 100 evaluation maps, 5 stochastic
+episodes each), with 90 % confidence intervals over seeds and maps; CSV + PNG.
 
-    python benchmarks/learning_study.py --frames 1000000 2000000 5000000 10000000
-    python benchmarks/learning_study.py --task TimedTSP --methods ppo-0.99-paper zone-goals ...
+    python benchmarks/learning_study.py --task TimedTSP --methods ppo-0.99 zone-goals xy-goals \\
+        --seeds 0 1 2 --frames 1000000 2000000 5000000 --until 1=2000000 2=2000000 --finish
+    python benchmarks/learning_study.py --methods ppo-0.99 --frames 2000000 5000000 10000000 --finish
 
-PointTSP's study is ``learning_study.csv`` with its runs in ``study_runs/``; another task's is
-``learning_study_<task>.csv`` with its runs in ``study_runs/<task>/``.
+Methods are presets under their own names (the paper's learner, SPEC §8–9, ``learner`` column
+``reference``), plus ``plan-following`` (the goal env's low level while the exact planner picks
+goals). Earlier rows of the CSVs (``learner`` ``earlier``) came from the toolkit's learner before it
+took up the reference's (summed entropy, ½ value loss, PyTorch init, bootstrapped horizon), one
+seed each; they stay beside the new ones and their runs stay in ``study_runs/`` as they were.
 
-Methods: PPO γ 0.99 and PPO-VD γ 1 (flat, the paper's settings), the plan-following controller
-(goal-conditioned low level trained with PPO on the shaped reward; the exact planner picks the
-goals), the hierarchical agents of SPEC §9 and the TSP-solver, each under its preset's name.
+What each run keeps (``benchmarks/results/study_runs/reference/<task>/<method>/seed<k>/``, committed):
 
-A study folder (``--runs``, committed under benchmarks/results) that holds a method's checkpoint is
-resumed; without one the method starts afresh and its earlier rows in the CSV are dropped. Methods
-ending in ``-small`` train the toolkit's earlier network with its earlier settings; ``-paper`` the
-presets' network of SPEC §8. ``train_s`` is the wall time of one
-segment: training from the previous point to this one plus the evaluation at this point.
+* ``progress.csv``: per update the training return, the policy's σ, the losses, and every
+  ``--eval-every`` updates the mean return on the first 10 evaluation maps (``eval_return_mean``);
+* ``points/<frames>.pt``: the weights at each study point (no optimiser state);
+* ``checkpoint.pt``: the full resume state, only while the run is unfinished: with ``--finish`` it is
+  deleted once the run reaches its last point (``--until``), so a study resumes on any machine
+  from what is committed and a finished run keeps no optimiser state;
+* every evaluated episode in ``benchmarks/results/study_store.sqlite`` (method ``<method>@<frames>``,
+  train seed = the run's seed), which ``combrl report --store`` reads.
+
+The study goes breadth-first (every method and seed to the first frame count, then the next), and
+writes the CSVs after every point, so a stopped study loses at most the point in progress.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import time
 from pathlib import Path
 from typing import IO, Any
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 import envs
 from envs._io import atomic_write
+from envs._version import combrl_version
 from envs.rendering import save_figure
+from evaluation import BestKnownStore
 from evaluation.runner import evaluate
-from rl import HRL_CONTROLLERS, PRESET_CONTROLLERS, Trainer, preset
-from rl.config import LEGACY_FIELDS
+from evaluation.statistics import bootstrap_ci
+from rl import PRESET_CONTROLLERS, PRESETS, Trainer, preset
 from rl.training import trainer_class
 
-# name -> (preset, controller, configuration overrides). "-small" runs are the toolkit's earlier
-# network and settings (LEGACY_FIELDS: advantage normalisation, Adam eps 1e-5, no value
-# clipping), as the study's first rows ran; "-paper" runs the presets as they are now (SPEC §8).
-METHODS: dict[str, tuple[str, str, dict[str, Any]]] = {
-    "ppo-0.99-small": ("ppo-0.99", "flat", LEGACY_FIELDS),
-    "ppo-vd-1-small": ("ppo-vd-1", "flat", LEGACY_FIELDS),
-    "plan-following-small": ("ppo-0.99", "plan-following", LEGACY_FIELDS),
-    "ppo-0.99-paper": ("ppo-0.99", "flat", {}),
-    # The paper's learner with one thing changed, to find what holds the return down:
-    "ppo-0.99-paper-advnorm": ("ppo-0.99", "flat", {"normalize_advantages": True}),
-    "ppo-0.99-paper-16x4000": ("ppo-0.99", "flat", {"num_envs": 16}),  # the reference's rollout shape
-    "ppo-0.99-paper-freeheads": ("ppo-0.99", "flat", {"heads": "free"}),  # the small network's heads
-    # The policy's std climbs to its cap in every run above: is the entropy bonus pushing it?
-    "ppo-0.99-paper-noentropy": ("ppo-0.99", "flat", {"entropy_coef": 0.0}),
-    # The paper's network, plan-following (its low level at the flat width, the paper's learner).
-    "plan-following-paper": ("ppo-0.99", "plan-following", {}),
-}
-# The hierarchical agents and the TSP-solver, as their presets are (Table 3, h = 128 per level).
-METHODS.update({name: (name, PRESET_CONTROLLERS[name], {}) for name in (*HRL_CONTROLLERS, "tsp-solver")})
+RESULTS = Path("benchmarks/results")
+STORE = RESULTS / "study_store.sqlite"
+METHODS: dict[str, tuple[str, str]] = {name: (name, PRESET_CONTROLLERS.get(name, "flat")) for name in PRESETS}
+METHODS["plan-following"] = ("ppo-0.99", "plan-following")
+"""name -> (preset, controller)."""
 
-SCRIPTED = {"PointTSP": 25.46, "TimedTSP": 23.04, "ColourMatch": 19.60}
+SCRIPTED = {"PointTSP": 25.48, "TimedTSP": 23.38, "ColourMatch": 19.60}
 """The scripted controller's mean return on the 100 evaluation maps (the best-known store's)."""
+PAPER = {
+    "PointTSP": {"ppo-0.99": 23.48, "ppo-1": 20.35, "ppo-vd-1": 23.36, "zone-goals": 24.24, "xy-goals": 6.44},
+    "TimedTSP": {"ppo-0.99": 14.15, "ppo-1": 8.37, "ppo-vd-1": 16.19, "zone-goals": 21.95, "xy-goals": 2.07},
+    "ColourMatch": {"ppo-0.99": 16.45, "ppo-1": 15.55, "ppo-vd-1": 16.33, "zone-goals": 18.95, "xy-goals": 0.64},
+}
+"""The paper's reported means (SPEC §7; 100 M frames on PointTSP, 150 M on the others)."""
+
+FIELDS = [
+    "method", "learner", "network", "preset", "seed", "frames", "eval_return_mean", "eval_success",
+    "episodes", "train_s", "version", "high_uniform", "high_nearest", "high_earliest_deadline",
+]  # fmt: skip
+"""``high_<rule>``: a Zone-goals point evaluated again with a rule in place of its learned high
+level (the same low level, the same protocol): the ablation of the high level."""
+SEED_FIELDS = ["method", "learner", "frames", "seeds", "eval_return_mean", "ci_low", "ci_high", "episodes"]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, nargs="+", default=[1_000_000, 2_000_000, 5_000_000, 10_000_000])
-    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
     parser.add_argument("--task", default="PointTSP")
-    # Committed, so that a study continues on another machine from its last checkpoint.
-    parser.add_argument("--runs", help="default: benchmarks/results/study_runs[/<task>]")
-    parser.add_argument("--out", help="default: benchmarks/results/learning_study[_<task>]")
+    parser.add_argument("--methods", nargs="+", default=["ppo-0.99"], choices=list(METHODS))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--frames", type=int, nargs="+", default=[1_000_000, 2_000_000])
+    parser.add_argument("--until", nargs="*", default=[], metavar="SEED=FRAMES",
+                        help="a seed's last point (default: the largest --frames)")  # fmt: skip
+    parser.add_argument("--finish", action="store_true", help="remove a run's resume state at its last point")
     parser.add_argument("--episodes", type=int, default=5)
+    parser.add_argument("--eval-every", type=int, default=8, help="updates between evaluation-map curve points")
+    parser.add_argument("--eval-maps", type=int, default=10)
+    parser.add_argument("--runs", type=Path, default=RESULTS / "study_runs" / "reference")
+    parser.add_argument("--store", type=Path, default=STORE)
     args = parser.parse_args()
     task = envs.canonical_task_name(args.task)
-    suffix = "" if task == "PointTSP" else f"_{task}"
-    out = Path(args.out or f"benchmarks/results/learning_study{suffix}")
-    runs = Path(args.runs or "benchmarks/results/study_runs" + (f"/{task}" if suffix else ""))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    rows = []
-    if out.with_suffix(".csv").exists():  # a continued study keeps the points it already has
-        with open(out.with_suffix(".csv"), newline="") as handle:
-            rows = [
-                # points from before the column existed were one episode per map
-                {"episodes": 1} | {k: _parse(k, v) for k, v in r.items()}
-                for r in csv.DictReader(handle)
-            ]
-    for method in args.methods:
-        preset_name, kind, overrides = METHODS[method]
-        run = runs / method
-        trainer: Trainer
-        if (run / "checkpoint.pt").exists():
-            trainer = Trainer.resume(run)
-        else:  # a fresh run: points from an earlier run of this method are no longer its points
-            rows = [r for r in rows if r["method"] != method]
-            trainer = trainer_class(kind)(
+    out = RESULTS / ("learning_study" + ("" if task == "PointTSP" else f"_{task}"))
+    until = {seed: max(args.frames) for seed in args.seeds}
+    for text in args.until:
+        seed, _, frames = text.partition("=")
+        until[int(seed)] = int(frames)
+    rows = _read(out.with_suffix(".csv"))
+    for frames in sorted(args.frames):
+        for seed in args.seeds:
+            if frames > until[seed]:
+                continue
+            for method in args.methods:
+                if any(_is(r, method, "reference", seed) and r["frames"] >= frames for r in rows):
+                    continue  # measured before the study stopped
+                last = args.finish and frames == max(f for f in args.frames if f <= until[seed])
+                row = _point(task, method, seed, frames, args, last)
+                rows = [r for r in rows if not (_is(r, method, "reference", seed) and r["frames"] == row["frames"])]
+                rows.append(row)
+                print(row, flush=True)
+                _write(rows, out, task, args.store)
+
+
+def _is(row: dict, method: str, learner: str, seed: int) -> bool:
+    return (row["method"], row["learner"], row["seed"]) == (method, learner, seed)
+
+
+def _point(task: str, method: str, seed: int, frames: int, args: argparse.Namespace, last: bool) -> dict[str, Any]:
+    """Train ``method``'s run of ``seed`` on to ``frames`` (resuming it), keep its weights there,
+    evaluate them on the protocol into the study store; the CSV row. ``last``: the run ends here
+    (its resume state is removed)."""
+    preset_name, controller = METHODS[method]
+    run = args.runs / task / method / f"seed{seed}"
+    start = time.perf_counter()
+    if (run / "checkpoint.pt").exists():
+        trainer = Trainer.resume(run)
+    elif (run / "points").exists():
+        raise SystemExit(f"{run} has study points but no resume state: it was finished; choose another --runs")
+    else:
+        config = preset(preset_name, task)
+        trainer = trainer_class(controller)(task, config, seed=seed, out=run, preset=preset_name, controller=controller)
+        resolved = trainer.resolved_config()
+        atomic_write(run / "config.json", json.dumps(resolved, indent=1) + "\n")
+        trainer.write_config_text(resolved)
+    trainer.eval_every, trainer.eval_maps = args.eval_every, args.eval_maps
+    try:
+        trainer.train(frames)
+        point = trainer.save_weights(run / "points" / f"{trainer.frames}.pt")
+        config = trainer.config
+    finally:
+        trainer.close()
+    ablation = {}
+    with BestKnownStore(args.store) as store:
+
+        def evaluated(high_level: str = "learned") -> Any:
+            suffix = "" if high_level == "learned" else f"[{high_level}]"
+            return evaluate(
+                str(point),
                 task,
-                preset(preset_name, task, **overrides),
+                seeds=envs.EVALUATION_SEEDS,
+                episodes=args.episodes,
                 seed=0,
-                out=run,
-                preset=preset_name,
-                controller=kind,
+                store=store,
+                method=f"{method}@{trainer.frames}{suffix}",
+                train_seed=seed,
+                version=combrl_version(),
+                high_level=high_level,
             )
-        for frames in sorted(args.frames):
-            if any(r["method"] == method and r["frames"] >= frames for r in rows):
-                continue  # a resumed run: this point was measured before it stopped
-            start = time.perf_counter()
-            trainer.train(frames)
-            policy = str(trainer.checkpoint_path)
-            result = evaluate(policy, task, episodes=args.episodes, seed=0)
-            rows = [r for r in rows if (r["method"], r["frames"]) != (method, trainer.frames)]
-            rows.append(
+
+        result = evaluated()
+        if controller == "zone-goals":
+            rules = ["uniform", "nearest"] + (["earliest-deadline"] if task == "TimedTSP" else [])
+            for rule in rules:
+                ablation[f"high_{rule.replace('-', '_')}"] = float(evaluated(rule).returns.mean())
+    if last:
+        (run / "checkpoint.pt").unlink()  # finished: the points and logs are the evidence
+    return {
+        "method": method,
+        "learner": config.learner,
+        "network": f"{config.network}-{config.width}",
+        "preset": preset_name,
+        "seed": seed,
+        "frames": trainer.frames,
+        "eval_return_mean": float(result.returns.mean()),
+        "eval_success": float(result.success.mean()),
+        "episodes": args.episodes,
+        "train_s": time.perf_counter() - start,
+        "version": combrl_version(),
+        **ablation,
+    }
+
+
+def _read(path: Path) -> list[dict[str, Any]]:
+    """The CSV's rows; rows from before the learner column are the earlier learner's, seed 0."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    earlier = {"learner": "earlier", "seed": "0", "episodes": "1", "version": "", "preset": ""}
+    parsed = []
+    for r in rows:
+        r = earlier | {k: v for k, v in r.items() if v not in (None, "")} if "learner" not in r else r
+        r.setdefault("network", "small-64" if r["method"].endswith("-small") else "paper")
+        parsed.append({k: _value(k, v) for k, v in r.items()})
+    return parsed
+
+
+def _value(key: str, text: str) -> Any:
+    """A CSV cell as the row holds it: counts as int, figures as float, empty figures as ""."""
+    if key in ("frames", "episodes", "seed"):
+        return int(float(text))
+    if key in ("eval_return_mean", "eval_success", "train_s") or (key.startswith("high_") and text):
+        return float(text)
+    return text
+
+
+def seed_table(rows: list[dict[str, Any]], task: str, store_path: Path) -> list[dict[str, Any]]:
+    """Per (method, frames) of the reference learner: the mean over seeds with a 90 % bootstrap
+    interval over seeds and maps (SPEC §7), from the per-episode returns in the study store."""
+    points: dict[tuple[str, int], list[int]] = {}
+    for r in rows:
+        if r["learner"] == "reference":
+            points.setdefault((r["method"], r["frames"]), []).append(r["seed"])
+    table = []
+    with BestKnownStore(store_path) as store:
+        for (method, frames), seeds in sorted(points.items()):
+            episodes = [e for e in store.episodes(method=f"{method}@{frames}", task=task) if e.train_seed in seeds]
+            by_seed = {}
+            for e in episodes:
+                by_seed.setdefault(e.train_seed, {}).setdefault(e.instance_seed, []).append(e.episode_return)
+            counts = {len(per_map) for maps in by_seed.values() for per_map in maps.values()}
+            if not by_seed or len(counts) != 1 or len({len(m) for m in by_seed.values()}) != 1:
+                continue
+            scores = np.array([[maps[m] for m in sorted(maps)] for _, maps in sorted(by_seed.items())])  # [S, I, E]
+            interval = bootstrap_ci(scores, rng=0)
+            table.append(
                 {
                     "method": method,
-                    "frames": trainer.frames,
-                    "eval_return_mean": float(result.returns.mean()),
-                    "eval_success": float(result.success.mean()),
-                    "episodes": args.episodes,
-                    "train_s": time.perf_counter() - start,
+                    "learner": "reference",
+                    "frames": frames,
+                    "seeds": " ".join(map(str, sorted(by_seed))),
+                    "eval_return_mean": float(scores.mean()),
+                    "ci_low": interval.low,
+                    "ci_high": interval.high,
+                    "episodes": int(scores.size),
                 }
             )
-            print(rows[-1], flush=True)
-            _write(rows, out, task)
-        trainer.close()
+    return table
 
 
-FIELDS = ["method", "frames", "eval_return_mean", "eval_success", "episodes", "train_s"]
+def _write(rows: list[dict[str, Any]], out: Path, task: str, store_path: Path) -> None:
+    rows = sorted(rows, key=lambda r: (r["learner"] != "reference", r["method"], r["seed"], r["frames"]))
 
+    def write(fields: list[str], data: list[dict[str, Any]]):
+        def to(handle: IO[str]) -> None:
+            writer = csv.DictWriter(handle, fieldnames=fields, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(data)
 
-def _parse(key: str, value: str) -> str | int | float:
-    return value if key == "method" else int(value) if key in ("frames", "episodes") else float(value)
+        return to
 
+    atomic_write(out.with_suffix(".csv"), write(FIELDS, rows), newline="")
+    table = seed_table(rows, task, store_path)
+    atomic_write(out.parent / f"{out.name}_seeds.csv", write(SEED_FIELDS, table), newline="")
 
-def _write(rows: list[dict[str, Any]], out: Path, task: str) -> None:
-    def write(handle: IO[str]) -> None:
-        writer = csv.DictWriter(handle, fieldnames=FIELDS)
-        writer.writeheader()
-        writer.writerows(rows)
-
-    atomic_write(out.with_suffix(".csv"), write, newline="")
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
-    for method in dict.fromkeys(r["method"] for r in rows):
-        pts = sorted((r["frames"], r["eval_return_mean"]) for r in rows if r["method"] == method)
-        ax.plot(*zip(*pts, strict=True), marker="o", label=method)
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
+    for method in dict.fromkeys(r["method"] for r in table):
+        pts = sorted(
+            (r["frames"], r["eval_return_mean"], r["ci_low"], r["ci_high"]) for r in table if r["method"] == method
+        )
+        x, y, lo, hi = map(np.array, zip(*pts, strict=True))
+        seeds = max(len(r["seeds"].split()) for r in table if r["method"] == method)
+        (line,) = ax.plot(x, y, marker="o", label=f"{method} (reference learner, ≤{seeds} seeds, 90 % CI)")
+        ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
+    for method in dict.fromkeys(r["method"] for r in rows if r["learner"] == "earlier"):
+        pts = sorted(
+            (r["frames"], r["eval_return_mean"]) for r in rows if r["method"] == method and r["learner"] == "earlier"
+        )
+        ax.plot(*zip(*pts, strict=True), ls=":", marker=".", alpha=0.6, label=f"{method} (earlier learner, 1 seed)")
     ax.axhline(SCRIPTED[task], ls="--", color="0.5", label=f"scripted controller ({SCRIPTED[task]:.2f})")
     ax.set_xlabel("frames")
     ax.set_ylabel("mean return, 100 evaluation maps")
-    ax.set_title(f"{task} learning study (one seed per method)")
-    ax.legend(fontsize=8)
+    ax.set_title(f"{task} learning study")
+    ax.legend(fontsize=6)
     save_figure(fig, out.with_suffix(".png"))
     plt.close(fig)
 

@@ -502,6 +502,8 @@ def run_grid(
                 "--address needs --storage: a path or URI every node of the cluster can reach (trials "
                 "on other nodes write their checkpoints there)"
             )
+    if storage is not None:
+        check_storage(storage)  # before anything is written: a refused storage leaves nothing behind
     storage_path = storage or str(out)
 
     def claim() -> None:  # only once Ray is up and the resources are known to fit
@@ -510,6 +512,50 @@ def run_grid(
         atomic_write(out / SPEC_FILE, json.dumps(record, indent=1) + "\n")
 
     return _fit(spec, out, storage_path, store=store, address=address, restore=False, progress=progress, ready=claim)
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def error_line(error: BaseException) -> str:
+    """What went wrong in a trial, in one plain line: the exception the trial raised (Ray wraps it
+    in a RayTaskError whose text opens with a coloured worker title and a traceback)."""
+    cause = getattr(error, "cause", None) or error
+    lines = [line.strip() for line in _ANSI.sub("", str(cause)).splitlines() if line.strip()]
+    text = lines[-1] if lines and lines[0].startswith(("Traceback", "ray::")) else (lines[0] if lines else "")
+    return f"{type(cause).__name__}: {text}" if text else type(cause).__name__
+
+
+class _OneLineTrialErrors(logging.Filter):
+    """Tune logs a failed trial attempt with the worker's whole traceback (coloured, naming the
+    worker process); this keeps its message and the trial's own error in one plain line. The full
+    traceback stays in the trial's folder (Tune's ``error.txt``)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.exc_info and record.exc_info[1] is not None:
+            record.msg = f"{record.getMessage()}: {error_line(record.exc_info[1])}"
+            record.args, record.exc_info, record.exc_text = (), None, None
+        return True
+
+
+def check_storage(storage: str) -> None:
+    """A ``--storage`` Tune could not write is an error now, before the grid claims its folder:
+    a URI whose filesystem pyarrow (Tune's storage layer) does not know, or a local path that is a
+    file or under one."""
+    if "://" in storage:
+        from pyarrow import fs
+
+        try:
+            fs.FileSystem.from_uri(storage)
+        except Exception as error:  # pyarrow raises ArrowInvalid, ValueError or OSError by scheme
+            raise GridError(f"--storage {storage}: Tune cannot use it ({error})") from None
+        return
+    path = Path(storage).expanduser().resolve()
+    for folder in (path, *path.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise GridError(f"--storage {storage}: {folder} is a file, not a folder for Tune's trials")
+            return
 
 
 def resume_grid(
@@ -557,6 +603,8 @@ def _fit(
     os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
     recorder = _Recorder(Path(store), say)
     release = _init_ray(address)
+    tune_logger, one_line = logging.getLogger("ray.tune.execution.tune_controller"), _OneLineTrialErrors()
+    tune_logger.addFilter(one_line)
     try:
         _cluster_check(spec, address)
         ready()
@@ -609,11 +657,12 @@ def _fit(
                     frames=int(metrics.get("frames", 0)),
                     eval_return_mean=metrics.get("eval_return_mean"),
                     path=str(result.path),
-                    error=None if result.error is None else str(result.error).splitlines()[0],
+                    error=None if result.error is None else error_line(result.error),
                 )
             )
         outcomes.sort(key=lambda t: (t.preset, t.task, t.seed))
         return GridResult(out=out, trials=tuple(outcomes), recorded_episodes=recorder.recorded)
     finally:
+        tune_logger.removeFilter(one_line)
         _RECORDERS.pop(str(out), None)
         release()

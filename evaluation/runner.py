@@ -101,11 +101,13 @@ class _HierarchyFactory:
 
     def __init__(self, loaded: tuple) -> None:
         self.controller, self.high, self.low, self.config, _ = loaded
+        self.high_level = "learned"
+        """Zone-goals: its learned high level, or a rule in its place (``rl.hierarchy.HIGH_LEVEL_RULES``)."""
 
     def __call__(self, env: TaskVectorEnv, seed: int) -> Policy:
         from rl.hierarchy import HierarchicalPolicy
 
-        return HierarchicalPolicy(self.controller, self.high, self.low, self.config, env, seed)
+        return HierarchicalPolicy(self.controller, self.high, self.low, self.config, env, seed, self.high_level)
 
 
 def _checkpoint_factory(path: Path, task: str) -> tuple[PolicyFactory, str]:
@@ -276,12 +278,15 @@ def evaluate(
     train_seed: int = 0,
     version: str = "unknown",
     progress: bool = False,
+    high_level: str = "learned",
 ) -> EvaluationResult:
     """Evaluate ``policy`` on ``task``: ``episodes`` episodes on each instance seed.
 
     ``seed`` seeds the env and the policy: the same arguments give identical numbers.
     With a ``store``, every episode is recorded and offered to the best-known scores.
-    ``progress`` shows a bar of episodes on a terminal.
+    ``progress`` shows a bar of episodes on a terminal. ``high_level``: a Zone-goals checkpoint's
+    goals from its learned high level or from a rule with the same low level (``uniform``,
+    ``nearest``, ``earliest-deadline``: an ablation, recorded as ``<method>[<rule>]``).
     """
     task = envs.canonical_task_name(task)
     if episodes < 1:
@@ -303,6 +308,11 @@ def evaluate(
     distinct_maps(seeds, hint="ask for more episodes per map instead")
     factory, default_method = policy_factory(policy, task)
     identity = policy_identity(policy)
+    if high_level != "learned":
+        if not isinstance(factory, _HierarchyFactory) or factory.controller != "zone-goals":
+            raise PolicyError(f"--high-level {high_level}: a rule stands in for a Zone-goals agent's high level only")
+        factory.high_level = high_level
+        default_method, identity = f"{default_method}[{high_level}]", f"{identity}[{high_level}]"
     method = method or default_method
     instances = [envs.make_instance(task, s) for s in seeds]
     batch = [inst for inst in instances for _ in range(episodes)]  # [I * E], instance-major

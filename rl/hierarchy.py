@@ -38,6 +38,7 @@ just ended (mid-rollout it is the value under the next decision): one sample in 
 
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -57,6 +58,7 @@ if TYPE_CHECKING:
     from envs import TaskVectorEnv
 
 __all__ = [
+    "HIGH_LEVEL_RULES",
     "Discriminator",
     "HierarchicalPolicy",
     "HierarchicalTrainer",
@@ -186,6 +188,29 @@ def diayn_bonus(logits: torch.Tensor, skills: torch.Tensor, prior: torch.Tensor,
     return alpha * (log_q - prior.log()[skills])
 
 
+HIGH_LEVEL_RULES = ("learned", "uniform", "nearest", "earliest-deadline")
+"""Who picks a Zone-goals agent's next goal zone at evaluation: its learned high level, or a rule
+among the valid goals with the same low level (an ablation of the high level): uniformly at
+random, the nearest to the robot, or the one whose deadline comes first (TimedTSP)."""
+
+
+def rule_goals(
+    rule: str, agent: torch.Tensor, zones: torch.Tensor, mask: torch.Tensor, generator: torch.Generator
+) -> torch.Tensor:
+    """[R] goal zones chosen by ``rule`` (not ``learned``) from task observations ([R, 8] agent,
+    [R, N, d] zones) among the valid goals ``mask`` [R, N]."""
+    if rule == "uniform":
+        return torch.multinomial(mask.float(), 1, generator=generator)[:, 0]
+    if rule == "nearest":
+        distance = (zones[..., :2] - agent[:, None, 1:3]).norm(dim=-1)  # both in the x/3, y/3 frame
+        return distance.masked_fill(~mask, math.inf).argmin(dim=1)
+    if rule == "earliest-deadline":
+        if zones.shape[-1] != 4:
+            raise ConfigError("the earliest-deadline rule needs deadlines: TimedTSP only")
+        return zones[..., 3].masked_fill(~mask, math.inf).argmin(dim=1)  # τ = (T_i − t) / H
+    raise ConfigError(f"unknown high-level rule {rule!r}; choose one of {', '.join(HIGH_LEVEL_RULES)}")
+
+
 def termination_probability(a2: torch.Tensor) -> torch.Tensor:
     """Options: the probability sigmoid(4·a₂ − 3) that the option ends after this step (ref)."""
     return torch.sigmoid(4.0 * a2 - 3.0)
@@ -231,6 +256,8 @@ class Hierarchy:
         """Steps since the segment's decision."""
         self.active = torch.zeros(num_envs, dtype=torch.bool, device=device)
         """A segment (skill, option or goal) is running: set by a decision, cleared by its end."""
+        self.high_level = "learned"
+        """Zone-goals at evaluation: who decides (:data:`HIGH_LEVEL_RULES`)."""
 
     def check_env(self, env: TaskVectorEnv) -> None:
         """Refuse an env this agent cannot act in, naming the one it needs."""
@@ -262,7 +289,11 @@ class Hierarchy:
         (decisions [R, A_h], log-probabilities [R], high values [R], the env's observation with
         the new goals (zone-goals) or None)."""
         dist, value = self.high(agent[rows], zones[rows], None if mask is None else mask[rows])
-        action = _sample(dist, generator)
+        if self.high_level == "learned":
+            action = _sample(dist, generator)
+        else:  # an ablation: a rule decides (the learned level's value and log-probability are moot)
+            assert mask is not None
+            action = rule_goals(self.high_level, agent[rows], zones[rows], mask[rows], generator)[:, None].float()
         logp = _log_prob(dist, action)
         self.clock[rows] = 0
         self.active[rows] = True
@@ -620,6 +651,11 @@ class HierarchicalTrainer(Trainer):
             correct += float((logits.argmax(-1) == skills[idx]).float().mean())
         return {"discriminator_loss": float(np.mean(losses)), "discriminator_accuracy": correct / max(len(losses), 1)}
 
+    def acting_policy(self, env: TaskVectorEnv, seed: int) -> HierarchicalPolicy:
+        """Both levels' current weights (copies) sampling in ``env``."""
+        high, low = copy.deepcopy(self.high), copy.deepcopy(self.model)
+        return HierarchicalPolicy(self.controller, high, low, self.config, env, seed)
+
     # --------------------------------------------------------------- checkpoints
     def state(self) -> dict:
         data = super().state()
@@ -669,8 +705,14 @@ class HierarchicalPolicy:
         config: PPOConfig,
         env: TaskVectorEnv,
         seed: int = 0,
+        high_level: str = "learned",
     ) -> None:
+        if high_level not in HIGH_LEVEL_RULES:
+            raise ConfigError(f"unknown high level {high_level!r}; choose one of {', '.join(HIGH_LEVEL_RULES)}")
+        if high_level != "learned" and controller != "zone-goals":
+            raise ConfigError(f"a rule can stand in for a Zone-goals agent's high level only, not {controller}'s")
         self.hierarchy = Hierarchy(controller, high.eval(), low.eval(), config, env.num_envs)
+        self.hierarchy.high_level = high_level
         self.hierarchy.check_env(env)
         self.device = self.hierarchy.device
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed))

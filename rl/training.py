@@ -11,6 +11,7 @@ rollout of 250 steps per env holds every phase of the 2 000-step episode.
 from __future__ import annotations
 
 import contextlib
+import copy
 import csv
 import dataclasses
 import fcntl
@@ -63,6 +64,7 @@ SCALARS = [
     "clip_fraction",
     "value_std_mean",
     "policy_std",
+    "eval_return_mean",
     "frames_per_s",
     "collect_s",
     "update_s",
@@ -187,6 +189,10 @@ class Trainer:
         self.log = log
         self._writer: SummaryWriter | None = None
         self._start_frames = 0
+        self.eval_every = 0
+        """Every this many updates, play one episode on each of the first ``eval_maps`` evaluation
+        maps and log their mean return as ``eval_return_mean`` (0: never)."""
+        self.eval_maps = 10
 
     def _build(self, n_zones: int) -> None:
         """The network, its optimiser and the rollout storage (allocated once, where the update runs)."""
@@ -374,6 +380,8 @@ class Trainer:
                     update_s=done - collected,
                     frames_per_s=self.config.steps_per_update / (done - start),
                 )
+                if self.eval_every and self.updates % self.eval_every == 0:
+                    row["eval_return_mean"] = self.evaluation_return(self.eval_maps)
                 rows.append(row)
                 if self.log:
                     self._log(row)
@@ -384,6 +392,26 @@ class Trainer:
                 bar.update(self.config.steps_per_update)
                 bar.set_postfix(ret=f"{row['episode_return_mean']:.2f}", fps=f"{row['frames_per_s']:,.0f}")
         return rows
+
+    def acting_policy(self, env: envs.TaskVectorEnv, seed: int) -> Callable[[dict, Any], np.ndarray]:
+        """A sampling policy of the current weights for ``envs.play_episodes`` in ``env`` (a copy:
+        acting never touches the learner's network or its generator)."""
+        from .policy import CheckpointPolicy
+
+        return CheckpointPolicy(copy.deepcopy(self.model), seed=seed)
+
+    def evaluation_return(self, maps: int, seed: int = 0) -> float:
+        """The mean undiscounted return of one stochastic episode on each of the first ``maps``
+        evaluation maps (SPEC §7's maps; the episode the task's reward counts), under the current
+        weights: a learning curve on the evaluation maps beside the training return."""
+        instances = [envs.make_instance(self.task, s) for s in envs.EVALUATION_SEEDS[:maps]]
+        env = make_env(self.task, len(instances), self.controller, evaluation=True, integrator=self.config.integrator)
+        try:
+            obs, _ = env.reset(seed=seed, options={"instances": instances})
+            records = envs.play_episodes(env, self.acting_policy(env, seed), obs)
+        finally:
+            env.close()
+        return float(np.mean([r.episode_return for r in records]))
 
     def truncate_logs(self) -> None:
         """Drop logged rows past the checkpoint's frames: a run killed between its log append
@@ -440,6 +468,15 @@ class Trainer:
     def save(self) -> Path:
         return save_checkpoint(self.checkpoint_path, self.state())
 
+    RESUME_ONLY = ("optimizer", "generator", "torch_rng", "env", "obs", "episode_return", "partial_episode")
+    """What :meth:`state` holds only to resume (optimiser moments, generators, the env's state)."""
+
+    def save_weights(self, path: str | Path) -> Path:
+        """A checkpoint of the weights only (what evaluating and replaying need, not resuming):
+        about a third of the full one's size, for the points of a study that are kept."""
+        weights = {k: v for k, v in self.state().items() if k not in self.RESUME_ONLY and not k.endswith("_optimizer")}
+        return save_checkpoint(Path(path), weights | {"weights_only": True})
+
     def state(self) -> dict:
         """Everything an exact resume needs, as plain data (the checkpoint's payload)."""
         return {
@@ -480,6 +517,11 @@ class Trainer:
     def resume(cls, out: str | Path, *, log: bool = True) -> Trainer:
         """Continue the run in ``out`` exactly where its last checkpoint left it."""
         data = load_checkpoint(Path(out) / "checkpoint.pt")
+        if data.get("weights_only"):
+            raise CheckpointError(
+                f"{out}: its checkpoint.pt holds the weights only (a study point): it evaluates, but a run "
+                "resumes only from the full checkpoint a training run writes"
+            )
         try:
             config = config_from_dict(data["config"])
         except (TypeError, ValueError) as error:

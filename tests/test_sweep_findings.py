@@ -1,6 +1,7 @@
 """Findings of issue 26's sweep (commands tried as a user would), each reproduced first, then fixed:
 bad input gets one clear line, nothing is written, and nothing is silently wrong."""
 
+import logging
 import time
 
 import pytest
@@ -196,3 +197,28 @@ def test_flags_given_with_resume_are_refused_not_ignored(tiny_run, capsys):
     assert combrl_cli.main(["train", "--resume", str(tiny_run), "--frames", "800", "--seed", "3", "--epochs=2"]) == 2
     _one_line_error(capsys, "train", "--epochs, --seed would be ignored")
     assert (tiny_run / "checkpoint.pt").read_bytes() == before
+
+
+def test_a_failing_grid_trial_is_one_plain_line_not_rays_coloured_traceback(caplog):
+    """What Tune logs for a failed attempt, and what the grid's summary shows, name the trial's own
+    error without the worker's title, colour codes or traceback."""
+    ray_exceptions = pytest.importorskip("ray.exceptions")
+    from evaluation.grid import _OneLineTrialErrors, error_line
+
+    error = ray_exceptions.RayTaskError(
+        "_trial", "Traceback (most recent call last):\n  File ...\nValueError: bad", ValueError("bad steps"),
+        proctitle="ray::_trial()", pid=4321, ip="10.0.0.7",
+    )  # fmt: skip
+    assert "\x1b[" in str(error) and "pid=4321" in str(error)  # what was printed before
+    assert error_line(error) == "ValueError: bad steps"
+    logger = logging.getLogger("ray.tune.execution.tune_controller")
+    one_line = _OneLineTrialErrors()
+    logger.addFilter(one_line)
+    try:
+        with caplog.at_level(logging.ERROR, logger=logger.name):
+            logger.error("Trial task failed for trial %s", "PointTSP_ppo-0.99_seed0", exc_info=error)
+    finally:
+        logger.removeFilter(one_line)
+    [record] = caplog.records
+    assert caplog.text.strip().endswith("Trial task failed for trial PointTSP_ppo-0.99_seed0: ValueError: bad steps")
+    assert record.exc_info is None and "\x1b[" not in caplog.text and "Traceback" not in caplog.text

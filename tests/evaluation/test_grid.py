@@ -73,6 +73,9 @@ def _stored_seeds(store: Path) -> set[int]:
         (["--set", "hidden=3.5"], "hidden takes an integer"),
         (["--set", "device=cuda"], "--set device is the grid's to choose"),
         (["--address", "ray://10.0.0.1:10001"], "Ray Client is not supported"),
+        # A --storage Tune cannot write: refused before grid.json would claim the folder.
+        (["--storage", "nonsense://bucket/grid"], "Tune cannot use it"),
+        (["--storage", "/etc/hostname/grid"], "/etc/hostname is a file"),
     ],
 )
 def test_bad_input_is_one_line_before_any_trial_starts(tmp_path, capsys, args, message):

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+import envs
 import rl
 from evaluation.runner import evaluate
 from rl import ConfigError, preset
@@ -425,3 +426,47 @@ def test_parameter_counts_per_level_near_spec_8():
         for level in (high, low):
             count = sum(p.numel() for p in level.parameters())
             assert 85_000 <= count <= 89_000, (controller, count)
+
+
+def test_rules_in_place_of_the_zone_goals_high_level_pick_valid_goals_by_their_rule():
+    from rl.hierarchy import rule_goals
+
+    agent = torch.zeros(2, 8)
+    agent[:, 1:3] = torch.tensor([[0.0, 0.0], [0.5, 0.5]])  # robot at x/3, y/3
+    zones = torch.zeros(2, 3, 4)
+    zones[:, :, :2] = torch.tensor([[0.1, 0.0], [0.6, 0.5], [-0.9, 0.0]])  # the same three zones
+    zones[:, :, 3] = torch.tensor([0.5, 0.2, 0.05])  # τ = (T_i − t) / H
+    mask = torch.tensor([[True, True, True], [True, False, True]])
+    gen = torch.Generator().manual_seed(0)
+    assert rule_goals("nearest", agent, zones, mask, gen).tolist() == [0, 0]  # zone 1 is masked in row 1
+    assert rule_goals("earliest-deadline", agent, zones, mask, gen).tolist() == [2, 2]
+    picks = torch.stack([rule_goals("uniform", agent, zones, mask, gen) for _ in range(200)])
+    assert set(picks[:, 0].tolist()) == {0, 1, 2} and set(picks[:, 1].tolist()) == {0, 2}
+    with pytest.raises(rl.ConfigError, match="TimedTSP"):
+        rule_goals("earliest-deadline", agent, zones[..., :3], mask, gen)
+
+
+def test_evaluate_ablates_a_zone_goals_high_level_and_records_it_under_its_own_name(tmp_path):
+    from evaluation import BestKnownStore
+    from evaluation.runner import PolicyError, evaluate
+
+    rl.train(
+        "TimedTSP", preset("zone-goals", "TimedTSP", **TINY), frames=400, out=tmp_path / "zg", preset_name="zone-goals"
+    )
+    seeds = envs.EVALUATION_SEEDS[:2]
+    with BestKnownStore(tmp_path / "store.sqlite") as store:
+        learned = evaluate(str(tmp_path / "zg"), "TimedTSP", seeds=seeds, episodes=1, store=store)
+        edf = evaluate(
+            str(tmp_path / "zg"), "TimedTSP", seeds=seeds, episodes=1, store=store, high_level="earliest-deadline"
+        )
+        methods = {e.method for e in store.episodes(task="TimedTSP")}
+    assert edf.method == f"{learned.method}[earliest-deadline]" and methods == {learned.method, edf.method}
+    rl.train(
+        "TimedTSP",
+        preset("fixed-skills", "TimedTSP", **TINY),
+        frames=400,
+        out=tmp_path / "fs",
+        preset_name="fixed-skills",
+    )
+    with pytest.raises(PolicyError, match="Zone-goals"):
+        evaluate(str(tmp_path / "fs"), "TimedTSP", seeds=seeds, episodes=1, high_level="nearest")

@@ -139,3 +139,27 @@ def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path
     assert resumed.controller == "plan-following" and resumed.frames == 512
     resumed.train(3 * 256)  # the goal env's plans and goals came back with the snapshot
     assert resumed.frames == 768
+
+
+def test_a_run_logs_returns_on_the_evaluation_maps_and_keeps_weights_only_points(tmp_path):
+    from evaluation.runner import evaluate
+
+    trainer = Trainer("PointTSP", PPOConfig(**TINY), seed=1, out=tmp_path / "run")
+    trainer.eval_every, trainer.eval_maps = 2, 2
+    rows = trainer.train(4 * TINY["steps_per_update"])
+    logged = [r.get("eval_return_mean") for r in rows]
+    assert logged[0] is None and logged[2] is None and math.isfinite(logged[1]) and math.isfinite(logged[3])
+    with open(tmp_path / "run" / "progress.csv", newline="") as handle:
+        column = [r["eval_return_mean"] for r in csv.DictReader(handle)]
+    assert column[0] == "" and float(column[3]) == pytest.approx(logged[3])
+    # The point's weights alone, evaluated by the evaluation runner on the same maps and seed,
+    # give the logged figure exactly; the file is not a run to resume.
+    point = trainer.save_weights(tmp_path / "point.pt")
+    trainer.close()
+    again = evaluate(str(point), "PointTSP", seeds=envs.EVALUATION_SEEDS[:2], episodes=1, seed=0)
+    assert float(again.returns.mean()) == logged[3]
+    assert point.stat().st_size < 0.5 * (tmp_path / "run" / "checkpoint.pt").stat().st_size
+    (tmp_path / "point").mkdir()
+    point.rename(tmp_path / "point" / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match="weights only"):
+        Trainer.resume(tmp_path / "point")

@@ -1,0 +1,79 @@
+"""The learning study's script on a tiny budget: points per seed, a resume that skips what it has,
+weights-only points in the study store's protocol, CIs over seeds, and a finished run that keeps
+no resume state (the study itself is far too long for the suite)."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+import envs
+from evaluation import BestKnownStore
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(steps_per_update=256, num_envs=16, minibatch_size=128, epochs=1, hidden=16)
+
+
+@pytest.fixture
+def study(tmp_path, monkeypatch):
+    """The script as a module, with tiny presets, 3 evaluation maps and its results in tmp_path."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    spec = importlib.util.spec_from_file_location("learning_study", ROOT / "benchmarks" / "learning_study.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    sys.path.remove(str(ROOT / "benchmarks"))
+    real = module.preset
+    monkeypatch.setattr(module, "preset", lambda name, task: dataclasses.replace(real(name, task), **TINY))
+    monkeypatch.setattr(module, "RESULTS", tmp_path)
+    monkeypatch.setattr(envs, "EVALUATION_SEEDS", envs.EVALUATION_SEEDS[:3])
+    return module
+
+
+def _run(module, tmp_path, *args):
+    argv = ["learning_study.py", "--runs", str(tmp_path / "runs"), "--store", str(tmp_path / "store.sqlite"), *args]
+    old, sys.argv = sys.argv, argv
+    try:
+        module.main()
+    finally:
+        sys.argv = old
+
+
+def _rows(path):
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_a_study_over_seeds_resumes_and_keeps_its_evidence(study, tmp_path):
+    common = ["--task", "TimedTSP", "--methods", "ppo-0.99", "--episodes", "2", "--eval-every", "1", "--eval-maps", "2"]
+    _run(study, tmp_path, *common, "--seeds", "0", "1", "--frames", "256", "512", "--until", "1=256", "--finish")
+    rows = _rows(tmp_path / "learning_study_TimedTSP.csv")
+    assert [(r["seed"], r["frames"], r["learner"]) for r in rows] == [
+        ("0", "256", "reference"), ("0", "512", "reference"), ("1", "256", "reference"),
+    ]  # fmt: skip
+    run0, run1 = (
+        tmp_path / "runs" / "TimedTSP" / "ppo-0.99" / "seed0",
+        tmp_path / "runs" / "TimedTSP" / "ppo-0.99" / "seed1",
+    )
+    # Finished runs keep their points and logs, not their resume state.
+    assert sorted(p.name for p in (run0 / "points").iterdir()) == ["256.pt", "512.pt"]
+    assert not (run0 / "checkpoint.pt").exists() and not (run1 / "checkpoint.pt").exists()
+    assert all(r["eval_return_mean"] != "" for r in _rows(run0 / "progress.csv"))
+    with BestKnownStore(tmp_path / "store.sqlite") as store:
+        assert {(e.train_seed, e.method) for e in store.episodes(task="TimedTSP")} == {
+            (0, "ppo-0.99@256"), (0, "ppo-0.99@512"), (1, "ppo-0.99@256"),
+        }  # fmt: skip
+    seeds = _rows(tmp_path / "learning_study_TimedTSP_seeds.csv")
+    first = next(r for r in seeds if r["frames"] == "256")
+    assert first["seeds"] == "0 1" and float(first["ci_low"]) <= float(first["eval_return_mean"]) <= float(
+        first["ci_high"]
+    )
+    assert int(first["episodes"]) == 2 * 3 * 2  # seeds × maps × episodes
+    assert (tmp_path / "learning_study_TimedTSP.png").stat().st_size > 0
+    # Run again: every point is there, nothing is trained or evaluated twice.
+    _run(study, tmp_path, *common, "--seeds", "0", "1", "--frames", "256", "512", "--until", "1=256", "--finish")
+    assert _rows(tmp_path / "learning_study_TimedTSP.csv") == rows
