@@ -543,6 +543,12 @@ def _train_command(default_preset: str, default_task: str) -> type[Any]:
         every other flag but --frames is then the run's own."""
         overwrite: bool = False
         """Start afresh in an --out folder that already holds a run, deleting that run."""
+        eval_every: int = 0
+        """Every this many updates, play one episode on each of the first --eval-maps evaluation
+        maps and log their mean return (eval_return_mean: a learning curve on the evaluation maps);
+        0: never. It changes nothing in training (its own env and generator)."""
+        eval_maps: int = 10
+        """How many evaluation maps --eval-every plays."""
         controller: (
             Literal[
                 "flat",
@@ -570,7 +576,11 @@ def _train_command(default_preset: str, default_task: str) -> type[Any]:
             if self.resume:
                 folder = Path(self.resume)
                 result = rl.resume(
-                    folder.parent if folder.name == "checkpoint.pt" else folder, frames=self.frames, progress=True
+                    folder.parent if folder.name == "checkpoint.pt" else folder,
+                    frames=self.frames,
+                    progress=True,
+                    eval_every=self.eval_every,
+                    eval_maps=self.eval_maps,
                 )
             else:
                 import envs
@@ -591,6 +601,8 @@ def _train_command(default_preset: str, default_task: str) -> type[Any]:
                     overwrite=self.overwrite,
                     progress=True,
                     announce=print,
+                    eval_every=self.eval_every,
+                    eval_maps=self.eval_maps,
                 )
             print(f"{result.frames:,} frames, {result.updates} updates; checkpoint: {result.checkpoint}")
             return 0
@@ -615,10 +627,11 @@ def _train_defaults(argv: list[str]) -> tuple[str, str]:
     import rl
 
     given = [t.split("=")[0] for t in argv if t.startswith("--")]
-    if "--resume" in given and (ignored := sorted(set(given) - {"--resume", "--frames", "--help"})):
+    resumable = {"--resume", "--frames", "--help", "--eval-every", "--eval-maps"}
+    if "--resume" in given and (ignored := sorted(set(given) - resumable)):
         raise UsageError(
             f"--resume continues a run as it was configured, so {', '.join(ignored)} would be ignored: "
-            "drop them (--frames is the one flag a resumed run takes)"
+            "drop them (a resumed run takes --frames, and --eval-every/--eval-maps)"
         )
     preset_name = _flag_value(argv, "--preset") or "ppo-0.99"
     if preset_name not in rl.PRESETS:

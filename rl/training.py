@@ -663,6 +663,8 @@ def train(
     progress: bool = False,
     announce: Callable[[str], object] | None = None,
     on_update: Callable[[dict], object] | None = None,
+    eval_every: int = 0,
+    eval_maps: int = 10,
 ) -> TrainResult:
     """Train a fresh run of ``config`` (a :class:`PPOConfig` or a preset name) on ``task`` for
     ``frames`` env steps into the folder ``out``, which must not hold a run unless ``overwrite``.
@@ -670,7 +672,9 @@ def train(
     The folder receives ``config.json`` (the full resolved configuration, also in TensorBoard's
     text tab), ``progress.csv``, TensorBoard events and ``checkpoint.pt`` after every update.
     ``announce(text)``, if given, is called once with the run's set-up line (network size);
-    ``on_update(row)`` after every update, once its checkpoint is written. ``controller``
+    ``on_update(row)`` after every update, once its checkpoint is written. Every ``eval_every``
+    updates (0: never) the run plays one episode on each of the first ``eval_maps`` evaluation
+    maps and logs their mean return as ``eval_return_mean``. ``controller``
     (see :data:`CONTROLLERS`): what is trained; None: the preset's (a hierarchical preset its
     agent, ``tsp-solver`` the Ordered env's policy, the others a flat policy).
     """
@@ -685,9 +689,11 @@ def train(
         raise ConfigError(f"frames must be >= 1, got {frames}")
     out = Path(out)
     _held_run_files(out, overwrite)  # refused here, before anything is built
+    _check_eval_settings(eval_every, eval_maps)
     trainer = trainer_class(controller)(
         task, config, seed=seed, out=out, preset=preset_name or "custom", controller=controller
     )
+    trainer.eval_every, trainer.eval_maps = eval_every, eval_maps
     try:
         resolved = trainer.resolved_config()
         # Everything is built and checked: only now may an earlier run's files go.
@@ -711,16 +717,32 @@ def train(
 
 
 def resume(
-    out: str | Path, *, frames: int, progress: bool = False, on_update: Callable[[dict], object] | None = None
+    out: str | Path,
+    *,
+    frames: int,
+    progress: bool = False,
+    on_update: Callable[[dict], object] | None = None,
+    eval_every: int = 0,
+    eval_maps: int = 10,
 ) -> TrainResult:
-    """Continue the run in ``out`` from its checkpoint, bit for bit, until ``frames`` in total."""
+    """Continue the run in ``out`` from its checkpoint, bit for bit, until ``frames`` in total
+    (``eval_every``, ``eval_maps``: as :func:`train`'s; playing them changes no training state)."""
+    _check_eval_settings(eval_every, eval_maps)
     trainer = Trainer.resume(out)
+    trainer.eval_every, trainer.eval_maps = eval_every, eval_maps
     try:
         with _run_folder_lock(trainer.out):
             trainer.train(frames, progress=progress, on_update=on_update)
         return _result(trainer)
     finally:
         trainer.close()
+
+
+def _check_eval_settings(eval_every: int, eval_maps: int) -> None:
+    if eval_every < 0:
+        raise ConfigError(f"eval_every must be >= 0 updates (0: no evaluation-map curve), got {eval_every}")
+    if not 1 <= eval_maps <= len(envs.EVALUATION_SEEDS):
+        raise ConfigError(f"eval_maps must be in 1 … {len(envs.EVALUATION_SEEDS)} evaluation maps, got {eval_maps}")
 
 
 def _result(trainer: Trainer) -> TrainResult:

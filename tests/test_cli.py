@@ -1,5 +1,6 @@
 """The command line, end to end (in-process, through ``combrl_cli.main``)."""
 
+import csv
 import json
 import re
 import sqlite3
@@ -250,6 +251,16 @@ def test_train_one_update_with_two_overridden_fields_records_them(tmp_path, caps
     err = _one_line_error(capsys, "train")
     assert "--resume" in err and "--overwrite" in err
     assert (out / "checkpoint.pt").read_bytes() == before
+    # --resume takes --eval-every: the next update also logs its return on one evaluation map.
+    assert (
+        combrl_cli.main(["train", "--resume", str(out), "--frames", "512", "--eval-every", "1", "--eval-maps", "1"])
+        == 0
+    )
+    with open(out / "progress.csv", newline="") as handle:
+        logged = [row["eval_return_mean"] for row in csv.DictReader(handle)]
+    assert logged[0] == "" and float(logged[1]) > -1e9
+    assert combrl_cli.main(["train", "--resume", str(out), "--frames", "768", "--eval-maps", "0"]) == 2
+    assert "eval_maps must be in 1" in _one_line_error(capsys, "train")
 
 
 def test_the_cli_picks_the_gl_backend_before_anything_imports_mujoco():

@@ -199,7 +199,7 @@ def test_flags_given_with_resume_are_refused_not_ignored(tiny_run, capsys):
     assert (tiny_run / "checkpoint.pt").read_bytes() == before
 
 
-def test_a_failing_grid_trial_is_one_plain_line_not_rays_coloured_traceback(caplog):
+def test_a_failing_grid_trial_is_one_plain_line_not_rays_coloured_traceback():
     """What Tune logs for a failed attempt, and what the grid's summary shows, name the trial's own
     error without the worker's title, colour codes or traceback."""
     ray_exceptions = pytest.importorskip("ray.exceptions")
@@ -212,13 +212,21 @@ def test_a_failing_grid_trial_is_one_plain_line_not_rays_coloured_traceback(capl
     assert "\x1b[" in str(error) and "pid=4321" in str(error)  # what was printed before
     assert error_line(error) == "ValueError: bad steps"
     logger = logging.getLogger("ray.tune.execution.tune_controller")
-    one_line = _OneLineTrialErrors()
+    kept: list[logging.LogRecord] = []
+
+    class Keep(logging.Handler):  # Ray's loggers do not propagate to pytest's root handler
+        def emit(self, record: logging.LogRecord) -> None:
+            kept.append(record)
+
+    one_line, keep = _OneLineTrialErrors(), Keep()
     logger.addFilter(one_line)
+    logger.addHandler(keep)
     try:
-        with caplog.at_level(logging.ERROR, logger=logger.name):
-            logger.error("Trial task failed for trial %s", "PointTSP_ppo-0.99_seed0", exc_info=error)
+        logger.error("Trial task failed for trial %s", "PointTSP_ppo-0.99_seed0", exc_info=error)
     finally:
         logger.removeFilter(one_line)
-    [record] = caplog.records
-    assert caplog.text.strip().endswith("Trial task failed for trial PointTSP_ppo-0.99_seed0: ValueError: bad steps")
-    assert record.exc_info is None and "\x1b[" not in caplog.text and "Traceback" not in caplog.text
+        logger.removeHandler(keep)
+    [record] = kept
+    text = logging.Formatter().format(record)
+    assert text == "Trial task failed for trial PointTSP_ppo-0.99_seed0: ValueError: bad steps"
+    assert record.exc_info is None
