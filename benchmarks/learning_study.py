@@ -69,10 +69,12 @@ PAPER = {
 
 FIELDS = [
     "method", "learner", "network", "preset", "seed", "frames", "eval_return_mean", "eval_success",
-    "episodes", "train_s", "version", "high_uniform", "high_nearest", "high_earliest_deadline",
+    "episodes", "train_s", "version", "evidence", "high_uniform", "high_nearest", "high_earliest_deadline",
 ]  # fmt: skip
 """``high_<rule>``: a Zone-goals point evaluated again with a rule in place of its learned high
-level (the same low level, the same protocol): the ablation of the high level."""
+level (the same low level, the same protocol): the ablation of the high level. ``evidence``: what
+a row can be checked against: ``points+store`` (weights and every episode), ``run folder`` (an
+earlier row whose run is committed), ``none (unverifiable)`` (an earlier row whose run was not kept)."""
 SEED_FIELDS = ["method", "learner", "frames", "seeds", "eval_return_mean", "ci_low", "ci_high", "episodes"]
 
 
@@ -97,7 +99,7 @@ def main() -> None:
     for text in args.until:
         seed, _, frames = text.partition("=")
         until[int(seed)] = int(frames)
-    rows = _read(out.with_suffix(".csv"))
+    rows = _read(out.with_suffix(".csv"), RESULTS / "study_runs" / ("" if task == "PointTSP" else task))
     for frames in sorted(args.frames):
         for seed in args.seeds:
             if frames > until[seed]:
@@ -178,12 +180,14 @@ def _point(task: str, method: str, seed: int, frames: int, args: argparse.Namesp
         "episodes": args.episodes,
         "train_s": time.perf_counter() - start,
         "version": combrl_version(),
+        "evidence": "points+store",
         **ablation,
     }
 
 
-def _read(path: Path) -> list[dict[str, Any]]:
-    """The CSV's rows; rows from before the learner column are the earlier learner's, seed 0."""
+def _read(path: Path, earlier_runs: Path) -> list[dict[str, Any]]:
+    """The CSV's rows; rows from before the learner column are the earlier learner's, seed 0, and
+    their evidence is their run folder under ``earlier_runs`` if it was kept."""
     if not path.exists():
         return []
     with open(path, newline="") as handle:
@@ -193,6 +197,10 @@ def _read(path: Path) -> list[dict[str, Any]]:
     for r in rows:
         r = earlier | {k: v for k, v in r.items() if v not in (None, "")} if "learner" not in r else r
         r.setdefault("network", "small-64" if r["method"].endswith("-small") else "paper")
+        if not r.get("evidence"):
+            kept = (earlier_runs / r["method"] / "progress.csv").exists()
+            reference = r["learner"] == "reference"
+            r["evidence"] = "points+store" if reference else "run folder" if kept else "none (unverifiable)"
         parsed.append({k: _value(k, v) for k, v in r.items()})
     return parsed
 
