@@ -83,16 +83,21 @@ TASKS: dict[str, TaskSpec] = {
 }
 _TASK_ALIASES = {name.lower(): name for name in TASKS}
 _TASK_ALIASES["colormatch"] = "ColourMatch"
+_TASK_ALIASES.update({spec.env_id.lower(): name for name, spec in TASKS.items()})  # combrl/pointtsp-v0
 
 
 def canonical_task_name(task: str | TaskSpec) -> str:
-    """``"pointtsp"``, ``"PointTSP"`` -> ``"PointTSP"``; an unknown name raises with the valid ones."""
+    """``"pointtsp"``, ``"PointTSP"``, the Gymnasium id ``"combrl/PointTSP-v0"`` -> ``"PointTSP"``;
+    an unknown name raises with the valid ones."""
     if isinstance(task, TaskSpec):
         return task.name
     try:
         return _TASK_ALIASES[str(task).lower()]
     except KeyError:
-        raise InstanceError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}") from None
+        raise InstanceError(
+            f"unknown task {task!r}; choose one of {', '.join(TASKS)} (or their Gymnasium ids, e.g. "
+            f"{TASKS['PointTSP'].env_id})"
+        ) from None
 
 
 def task_spec(task: str | TaskSpec) -> TaskSpec:

@@ -3,6 +3,7 @@ import json
 import math
 import time
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -154,6 +155,11 @@ def test_solved_colourmatch_start_is_redrawn_from_the_same_stream():
 def test_task_names_and_seed_sets():
     assert envs.canonical_task_name("pointtsp") == "PointTSP"
     assert envs.canonical_task_name("COLOURMATCH") == "ColourMatch"
+    # The Gymnasium ids the package registers name their tasks too (as --task does on the CLI).
+    for name, spec in envs.TASKS.items():
+        assert envs.canonical_task_name(spec.env_id) == name and gymnasium.spec(spec.env_id) is not None
+    with pytest.raises(InstanceError, match="Gymnasium ids"):
+        envs.canonical_task_name("combrl/PointTSP-Ordered-v0")  # a variant env, not a task
     with pytest.raises(InstanceError, match="unknown task 'PointVRP'; choose one of"):
         make_instance("PointVRP", 1)
     assert len(envs.EVALUATION_SEEDS) == 100 and envs.EVALUATION_SEEDS[0] == 1_000_000
