@@ -516,6 +516,15 @@ class Demo:
 # before tyro parses it, so that `--help` shows the chosen preset's values.
 
 
+@dataclasses.dataclass
+class _TrainSummary:
+    """Train flat PPO / PPO-VD, the hierarchical agents or the TSP-solver (the paper's
+    presets), or the plan-following controller."""
+
+    def run(self) -> int:  # never parsed: `combrl train` builds the real command
+        raise RuntimeError("combrl train was not parsed")
+
+
 def _train_command(default_preset: str, default_task: str) -> type[Any]:
     import rl
 
@@ -680,12 +689,16 @@ def _command_union(argv: list[str]) -> Any:
     """The tyro type of the whole CLI: one subcommand per use."""
     names: tuple[str, ...] = COMMAND_ORDER
     commands: dict[str, Any] = dict(COMMANDS)
-    if argv[:1] and argv[0] in COMMANDS:
+    if argv[:1] == ["train"]:  # only train's own flags can choose its defaults
+        commands["train"] = _train_command(*_train_defaults(argv[1:]))
+    elif any(a.startswith("--tyro-write-completion") for a in argv):  # completion needs every flag
+        commands["train"] = _train_command(*_train_defaults([]))
+    elif argv[:1] and argv[0] in COMMANDS:
         # Another command: train's type, built from rl's presets, would import torch and MuJoCo
         # (seconds) for nothing.
         names = tuple(name for name in COMMAND_ORDER if name != "train")
-    else:  # only train's own flags can choose its defaults; `combrl --help` gets the preset's
-        commands["train"] = _train_command(*_train_defaults(argv[1:] if argv[:1] == ["train"] else []))
+    else:  # `combrl --help` lists the commands only: train's one line, without building its flags
+        commands["train"] = _TrainSummary
     options = tuple(
         Annotated[commands[name], tyro.conf.subcommand(name, description=(commands[name].__doc__ or "").split("\n")[0])]
         for name in names

@@ -274,6 +274,23 @@ def test_the_cli_picks_the_gl_backend_before_anything_imports_mujoco():
     assert result.returncode == 0, result.stderr
 
 
+def test_the_command_list_and_the_light_commands_help_load_neither_torch_nor_mujoco():
+    # `combrl --help` lists train by its one line; only `combrl train` builds its flags from rl.
+    import subprocess
+    import sys
+
+    for args in (["--help"], ["solve", "--help"], ["evaluate", "--help"], ["report", "--help"]):
+        code = (
+            "import contextlib, io, sys, combrl_cli\n"
+            "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+            f"    try:\n        combrl_cli.main({args!r})\n    except SystemExit:\n        pass\n"
+            "assert out.getvalue().startswith('usage: combrl'), out.getvalue()[:200]\n"
+            "assert not {'torch', 'mujoco'} & set(sys.modules), sorted({'torch', 'mujoco'} & set(sys.modules))"
+        )
+        result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert result.returncode == 0, (args, result.stderr[-2000:])
+
+
 def test_plan_ctrl_c_prints_the_best_tour_so_far_and_exits_130(tmp_path):
     import signal
     import subprocess
