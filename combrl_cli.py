@@ -427,6 +427,9 @@ class Report:
     """Best-known SQLite file to read (it must exist)."""
     runs: str = "runs"
     """Training runs folder, for learning curves (skipped if missing)."""
+    compare: str = "paper"
+    """Reference rows beside the store's methods: paper (its reported means, labelled as such;
+    never stored, so they set no best-known score) or none."""
 
     def run(self) -> int:
         from evaluation import BestKnownStore, write_report
@@ -436,7 +439,13 @@ class Report:
                 f"no store at {self.store}: run 'combrl solve' or 'combrl evaluate' first, or pass --store"
             )
         with BestKnownStore(self.store, create=False) as store:
-            index = write_report(store, self.out, runs=self.runs if Path(self.runs).is_dir() else None, progress=True)
+            index = write_report(
+                store,
+                self.out,
+                runs=self.runs if Path(self.runs).is_dir() else None,
+                progress=True,
+                compare=tuple(c.strip() for c in self.compare.split(",") if c.strip()),
+            )
         print(f"report written: {index}")
         return 0
 

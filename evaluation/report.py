@@ -303,13 +303,49 @@ def _return_variance(task: str, rollouts: int = 20) -> dict[float, np.ndarray]:
     return stats.return_variance_vs_horizon(rewards, VARIANCE_GAMMAS)
 
 
+COMPARE = ("paper", "none")
+"""What a report can show beside the store's methods: ``paper`` (its reported means, Table 1)."""
+
+
+def reference_table(rows: list[dict], task: str, compare: tuple[str, ...]) -> str:
+    """Markdown: the store's methods on ``task`` beside the published reference rows, by mean
+    return. A reference row is labelled with its provenance and holds a mean only."""
+    from .published import paper_scores
+
+    entries = [
+        (
+            r["return_mean"],
+            r["method"],
+            f"this store ({r['seeds']} seeds × {r['instances']} maps × {r['episodes']} episodes)",
+        )  # noqa: E501
+        for r in rows
+        if r["task"] == task
+    ]
+    if "paper" in compare:
+        entries += [(s.mean_return, f"{s.name} ({s.method})", s.provenance) for s in paper_scores(task)]
+    lines = ["| method | mean return | what it is |", "|---|---|---|"]
+    lines += [f"| {method} | {mean:.2f} | {what} |" for mean, method, what in sorted(entries, key=lambda e: -e[0])]
+    return "\n".join(lines)
+
+
 def write_report(
-    store: BestKnownStore, out: str | Path, *, runs: str | Path | None = None, progress: bool = False
+    store: BestKnownStore,
+    out: str | Path,
+    *,
+    runs: str | Path | None = None,
+    progress: bool = False,
+    compare: tuple[str, ...] = ("paper",),
 ) -> Path:
     """Write ``out/index.md`` with the tables (also as CSV and JSON) and the figures.
 
     ``runs``: a folder of training runs, for learning curves. ``progress`` shows a bar of the
-    tasks whose figures are drawn, on a terminal."""
+    tasks whose figures are drawn, on a terminal. ``compare``: reference rows shown beside the
+    store's methods (:data:`COMPARE`; ``()`` or ``("none",)``: none). They are never stored, so
+    they set no best-known score."""
+    unknown = set(compare) - set(COMPARE)
+    if unknown:
+        raise ReportError(f"unknown --compare {sorted(unknown)[0]!r}; choose from {', '.join(COMPARE)}")
+    compare = tuple(c for c in compare if c != "none")
     import sys
 
     from tqdm import tqdm
@@ -407,6 +443,14 @@ def write_report(
         markdown_table(rows),
         "",
     ]
+    if compare:
+        lines += [
+            "**Beside published scores** (reference rows are means the paper reported, not runs in this "
+            "store: raw undiscounted return on the same 100 evaluation maps, with far more frames)",
+            "",
+        ]
+        for task in sorted({r["task"] for r in rows}):
+            lines += [f"*{task}*", "", reference_table(rows, task, compare), ""]
     improvements = improvement_table(tables, store)
     if improvements:
         lines += [

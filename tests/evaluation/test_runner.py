@@ -109,6 +109,19 @@ def test_report_writes_tables_and_figures(tmp_path):
         assert image.shape[0] > 200 and image.shape[1] > 200
         assert len(np.unique(image.reshape(-1, image.shape[-1]).round(2), axis=0)) > 5
         assert figure.name in index
+    # Beside the paper's reported means, each labelled as one, in the order of their scores;
+    # they are no runs of the store: no best-known score moved and no row of theirs was stored.
+    section = index[index.index("**Beside published scores**") :]
+    assert "| Zone-goals (zone-goals) | 18.95 | paper (reported mean, 150 M frames) |" in section
+    assert "| scripted | " in section and "this store (1 seeds × 3 maps × 2 episodes)" in section
+    table = [line for line in section.split("*ColourMatch*")[1].splitlines() if line.count("|") == 4][2:]
+    means = [float(line.split("|")[2]) for line in table]
+    assert means == sorted(means, reverse=True)
+    with BestKnownStore(store_path) as store:
+        assert {r.method for r in store.episodes()} == {"scripted", "random"}
+    assert combrl_cli.main(["report", "--store", str(store_path), "--out", str(out), "--compare", "none",
+                            "--runs", str(tmp_path / "no_runs")]) == 0  # fmt: skip
+    assert "Beside published scores" not in (out / "index.md").read_text()
 
 
 def test_report_cli_errors(tmp_path, capsys):
