@@ -430,6 +430,9 @@ class Report:
     compare: str = "paper"
     """Reference rows beside the store's methods: paper (its reported means, labelled as such;
     never stored, so they set no best-known score) or none."""
+    baseline: str | None = None
+    """A method the probability-of-improvement table also compares every method with (beside
+    each task's strongest)."""
 
     def run(self) -> int:
         from evaluation import BestKnownStore, write_report
@@ -445,6 +448,7 @@ class Report:
                 runs=self.runs if Path(self.runs).is_dir() else None,
                 progress=True,
                 compare=tuple(c.strip() for c in self.compare.split(",") if c.strip()),
+                baseline=self.baseline,
             )
         print(f"report written: {index}")
         return 0

@@ -227,17 +227,29 @@ def coverage_notes(rows: list[dict]) -> list[str]:
     return lines
 
 
-def improvement_table(tables: list[ScoreTable], store: BestKnownStore, *, seed: int = 0) -> str:
-    """P(method A > method B) per task, with 90 % CIs, for every pair evaluated on the same maps."""
-    lines = ["| task | A | B | P(A > B) [90 % CI] |", "|---|---|---|---|"]
+def improvement_table(
+    tables: list[ScoreTable], store: BestKnownStore, *, seed: int = 0, baseline: str | None = None
+) -> str:
+    """P(method > baseline) per task with 90 % CIs: every method against the task's strongest
+    method (the highest mean return) and against ``baseline`` if it is named and there, methods
+    in the order of their mean return; only pairs evaluated on the same maps. A pair resting on a
+    single training seed says so (its interval is over maps and episodes only)."""
+    lines = ["| task | method | against | P(method > against) [90 % CI] | seeds |", "|---|---|---|---|---|"]
     for task in sorted({t.task for t in tables}):
-        group = [t for t in tables if t.task == task]
-        for a in group:
-            for b in group:
-                if a.method >= b.method or a.instance_seeds != b.instance_seeds:
+        group = sorted((t for t in tables if t.task == task), key=lambda t: -float(t.returns.mean()))
+        against = [group[0]] + [t for t in group[1:] if t.method == baseline]
+        for ref in against:
+            role = "strongest" if ref is group[0] else "chosen baseline"
+            for other in group:
+                if other is ref or other.instance_seeds != ref.instance_seeds:
                     continue
-                ci = stats.probability_of_improvement_ci(a.returns, b.returns, n_boot=1000, rng=seed)
-                lines.append(f"| {task} | {a.method} | {b.method} | {ci.point:.3f} [{ci.low:.3f}, {ci.high:.3f}] |")
+                ci = stats.probability_of_improvement_ci(other.returns, ref.returns, n_boot=1000, rng=seed)
+                seeds = min(len(other.train_seeds), len(ref.train_seeds))
+                note = "1 seed: CI over maps and episodes only" if seeds == 1 else str(seeds)
+                lines.append(
+                    f"| {task} | {other.method} | {ref.method} ({role}) | "
+                    f"{ci.point:.3f} [{ci.low:.3f}, {ci.high:.3f}] | {note} |"
+                )
     return "\n".join(lines) if len(lines) > 2 else ""
 
 
@@ -335,13 +347,15 @@ def write_report(
     runs: str | Path | None = None,
     progress: bool = False,
     compare: tuple[str, ...] = ("paper",),
+    baseline: str | None = None,
 ) -> Path:
     """Write ``out/index.md`` with the tables (also as CSV and JSON) and the figures.
 
     ``runs``: a folder of training runs, for learning curves. ``progress`` shows a bar of the
     tasks whose figures are drawn, on a terminal. ``compare``: reference rows shown beside the
     store's methods (:data:`COMPARE`; ``()`` or ``("none",)``: none). They are never stored, so
-    they set no best-known score."""
+    they set no best-known score. ``baseline``: a method the probability-of-improvement table
+    compares every method with, beside the strongest one."""
     unknown = set(compare) - set(COMPARE)
     if unknown:
         raise ReportError(f"unknown --compare {sorted(unknown)[0]!r}; choose from {', '.join(COMPARE)}")
@@ -451,10 +465,12 @@ def write_report(
         ]
         for task in sorted({r["task"] for r in rows}):
             lines += [f"*{task}*", "", reference_table(rows, task, compare), ""]
-    improvements = improvement_table(tables, store)
+    improvements = improvement_table(tables, store, baseline=baseline)
     if improvements:
         lines += [
-            "**Probability of improvement** (per map, over seeds and episodes; rliable's definition)",
+            "**Probability of improvement** over the strongest method of each task"
+            + (f" and over {baseline}" if baseline else "")
+            + " (per map, over seeds and episodes; rliable's definition)",
             "",
             improvements,
             "",

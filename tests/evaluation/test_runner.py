@@ -187,3 +187,26 @@ def test_a_run_that_has_not_ended_an_episode_is_skipped_not_fatal(tmp_path):
     by_task, skipped = _learning_curves(tmp_path)
     assert list(by_task[None]) == ["old"]
     assert len(skipped) == 1 and "young: no episode has ended yet" in skipped[0]
+
+
+def test_the_improvement_table_reads_against_the_strongest_method_in_score_order():
+    from evaluation.report import ScoreTable, improvement_table
+
+    rng = np.random.default_rng(0)
+
+    def table(method, level, seeds):
+        returns = level + rng.normal(0, 1, size=(seeds, 20, 2))
+        return ScoreTable(method, "PointTSP", tuple(range(seeds)), tuple(range(20)), returns, returns,
+                          np.zeros(returns.shape, bool), [], 0)  # fmt: skip
+
+    tables = [table("random", 0.0, 1), table("scripted", 25.0, 1), table("ppo", 10.0, 3)]
+    lines = improvement_table(tables, None, baseline="random").splitlines()[2:]
+    cells = [[c.strip() for c in line.split("|")[1:-1]] for line in lines]
+    # Against the strongest (scripted), in the order of the scores; then against the chosen one.
+    assert [(c[1], c[2]) for c in cells] == [
+        ("ppo", "scripted (strongest)"), ("random", "scripted (strongest)"),
+        ("scripted", "random (chosen baseline)"), ("ppo", "random (chosen baseline)"),
+    ]  # fmt: skip
+    p = {(c[1], c[2].split()[0]): float(c[3].split()[0]) for c in cells}
+    assert p[("ppo", "scripted")] < 0.01 and p[("scripted", "random")] > 0.99  # not 0.000 the wrong way round
+    assert all(c[4].startswith("1 seed") for c in cells)  # random and scripted have one seed each
