@@ -289,7 +289,12 @@ def plot_learning_curves(
     with _figure(CURVE_FIGSIZE) as (fig, ax):
         for m, (method, (n, (grid, mean, low, high))) in enumerate(bands.items()):
             colour = f"C{m % 10}"
-            ax.plot(grid, mean, color=colour, lw=1.5, label=f"{method} (mean of {n} seed{'s' if n != 1 else ''})")
+            label = f"{method} (mean of {n} seed{'s' if n != 1 else ''})"
+            if len(grid) == 1:  # one logged point: a marker with its min-max bar, not an invisible line
+                bar = [[mean[0] - low[0]], [high[0] - mean[0]]]
+                ax.errorbar(grid, mean, yerr=bar, fmt="o", color=colour, capsize=4, label=label)
+                continue
+            ax.plot(grid, mean, color=colour, lw=1.5, label=label)
             # The band is unlabelled: the caption says what it is, once for all methods.
             ax.fill_between(grid, low, high, color=colour, alpha=0.2, lw=0)
         ax.set_xlabel("frames")

@@ -189,6 +189,12 @@ def test_learning_curves_from_csv_logs(tmp_path):
     assert plt.get_fignums() == []
 
 
+def test_a_run_with_one_logged_point_is_drawn_as_a_point_with_its_band(tmp_path):
+    one = {"PPO": [(np.array([64_000.0]), np.array([3.0])), (np.array([64_000.0]), np.array([5.0]))]}
+    out = figures.plot_learning_curves(one, tmp_path / "one.png")
+    check_png(out, figures.CURVE_FIGSIZE, series_colours=["C0"])  # before: a blank axes (a line of one point)
+
+
 def test_learning_curves_name_the_bad_method(tmp_path):
     good = [(np.array([0.0, 1.0]), np.array([0.0, 1.0]))]
     with pytest.raises(ValueError, match="'broken'.*no seeds"):
