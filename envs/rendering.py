@@ -138,11 +138,15 @@ def draw_instance(
     return ax
 
 
-def save_figure(fig: Figure, path: str | Path) -> Path:
-    """Save a matplotlib figure as PNG atomically (:func:`envs._io.atomic_path`)."""
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
-    return Path(path)
+def save_figure(fig: Figure, path: str | Path, vector: tuple[str, ...] = ()) -> Path:
+    """Save a matplotlib figure as PNG atomically (:func:`envs._io.atomic_path`), and in each
+    ``vector`` format (``pdf``, ``svg``) beside it under the same name; returns the PNG's path."""
+    path = Path(path)
+    for fmt in ("png", *vector):
+        target = path if fmt == "png" else path.with_suffix(f".{fmt}")
+        with atomic_path(target, suffix=f".{fmt}") as tmp:
+            fig.savefig(tmp, format=fmt, bbox_inches="tight")
+    return path
 
 
 def save_frame(frame: np.ndarray, path: str | Path) -> Path:

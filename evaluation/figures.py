@@ -57,7 +57,9 @@ __all__ = [
 ]
 
 DPI = 100
-"""Resolution of every figure, in pixels per inch."""
+"""Resolution of every figure's PNG, in pixels per inch."""
+VECTOR_FORMATS = ("pdf", "svg")
+"""Every figure is also written in these formats beside its PNG (same name), for a paper."""
 BAR_FIGSIZE = (7.0, 4.0)
 """Inches, for the grouped bar chart."""
 CURVE_FIGSIZE = (6.0, 4.0)
@@ -170,7 +172,7 @@ def plot_normalised_returns(
             f"bars: {statistic}; whiskers: {level_text} bootstrap CI",
         )
         _legend_outside(ax)
-        return save_figure(fig, path)
+        return save_figure(fig, path, VECTOR_FORMATS)
 
 
 # ----------------------------------------------------------------- learning curves
@@ -307,7 +309,7 @@ def plot_learning_curves(
             "line: mean over training seeds; shaded: min-max over seeds (where every seed has data)",
         )
         _legend_outside(ax)
-        return save_figure(fig, path)
+        return save_figure(fig, path, VECTOR_FORMATS)
 
 
 # ----------------------------------------------------------------- return variance
@@ -363,7 +365,7 @@ def plot_return_variance(variances: Mapping[float, np.ndarray], path: str | Path
             f"sample variance over rollouts of the return truncated at h steps ({scale_note})",
         )
         _legend_outside(ax)
-        return save_figure(fig, path)
+        return save_figure(fig, path, VECTOR_FORMATS)
 
 
 # ------------------------------------------------------------------- visit times
@@ -435,7 +437,7 @@ def plot_cumulative_visit_times(times: Mapping[str, np.ndarray], path: str | Pat
             "mean env step of the i-th zone entry, over episodes that reached i zones",
         )
         _legend_outside(ax)
-        return save_figure(fig, path)
+        return save_figure(fig, path, VECTOR_FORMATS)
 
 
 # -------------------------------------------------------------------- trajectories
@@ -460,4 +462,4 @@ def plot_trajectories(
     """
     with _figure(TRAJECTORY_FIGSIZE) as (fig, ax):
         draw_instance(instance, ax, trajectories=dict(trajectories), order=order, title=title)
-        return save_figure(fig, path)
+        return save_figure(fig, path, VECTOR_FORMATS)

@@ -184,6 +184,56 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join([head, rule, *body])
 
 
+_LATEX_SPECIAL = {c: "\\" + c for c in "&%$#_{}"} | {
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    "\\": r"\textbackslash{}",
+}
+
+
+def latex_escape(text: str) -> str:
+    """``text`` safe in a LaTeX table cell (its special characters escaped; γ, ×, − kept as UTF-8)."""
+    return "".join(_LATEX_SPECIAL.get(c, c) for c in text)
+
+
+def _booktabs(header: list[str], body: list[list[str]], align: str) -> str:
+    lines = [rf"\begin{{tabular}}{{{align}}}", r"\toprule", " & ".join(map(latex_escape, header)) + r" \\", r"\midrule"]
+    lines += [" & ".join(map(latex_escape, row)) + r" \\" for row in body]
+    return "\n".join([*lines, r"\bottomrule", r"\end{tabular}"])
+
+
+def latex_tables(rows: list[dict]) -> str:
+    """The report's tables for a paper (booktabs; ``\\usepackage{booktabs}``): methods × tasks
+    normalised IQM [90 % CI], raw return at γ_eval 1 / 0.99 and success, then every figure per
+    method and task."""
+    tasks = sorted({r["task"] for r in rows})
+    methods = sorted({r["method"] for r in rows})
+    cell = {(r["method"], r["task"]): r for r in rows}
+    out = []
+    for title, render in (
+        ("Normalised return, IQM [90 % CI]", lambda r: _fmt(r, "normalised_iqm")),
+        ("Raw return, γ_eval = 1 / 0.99", lambda r: f"{r['return_mean']:.2f} / {r['return_099_mean']:.3f}"),
+        ("Success rate", lambda r: f"{r['success_rate']:.2f}"),
+    ):
+        body = [[m, *(render(cell[(m, t)]) if (m, t) in cell else "—" for t in tasks)] for m in methods]
+        out += [f"% {title}", _booktabs(["method", *tasks], body, "l" + "r" * len(tasks)), ""]
+    body = []
+    for row in rows:
+        body.append(
+            [
+                str(row.get(k, "—"))
+                if k in ("method", "task", "seeds", "instances", "episodes", "new_best")
+                else _fmt(row, k)
+                for k, _ in _COLUMNS
+            ]
+        )
+    out += [
+        "% Every figure per method and task",
+        _booktabs([label for _, label in _COLUMNS], body, "ll" + "r" * (len(_COLUMNS) - 2)),
+    ]
+    return "\n".join(out) + "\n"
+
+
 def pivot_tables(rows: list[dict]) -> str:
     """Methods × tasks: normalised IQM with CI, then the paper's Table 1 (raw return at γ_eval
     1 and 0.99), then success rates."""
@@ -372,6 +422,7 @@ def write_report(
     atomic_write(out / "results.md", markdown_table(rows) + "\n")
     atomic_write(out / "results.csv", _csv_text(rows))
     atomic_write(out / "results.json", json.dumps(rows, indent=1))
+    atomic_write(out / "results.tex", latex_tables(rows))
 
     fig_dir = out / "figures"
     # (caption, figure file, lines under it: what a figure of scores was computed on)
@@ -445,7 +496,8 @@ def write_report(
         "ever recorded, so it never exceeds 1); confidence intervals resample training seeds and "
         "instances within seeds (2000 bootstrap samples).",
         "",
-        "Tables: [Markdown](results.md) · [CSV](results.csv) · [JSON](results.json)",
+        "Tables: [Markdown](results.md) · [CSV](results.csv) · [JSON](results.json) · "
+        "[LaTeX, booktabs](results.tex); every figure also as PDF and SVG beside its PNG",
         "",
         pivot_tables(rows),
         "**What each row was computed on**",

@@ -290,3 +290,14 @@ def test_trajectories_close_the_figure_on_error(tmp_path):
         figures.plot_trajectories(instance, {"flat": np.zeros(10)}, tmp_path / "bad.png")
     assert plt.get_fignums() == []
     assert not (tmp_path / "bad.png").exists()
+
+
+def test_every_figure_has_a_pdf_and_an_svg_beside_its_png(tmp_path):
+    import xml.etree.ElementTree as ElementTree
+
+    curves = {"PPO": [(np.array([0.0, 1e6, 2e6]), np.array([0.0, 2.0, 3.0]))]}
+    png = figures.plot_learning_curves(curves, tmp_path / "curves.png")
+    pdf, svg = png.with_suffix(".pdf").read_bytes(), png.with_suffix(".svg")
+    assert pdf.startswith(b"%PDF-") and pdf.rstrip().endswith(b"%%EOF") and len(pdf) > 1000
+    root = ElementTree.parse(svg).getroot()  # parses as XML
+    assert root.tag.endswith("svg") and len(list(root.iter())) > 50  # drawn, not an empty canvas

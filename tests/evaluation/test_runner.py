@@ -122,6 +122,32 @@ def test_report_writes_tables_and_figures(tmp_path):
     assert combrl_cli.main(["report", "--store", str(store_path), "--out", str(out), "--compare", "none",
                             "--runs", str(tmp_path / "no_runs")]) == 0  # fmt: skip
     assert "Beside published scores" not in (out / "index.md").read_text()
+    check_booktabs((out / "results.tex").read_text(), tables=4, rows=len(rows))
+    for png in figures:  # every figure also as a vector file beside it
+        assert png.with_suffix(".pdf").read_bytes().startswith(b"%PDF-") and png.with_suffix(".svg").exists()
+
+
+def check_booktabs(tex: str, *, tables: int, rows: int) -> None:
+    """No TeX engine installs from the package registries here, so the LaTeX is checked as text:
+    balanced tabulars and braces, the booktabs rules in order, every row as wide as its header,
+    and no unescaped special character in a cell."""
+    import re
+
+    assert tex.count(r"\begin{tabular}") == tex.count(r"\end{tabular}") == tables
+    depth = 0
+    for i, c in enumerate(tex):
+        if c in "{}" and (i == 0 or tex[i - 1] != "\\"):
+            depth += 1 if c == "{" else -1
+            assert depth >= 0
+    assert depth == 0
+    for block in tex.split(r"\begin{tabular}")[1:]:
+        body = block.split(r"\end{tabular}")[0]
+        lines = [line for line in body.splitlines() if line.endswith(r"\\")]
+        assert body.index(r"\toprule") < body.index(r"\midrule") < body.index(r"\bottomrule")
+        widths = {len(re.split(r"(?<!\\)&", line)) for line in lines}
+        assert len(widths) == 1, widths  # every row as wide as the header
+        assert not re.search(r"(?<!\\)[%#_$]", body)
+    assert len([line for line in tex.split("% Every figure")[1].splitlines() if line.endswith(r"\\")]) == rows + 1
 
 
 def test_report_cli_errors(tmp_path, capsys):
