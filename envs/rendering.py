@@ -120,6 +120,7 @@ def draw_instance(
     if order is not None:
         points = np.vstack([instance.robot_xy, instance.zones[list(order)]])
         ax.plot(points[:, 0], points[:, 1], "--", color="0.4", lw=0.8, zorder=1, label="plan")
+    reach = half  # the view holds the arena and every path, one that leaves the arena included
     if trajectories is not None:
         items: Iterable[tuple[str | None, np.ndarray]] = (
             trajectories.items() if isinstance(trajectories, dict) else ((None, path) for path in trajectories)
@@ -127,8 +128,10 @@ def draw_instance(
         for path_label, path in items:
             path = np.asarray(path)
             ax.plot(path[:, 0], path[:, 1], lw=1.2, zorder=5, label=path_label)
-    ax.set_xlim(-half - 0.2, half + 0.2)
-    ax.set_ylim(-half - 0.2, half + 0.2)
+            if len(path):
+                reach = max(reach, float(np.abs(path).max()))
+    ax.set_xlim(-reach - 0.2, reach + 0.2)
+    ax.set_ylim(-reach - 0.2, reach + 0.2)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

@@ -284,6 +284,20 @@ def test_trajectories(tmp_path):
     assert plt.get_fignums() == []
 
 
+def test_a_path_that_leaves_the_arena_is_drawn_whole():
+    from envs.rendering import draw_instance
+
+    instance = envs.make_instance("PointTSP", 1_000_000)
+    path = np.array([instance.robot_xy, [2.9, 0.0], [4.5, -3.8]])  # out past the east wall
+    ax = draw_instance(instance, trajectories={"flat": path})
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert x1 >= 4.5 and y0 <= -3.8 and x1 - x0 == pytest.approx(y1 - y0)  # still square
+    plt.close("all")
+    ax = draw_instance(instance, trajectories={"flat": path[:2]})
+    assert ax.get_xlim() == pytest.approx((-3.2, 3.2))  # inside the arena: the arena's view
+    plt.close("all")
+
+
 def test_trajectories_close_the_figure_on_error(tmp_path):
     instance = envs.make_instance("PointTSP", 1_000_000)
     with pytest.raises(IndexError):
