@@ -474,10 +474,21 @@ def write_report(
             )
         )
     curves_by_task, skipped_runs = _learning_curves(Path(runs)) if runs is not None else ({}, [])
+    eval_curves, _ = _learning_curves(Path(runs), "eval_return_mean") if runs is not None else ({}, [])
+    for task, curves in eval_curves.items():  # first: the return on the evaluation maps
+        name = "eval_learning_curves.png" if task is None else f"{task.lower()}_eval_learning_curves.png"
+        made.append(
+            (
+                f"Learning curves on the evaluation maps{'' if task is None else ' of ' + task} (mean and band "
+                "over seeds; one episode on each of the first maps per point)",
+                figures.plot_learning_curves(curves, fig_dir / name, ylabel="return on the evaluation maps"),
+                [],
+            )
+        )
     for task, curves in curves_by_task.items():  # task None: run folders that do not say
         made.append(
             (
-                f"Learning curves{'' if task is None else ' on ' + task} (mean and band over seeds)",
+                f"Learning curves{'' if task is None else ' on ' + task}: training return (mean and band over seeds)",
                 figures.plot_learning_curves(
                     curves, fig_dir / ("learning_curves.png" if task is None else f"{task.lower()}_learning_curves.png")
                 ),
@@ -547,8 +558,10 @@ def write_report(
 Curves = dict[str, list[tuple[np.ndarray, np.ndarray]]]
 
 
-def _learning_curves(runs: Path) -> tuple[dict[str | None, Curves], list[str]]:
-    """({task or None: {method: [(frames, returns) per seed]}}, skipped).
+def _learning_curves(runs: Path, column: str = "episode_return_mean") -> tuple[dict[str | None, Curves], list[str]]:
+    """({task or None: {method: [(frames, values) per seed]}}, skipped) of one logged ``column``:
+    the training return, or ``eval_return_mean`` (the return on the first evaluation maps, which
+    runs log when asked: a run without it is left out of those curves without a warning).
 
     Grids (a folder with ``grid.json``: ``runs`` itself or one below it) give one set of curves
     per task, each trial's method as the store names it. Other runs are
@@ -571,9 +584,13 @@ def _learning_curves(runs: Path) -> tuple[dict[str | None, Curves], list[str]]:
     skipped: list[str] = []
     for csv_path, task, method in found:
         try:
-            frames, returns = read_training_csv(csv_path)
+            frames, returns = read_training_csv(csv_path, y=column)
         except (ValueError, OSError, UnicodeDecodeError) as error:
+            if column != "episode_return_mean" and f"no column {column!r}" in str(error):
+                continue  # a run that did not log evaluation-map returns
             skipped.append(f"{csv_path.parent}: {str(error).splitlines()[0]}")
+            continue
+        if frames.size == 0 and column != "episode_return_mean":
             continue
         if frames.size == 0:  # a run too young to have finished an episode has no curve yet
             skipped.append(f"{csv_path.parent}: no episode has ended yet (no return logged)")

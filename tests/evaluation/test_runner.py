@@ -201,6 +201,30 @@ def test_report_draws_learning_curves_from_training_runs(tmp_path):
     assert list(frames) == [100, 200, 400] and list(returns) == [1.0, 2.0, 4.0]  # blank rows skipped
 
 
+def test_the_report_draws_the_evaluation_map_curves_first_where_runs_logged_them(tmp_path):
+    from evaluation.report import _learning_curves
+
+    (tmp_path / "runs" / "ppo").mkdir(parents=True)
+    (tmp_path / "runs" / "ppo" / "progress.csv").write_text(
+        "frames,episode_return_mean,eval_return_mean\n100,1.0,\n200,2.0,5.0\n300,3.0,\n400,4.0,7.5\n"
+    )
+    (tmp_path / "runs" / "old").mkdir()  # logged before the column existed: no evaluation curve, no warning
+    (tmp_path / "runs" / "old" / "progress.csv").write_text("frames,episode_return_mean\n100,1.0\n")
+    by_task, skipped = _learning_curves(tmp_path / "runs", "eval_return_mean")
+    assert skipped == [] and list(by_task[None]) == ["ppo"]
+    frames, values = by_task[None]["ppo"][0]
+    assert list(frames) == [200, 400] and list(values) == [5.0, 7.5]
+    store_path = tmp_path / "s.sqlite"
+    assert combrl_cli.main(["evaluate", "--policy", "random", "--task", "pointtsp", "--episodes", "1",
+                            "--instances", "1000000", "--store", str(store_path)]) == 0  # fmt: skip
+    out = tmp_path / "report"
+    args = ["report", "--store", str(store_path), "--out", str(out), "--runs", str(tmp_path / "runs")]
+    assert combrl_cli.main(args) == 0
+    index = (out / "index.md").read_text()
+    assert index.index("Learning curves on the evaluation maps") < index.index("Learning curves: training return")
+    assert (out / "figures" / "eval_learning_curves.png").exists()
+
+
 def test_a_run_that_has_not_ended_an_episode_is_skipped_not_fatal(tmp_path):
     from evaluation.report import _learning_curves
 
