@@ -56,7 +56,24 @@ RESULTS = Path("benchmarks/results")
 STORE = RESULTS / "study_store.sqlite"
 METHODS: dict[str, tuple[str, str]] = {name: (name, PRESET_CONTROLLERS.get(name, "flat")) for name in PRESETS}
 METHODS["plan-following"] = ("ppo-0.99", "plan-following")
-"""name -> (preset, controller)."""
+"""name -> (preset, controller). A method may add ``+FIELD=VALUE`` overrides to a name, e.g.
+``ppo-0.99+init=pytorch``: the reference's learner with one row put back as the toolkit's earlier
+one (its ``learner`` column is then ``custom``), to find which of them holds PPO back."""
+
+
+def method_setup(method: str) -> tuple[str, str, dict[str, Any]]:
+    """(preset, controller, configuration overrides) of a study method name."""
+    from evaluation.grid import parse_overrides
+
+    name, *items = method.split("+")
+    if name not in METHODS:
+        raise SystemExit(f"unknown method {name!r}; choose one of {', '.join(METHODS)} (with +FIELD=VALUE overrides)")
+    preset_name, controller = METHODS[name]
+    try:
+        return preset_name, controller, dict(parse_overrides(items))
+    except ValueError as error:
+        raise SystemExit(f"method {method!r}: {error}") from None
+
 
 SCRIPTED = {"PointTSP": 25.48, "TimedTSP": 23.38, "ColourMatch": 19.60}
 """The scripted controller's mean return on the 100 evaluation maps (the best-known store's)."""
@@ -81,7 +98,7 @@ SEED_FIELDS = ["method", "learner", "frames", "seeds", "eval_return_mean", "ci_l
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="PointTSP")
-    parser.add_argument("--methods", nargs="+", default=["ppo-0.99"], choices=list(METHODS))
+    parser.add_argument("--methods", nargs="+", default=["ppo-0.99"], help=f"of {', '.join(METHODS)}, +FIELD=VALUE")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--frames", type=int, nargs="+", default=[1_000_000, 2_000_000])
     parser.add_argument("--until", nargs="*", default=[], metavar="SEED=FRAMES",
@@ -93,6 +110,8 @@ def main() -> None:
     parser.add_argument("--runs", type=Path, default=RESULTS / "study_runs" / "reference")
     parser.add_argument("--store", type=Path, default=STORE)
     args = parser.parse_args()
+    for method in args.methods:  # every name and override checked before anything trains
+        method_setup(method)
     task = envs.canonical_task_name(args.task)
     out = RESULTS / ("learning_study" + ("" if task == "PointTSP" else f"_{task}"))
     until = {seed: max(args.frames) for seed in args.seeds}
@@ -105,25 +124,29 @@ def main() -> None:
             if frames > until[seed]:
                 continue
             for method in args.methods:
-                if any(_is(r, method, "reference", seed) and r["frames"] >= frames for r in rows):
-                    continue  # measured before the study stopped
                 last = args.finish and frames == max(f for f in args.frames if f <= until[seed])
+                if any(_is(r, method, seed) and r["frames"] >= frames for r in rows):  # measured before
+                    resume_state = args.runs / task / method / f"seed{seed}" / "checkpoint.pt"
+                    if last and resume_state.exists():  # finished now: the points and logs are its evidence
+                        resume_state.unlink()
+                    continue
                 row = _point(task, method, seed, frames, args, last)
-                rows = [r for r in rows if not (_is(r, method, "reference", seed) and r["frames"] == row["frames"])]
+                rows = [r for r in rows if not (_is(r, method, seed) and r["frames"] == row["frames"])]
                 rows.append(row)
                 print(row, flush=True)
                 _write(rows, out, task, args.store)
 
 
-def _is(row: dict, method: str, learner: str, seed: int) -> bool:
-    return (row["method"], row["learner"], row["seed"]) == (method, learner, seed)
+def _is(row: dict, method: str, seed: int) -> bool:
+    """``row`` is a point of this study's run of ``method`` and ``seed`` (not an earlier learner's)."""
+    return (row["method"], row["seed"]) == (method, seed) and row["learner"] != "earlier"
 
 
 def _point(task: str, method: str, seed: int, frames: int, args: argparse.Namespace, last: bool) -> dict[str, Any]:
     """Train ``method``'s run of ``seed`` on to ``frames`` (resuming it), keep its weights there,
     evaluate them on the protocol into the study store; the CSV row. ``last``: the run ends here
     (its resume state is removed)."""
-    preset_name, controller = METHODS[method]
+    preset_name, controller, overrides = method_setup(method)
     run = args.runs / task / method / f"seed{seed}"
     start = time.perf_counter()
     if (run / "checkpoint.pt").exists():
@@ -131,7 +154,7 @@ def _point(task: str, method: str, seed: int, frames: int, args: argparse.Namesp
     elif (run / "points").exists():
         raise SystemExit(f"{run} has study points but no resume state: it was finished; choose another --runs")
     else:
-        config = preset(preset_name, task)
+        config = preset(preset_name, task, **overrides)
         trainer = trainer_class(controller)(task, config, seed=seed, out=run, preset=preset_name, controller=controller)
         resolved = trainer.resolved_config()
         atomic_write(run / "config.json", json.dumps(resolved, indent=1) + "\n")
@@ -162,7 +185,7 @@ def _point(task: str, method: str, seed: int, frames: int, args: argparse.Namesp
             )
 
         result = evaluated()
-        if controller == "zone-goals":
+        if controller == "zone-goals" and "+" not in method:
             rules = ["uniform", "nearest"] + (["earliest-deadline"] if task == "TimedTSP" else [])
             for rule in rules:
                 ablation[f"high_{rule.replace('-', '_')}"] = float(evaluated(rule).returns.mean())
@@ -215,12 +238,15 @@ def _value(key: str, text: str) -> Any:
 
 
 def seed_table(rows: list[dict[str, Any]], task: str, store_path: Path) -> list[dict[str, Any]]:
-    """Per (method, frames) of the reference learner: the mean over seeds with a 90 % bootstrap
-    interval over seeds and maps (SPEC §7), from the per-episode returns in the study store."""
+    """Per (method, frames) of this study's runs (not the earlier learner's rows): the mean over
+    seeds with a 90 % bootstrap interval over seeds and maps (SPEC §7), from the per-episode
+    returns in the study store."""
     points: dict[tuple[str, int], list[int]] = {}
+    learners: dict[str, str] = {}
     for r in rows:
-        if r["learner"] == "reference":
+        if r["learner"] != "earlier":
             points.setdefault((r["method"], r["frames"]), []).append(r["seed"])
+            learners[r["method"]] = r["learner"]
     table = []
     with BestKnownStore(store_path) as store:
         for (method, frames), seeds in sorted(points.items()):
@@ -236,7 +262,7 @@ def seed_table(rows: list[dict[str, Any]], task: str, store_path: Path) -> list[
             table.append(
                 {
                     "method": method,
-                    "learner": "reference",
+                    "learner": learners[method],
                     "frames": frames,
                     "seeds": " ".join(map(str, sorted(by_seed))),
                     "eval_return_mean": float(scores.mean()),
@@ -270,7 +296,8 @@ def _write(rows: list[dict[str, Any]], out: Path, task: str, store_path: Path) -
         )
         x, y, lo, hi = map(np.array, zip(*pts, strict=True))
         seeds = max(len(r["seeds"].split()) for r in table if r["method"] == method)
-        (line,) = ax.plot(x, y, marker="o", label=f"{method} (reference learner, ≤{seeds} seeds, 90 % CI)")
+        learner = next(r["learner"] for r in table if r["method"] == method)
+        (line,) = ax.plot(x, y, marker="o", label=f"{method} ({learner} learner, ≤{seeds} seeds, 90 % CI)")
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
     for method in dict.fromkeys(r["method"] for r in rows if r["learner"] == "earlier"):
         pts = sorted(

@@ -28,7 +28,7 @@ def study(tmp_path, monkeypatch):
     spec.loader.exec_module(module)
     sys.path.remove(str(ROOT / "benchmarks"))
     real = module.preset
-    monkeypatch.setattr(module, "preset", lambda name, task: dataclasses.replace(real(name, task), **TINY))
+    monkeypatch.setattr(module, "preset", lambda name, task, **kw: dataclasses.replace(real(name, task, **kw), **TINY))
     monkeypatch.setattr(module, "RESULTS", tmp_path)
     monkeypatch.setattr(envs, "EVALUATION_SEEDS", envs.EVALUATION_SEEDS[:3])
     return module
@@ -74,6 +74,14 @@ def test_a_study_over_seeds_resumes_and_keeps_its_evidence(study, tmp_path):
     )
     assert int(first["episodes"]) == 2 * 3 * 2  # seeds × maps × episodes
     assert (tmp_path / "learning_study_TimedTSP.png").stat().st_size > 0
+    # A method with one row of the earlier learner put back is another method, learner custom.
+    _run(study, tmp_path, "--task", "TimedTSP", "--methods", "ppo-0.99+entropy=sum", "--episodes", "1",
+         "--seeds", "0", "--frames", "256")  # fmt: skip
+    custom = [r for r in _rows(tmp_path / "learning_study_TimedTSP.csv") if r["method"] == "ppo-0.99+entropy=sum"]
+    assert [(r["learner"], r["frames"]) for r in custom] == [("custom", "256")]
+    rows = [r for r in _rows(tmp_path / "learning_study_TimedTSP.csv") if r["method"] == "ppo-0.99"]
+    with pytest.raises(SystemExit, match="bad override"):
+        _run(study, tmp_path, "--methods", "ppo-0.99+entropi=sum")
     # Run again: every point is there, nothing is trained or evaluated twice.
     _run(study, tmp_path, *common, "--seeds", "0", "1", "--frames", "256", "512", "--until", "1=256", "--finish")
-    assert _rows(tmp_path / "learning_study_TimedTSP.csv") == rows
+    assert [r for r in _rows(tmp_path / "learning_study_TimedTSP.csv") if r["method"] == "ppo-0.99"] == rows

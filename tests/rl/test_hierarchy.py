@@ -298,7 +298,8 @@ def test_every_hierarchical_preset_trains_two_updates_with_finite_logged_scalars
     assert result.updates == 2
     rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
     assert len(rows) == 2
-    optional = {"value_std_mean", "episode_return_mean", "success_rate"}  # no PPO-VD; no episode ended yet
+    # no PPO-VD; no episode ended yet; no evaluation-map curve asked for
+    optional = {"value_std_mean", "episode_return_mean", "success_rate", "eval_return_mean"}
     for row in rows:
         for key, value in row.items():
             if value == "" and key in optional:

@@ -30,6 +30,9 @@ def test_every_preset_trains_logs_finite_scalars_and_checkpoints(name, tmp_path)
             if key == "value_std_mean" and not PRESETS[name].value_distribution:
                 assert value == ""  # PPO has no value distribution to report
                 continue
+            if key == "eval_return_mean":
+                assert value == ""  # no evaluation-map curve was asked for
+                continue
             assert math.isfinite(float(value)), (key, value)
     assert any((tmp_path / "tensorboard").iterdir())
     # The checkpoint loads back into a model with the same outputs.
