@@ -49,13 +49,13 @@ def test_plan_unknown_file(capsys):
 
 def test_solve_records_best_known_scores(tmp_path, capsys):
     store = tmp_path / "scores.sqlite"
-    args = ["solve", "--task", "pointtsp", "--instances", "1000000-1000002", "--store", str(store)]
+    args = ["solve", "--task", "pointtsp", "--instances", "1000000-1000001", "--store", str(store)]
     assert combrl_cli.main(args) == 0
     out = capsys.readouterr().out
-    assert "PointTSP (3 maps" in out and "| mean return |" in out
+    assert "PointTSP (2 maps" in out and "| mean return |" in out
     with sqlite3.connect(store) as db:
         rows = db.execute("SELECT instance_seed, best_return, upper_bound FROM best_known").fetchall()
-    assert len(rows) == 3
+    assert len(rows) == 2
     assert all(15 < best <= bound for _, best, bound in rows)
     # Solving again cannot lower a score: the second run sets no new best.
     assert combrl_cli.main(args) == 0

@@ -91,9 +91,14 @@ def test_report_writes_tables_and_figures(tmp_path):
             == 0
         )
     out = tmp_path / "report"
-    # --runs points at an empty folder: training runs lying around the checkout must not count.
+    # --runs names its folder (training runs lying around the checkout must not count): one run in it
+    # logged its return on the evaluation maps beside its training return.
+    (tmp_path / "runs" / "ppo").mkdir(parents=True)
+    (tmp_path / "runs" / "ppo" / "progress.csv").write_text(
+        "frames,episode_return_mean,eval_return_mean\n100,1.0,\n200,2.0,5.0\n300,3.0,\n400,4.0,7.5\n"
+    )
     assert (
-        combrl_cli.main(["report", "--store", str(store_path), "--out", str(out), "--runs", str(tmp_path / "no_runs")])
+        combrl_cli.main(["report", "--store", str(store_path), "--out", str(out), "--runs", str(tmp_path / "runs")])
         == 0
     )
     index = (out / "index.md").read_text()
@@ -103,7 +108,9 @@ def test_report_writes_tables_and_figures(tmp_path):
     assert 0 < scripted["fraction_of_bound"] <= 1
     assert scripted["new_best"] == 0  # solve had already recorded these scores
     figures = sorted((out / "figures").glob("*.png"))
-    assert len(figures) == 4
+    assert len(figures) == 6  # with the run's two learning-curve figures
+    # Where runs logged evaluation-map returns, those curves come first.
+    assert index.index("Learning curves on the evaluation maps") < index.index("Learning curves: training return")
     for figure in figures:
         image = matplotlib.image.imread(figure)
         assert image.shape[0] > 200 and image.shape[1] > 200
@@ -120,7 +127,7 @@ def test_report_writes_tables_and_figures(tmp_path):
     with BestKnownStore(store_path) as store:
         assert {r.method for r in store.episodes()} == {"scripted", "random"}
     assert combrl_cli.main(["report", "--store", str(store_path), "--out", str(out), "--compare", "none",
-                            "--runs", str(tmp_path / "no_runs")]) == 0  # fmt: skip
+                            "--runs", str(tmp_path / "runs")]) == 0  # fmt: skip
     assert "Beside published scores" not in (out / "index.md").read_text()
     check_booktabs((out / "results.tex").read_text(), tables=4, rows=len(rows))
     for png in figures:  # every figure also as a vector file beside it
@@ -201,7 +208,7 @@ def test_report_draws_learning_curves_from_training_runs(tmp_path):
     assert list(frames) == [100, 200, 400] and list(returns) == [1.0, 2.0, 4.0]  # blank rows skipped
 
 
-def test_the_report_draws_the_evaluation_map_curves_first_where_runs_logged_them(tmp_path):
+def test_evaluation_map_curves_are_read_where_runs_logged_them_and_only_there(tmp_path):
     from evaluation.report import _learning_curves
 
     (tmp_path / "runs" / "ppo").mkdir(parents=True)
@@ -214,15 +221,6 @@ def test_the_report_draws_the_evaluation_map_curves_first_where_runs_logged_them
     assert skipped == [] and list(by_task[None]) == ["ppo"]
     frames, values = by_task[None]["ppo"][0]
     assert list(frames) == [200, 400] and list(values) == [5.0, 7.5]
-    store_path = tmp_path / "s.sqlite"
-    assert combrl_cli.main(["evaluate", "--policy", "random", "--task", "pointtsp", "--episodes", "1",
-                            "--instances", "1000000", "--store", str(store_path)]) == 0  # fmt: skip
-    out = tmp_path / "report"
-    args = ["report", "--store", str(store_path), "--out", str(out), "--runs", str(tmp_path / "runs")]
-    assert combrl_cli.main(args) == 0
-    index = (out / "index.md").read_text()
-    assert index.index("Learning curves on the evaluation maps") < index.index("Learning curves: training return")
-    assert (out / "figures" / "eval_learning_curves.png").exists()
 
 
 def test_a_run_that_has_not_ended_an_episode_is_skipped_not_fatal(tmp_path):

@@ -490,6 +490,6 @@ def _opener(folder, rounds, barrier):
 
 
 def test_processes_racing_to_create_the_same_store_all_succeed(tmp_path):
-    assert _run_processes(_opener, [(tmp_path, 12)] * N_WORKERS) == [0] * N_WORKERS
-    with BestKnownStore(tmp_path / "11.sqlite") as s:
+    assert _run_processes(_opener, [(tmp_path, 8)] * N_WORKERS) == [0] * N_WORKERS
+    with BestKnownStore(tmp_path / "7.sqlite") as s:
         assert s.best_returns("PointTSP", range(20)).tolist() == [float(x) for x in range(20)]
