@@ -169,18 +169,19 @@ _COLUMNS = [
 ]
 
 
+_TEXT_COLUMNS = ("method", "task", "seeds", "instances", "episodes", "new_best")
+"""Columns shown as they are; the others are figures (:func:`_fmt`)."""
+
+
+def _row_cells(row: dict) -> list[str]:
+    """One row of the table of every figure per method and task, as cell texts (:data:`_COLUMNS`)."""
+    return [str(row.get(key, "—")) if key in _TEXT_COLUMNS else _fmt(row, key) for key, _ in _COLUMNS]
+
+
 def markdown_table(rows: list[dict]) -> str:
     head = "| " + " | ".join(label for _, label in _COLUMNS) + " |"
     rule = "|" + "---|" * len(_COLUMNS)
-    body = []
-    for row in rows:
-        cells = []
-        for key, _ in _COLUMNS:
-            if key in ("method", "task", "seeds", "instances", "episodes", "new_best"):
-                cells.append(str(row.get(key, "—")))
-            else:
-                cells.append(_fmt(row, key))
-        body.append("| " + " | ".join(cells) + " |")
+    body = ["| " + " | ".join(_row_cells(row)) + " |" for row in rows]
     return "\n".join([head, rule, *body])
 
 
@@ -206,55 +207,50 @@ def latex_tables(rows: list[dict]) -> str:
     """The report's tables for a paper (booktabs; ``\\usepackage{booktabs}``): methods × tasks
     normalised IQM [90 % CI], raw return at γ_eval 1 / 0.99 and success, then every figure per
     method and task."""
+    tasks, tables = _pivots(rows)
+    out = []
+    for title, body in tables:
+        out += [f"% {title}", _booktabs(["method", *tasks], body, "l" + "r" * len(tasks)), ""]
+    out += [
+        "% Every figure per method and task",
+        _booktabs(
+            [label for _, label in _COLUMNS], [_row_cells(row) for row in rows], "ll" + "r" * (len(_COLUMNS) - 2)
+        ),
+    ]
+    return "\n".join(out) + "\n"
+
+
+_PIVOTS: tuple[tuple[str, Callable[[dict[str, Any]], str]], ...] = (
+    ("Normalised return, IQM [90 % CI]", lambda r: _fmt(r, "normalised_iqm")),
+    (
+        "Raw return, γ_eval = 1 / γ_eval = 0.99 (the paper's Table 1)",
+        lambda r: f"{r['return_mean']:.2f} / {r['return_099_mean']:.3f}",
+    ),
+    ("Success rate", lambda r: f"{r['success_rate']:.2f}"),
+)
+"""The methods × tasks tables: (title, one cell from a row of :func:`summarise`)."""
+
+
+def _pivots(rows: list[dict]) -> tuple[list[str], list[tuple[str, list[list[str]]]]]:
+    """(tasks, [(title, [[method, cell per task] per method]) per table of :data:`_PIVOTS`])."""
     tasks = sorted({r["task"] for r in rows})
     methods = sorted({r["method"] for r in rows})
     cell = {(r["method"], r["task"]): r for r in rows}
-    out = []
-    for title, render in (
-        ("Normalised return, IQM [90 % CI]", lambda r: _fmt(r, "normalised_iqm")),
-        ("Raw return, γ_eval = 1 / 0.99", lambda r: f"{r['return_mean']:.2f} / {r['return_099_mean']:.3f}"),
-        ("Success rate", lambda r: f"{r['success_rate']:.2f}"),
-    ):
-        body = [[m, *(render(cell[(m, t)]) if (m, t) in cell else "—" for t in tasks)] for m in methods]
-        out += [f"% {title}", _booktabs(["method", *tasks], body, "l" + "r" * len(tasks)), ""]
-    body = []
-    for row in rows:
-        body.append(
-            [
-                str(row.get(k, "—"))
-                if k in ("method", "task", "seeds", "instances", "episodes", "new_best")
-                else _fmt(row, k)
-                for k, _ in _COLUMNS
-            ]
-        )
-    out += [
-        "% Every figure per method and task",
-        _booktabs([label for _, label in _COLUMNS], body, "ll" + "r" * (len(_COLUMNS) - 2)),
+    tables = [
+        (title, [[m, *(render(cell[(m, t)]) if (m, t) in cell else "—" for t in tasks)] for m in methods])
+        for title, render in _PIVOTS
     ]
-    return "\n".join(out) + "\n"
+    return tasks, tables
 
 
 def pivot_tables(rows: list[dict]) -> str:
     """Methods × tasks: normalised IQM with CI, then the paper's Table 1 (raw return at γ_eval
     1 and 0.99), then success rates."""
-    tasks = sorted({r["task"] for r in rows})
-    methods = sorted({r["method"] for r in rows})
-    cell = {(r["method"], r["task"]): r for r in rows}
-
-    def table(title: str, render: Callable[[dict[str, Any]], str]) -> list[str]:
-        lines = [f"**{title}**", "", "| method | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
-        for m in methods:
-            lines.append(
-                f"| {m} | " + " | ".join(render(cell[(m, t)]) if (m, t) in cell else "—" for t in tasks) + " |"
-            )
-        return lines + [""]
-
-    out = table("Normalised return, IQM [90 % CI]", lambda r: _fmt(r, "normalised_iqm"))
-    out += table(
-        "Raw return, γ_eval = 1 / γ_eval = 0.99 (the paper's Table 1)",
-        lambda r: f"{r['return_mean']:.2f} / {r['return_099_mean']:.3f}",
-    )
-    out += table("Success rate", lambda r: f"{r['success_rate']:.2f}")
+    tasks, tables = _pivots(rows)
+    out = []
+    for title, body in tables:
+        out += [f"**{title}**", "", "| method | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
+        out += ["| " + " | ".join(cells) + " |" for cells in body] + [""]
     return "\n".join(out)
 
 
