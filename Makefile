@@ -5,40 +5,55 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench clean
+.PHONY: demo test test-slow test-lowest lint bench clean
 
-$(STAMP): pyproject.toml
+# pyproject.toml declares ranges for users; the Makefile installs the exact versions of
+# constraints.txt, with every extra (Ray for the grid, python-tsp, Stable-Baselines3) and the test tools.
+$(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	# torch first and pinned: the CPU wheel on this machine's disk, not a CUDA download.
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e '.[all,test]' -c constraints.txt
 	@$(BIN)/python -c "import numpy; assert numpy.__version__.startswith('2.'), numpy.__version__"
 	touch $(STAMP)
 
 # The main job: best-known scores of the 3 x 100 evaluation maps (plan, certified bound, drive),
 # the evaluation suite for the training-free baseline and a random policy, and its report.
 demo: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl solve --task all --instances eval
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl evaluate --policy scripted --task all
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl evaluate --policy random --task all
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl demo
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/combrl report --out results/report
+	$(BIN)/combrl solve --task all --instances eval
+	$(BIN)/combrl evaluate --policy scripted --task all
+	$(BIN)/combrl evaluate --policy random --task all
+	$(BIN)/combrl demo
+	$(BIN)/combrl report --out results/report
 
 # Lint first (seconds), so that style slips fail fast; then the suite (slow tests excluded).
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q
 
-# ruff (lint and format check) and the type checker over the four packages and the CLI.
+# ruff (lint and format check) and the type checker over the package. mypy cannot follow the
+# editable install's folder mapping, so it reads a tree of links laid out as the wheel is.
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/mypy
+	rm -rf build/typecheck && mkdir -p build/typecheck/combrl
+	ln -s $(CURDIR)/combrl/*.py $(CURDIR)/combrl/py.typed build/typecheck/combrl/
+	for layer in envs planners rl evaluation; do ln -s $(CURDIR)/$$layer build/typecheck/combrl/$$layer; done
+	cd build/typecheck && $(CURDIR)/$(BIN)/mypy --config-file $(CURDIR)/pyproject.toml -p combrl
+
+# The suite with every direct dependency at the bottom of its declared range, in a venv of its own.
+LOWEST := .venv-lowest
+test-lowest:
+	$(PYTHON) -m venv $(LOWEST)
+	$(LOWEST)/bin/pip install --quiet --upgrade pip
+	$(LOWEST)/bin/pip install --quiet torch==2.13.0
+	$(LOWEST)/bin/pip install --quiet -e '.[all,test]' -c constraints-lowest.txt
+	$(LOWEST)/bin/python -m pytest -q -p no:cacheprovider
 
 test-slow: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest -q -m slow
+	$(BIN)/python -m pytest -q -m slow
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/env_throughput.py --out benchmarks/results/env_throughput.json
@@ -50,4 +65,4 @@ bench: $(STAMP)
 		xy-goals zone-goals tsp-solver --out benchmarks/results/training_hrl.json
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) $(LOWEST) build *.egg-info

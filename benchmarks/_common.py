@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from envs._io import atomic_write  # the one atomic writer of the project (envs is the base layer)
+from combrl.envs._io import atomic_write  # the one atomic writer of the project (envs is the base layer)
 
 
 def write_json(report: dict, out: str | Path) -> Path:

@@ -17,9 +17,9 @@ import time
 import numpy as np
 from _common import write_json
 
-import envs
-from planners import bound
-from planners.tasks import straight_line_bound
+from combrl import envs
+from combrl.planners import bound
+from combrl.planners.tasks import straight_line_bound
 
 
 def main() -> None:

@@ -28,8 +28,8 @@ import time
 import numpy as np
 from _common import write_json
 
-from rl import preset
-from rl.training import Trainer
+from combrl.rl import preset
+from combrl.rl.training import Trainer
 
 SHAPES = {
     "256x250-staggered": dict(num_envs=256, stagger_starts=True),

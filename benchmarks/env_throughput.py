@@ -24,8 +24,8 @@ import mujoco
 import numpy as np
 from _common import median_rate, random_stepper, write_json
 
-import envs
-from envs.world import SUBSTEPS
+from combrl import envs
+from combrl.envs.world import SUBSTEPS
 
 
 def bench_batch(task: str, b: int, calls: int, repeats: int) -> dict:

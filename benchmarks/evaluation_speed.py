@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 from _common import write_json
 
-import envs
-from evaluation.runner import evaluate
+from combrl import envs
+from combrl.evaluation.runner import evaluate
 
 
 def env_only(task: str, batch: int, steps: int) -> float:
@@ -41,7 +41,7 @@ def main() -> None:
     args = parser.parse_args()
     rows = []
     # A learned policy of the paper's size (trained for one tiny update: the speed is the point).
-    from rl import Trainer, preset
+    from combrl.rl import Trainer, preset
 
     run = tempfile.mkdtemp()
     trainer = Trainer(

@@ -42,15 +42,15 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-import envs
-from envs._io import atomic_write
-from envs._version import combrl_version
-from envs.rendering import save_figure
-from evaluation import BestKnownStore
-from evaluation.runner import evaluate
-from evaluation.statistics import bootstrap_ci
-from rl import PRESET_CONTROLLERS, PRESETS, Trainer, preset
-from rl.training import trainer_class
+from combrl import envs
+from combrl.envs._io import atomic_write
+from combrl.envs._version import combrl_version
+from combrl.envs.rendering import save_figure
+from combrl.evaluation import BestKnownStore
+from combrl.evaluation.runner import evaluate
+from combrl.evaluation.statistics import bootstrap_ci
+from combrl.rl import PRESET_CONTROLLERS, PRESETS, Trainer, preset
+from combrl.rl.training import trainer_class
 
 RESULTS = Path("benchmarks/results")
 STORE = RESULTS / "study_store.sqlite"
@@ -63,7 +63,7 @@ one (its ``learner`` column is then ``custom``), to find which of them holds PPO
 
 def method_setup(method: str) -> tuple[str, str, dict[str, Any]]:
     """(preset, controller, configuration overrides) of a study method name."""
-    from evaluation.grid import parse_overrides
+    from combrl.evaluation.grid import parse_overrides
 
     name, *items = method.split("+")
     if name not in METHODS:

@@ -17,9 +17,9 @@ import time
 import numpy as np
 from _common import write_json
 
-import envs
-from planners import SolverOptions, solve
-from planners.tasks import problem_for
+from combrl import envs
+from combrl.planners import SolverOptions, solve
+from combrl.planners.tasks import problem_for
 
 
 def summarise(times: list[float], gaps: list[float]) -> dict[str, float | int | None]:

@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-import envs
-from envs._io import atomic_write
-from evaluation import BestKnownStore
-from evaluation.references import REFERENCES_FILE, load_reference_rows, shipped_references, write_references
-from planners.tasks import upper_bound
+from combrl import envs
+from combrl.envs._io import atomic_write
+from combrl.evaluation import BestKnownStore
+from combrl.evaluation.references import REFERENCES_FILE, load_reference_rows, shipped_references, write_references
+from combrl.planners.tasks import upper_bound
 
 
 def main() -> None:

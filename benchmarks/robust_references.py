@@ -24,15 +24,15 @@ from pathlib import Path
 
 import numpy as np
 
-import envs
-from evaluation import BestKnownStore
-from evaluation.best_known import OPTIMISED_METHOD
-from evaluation.references import REFERENCES_FILE, load_reference_rows, shipped_references, write_references
-from evaluation.refine import REFINED_METHOD
-from planners import OptimiserOptions, candidate_plans, optimise_episodes
-from planners.optimise import decode_actions, encode_actions
-from planners.robustness import check_robust
-from planners.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
+from combrl import envs
+from combrl.evaluation import BestKnownStore
+from combrl.evaluation.best_known import OPTIMISED_METHOD
+from combrl.evaluation.references import REFERENCES_FILE, load_reference_rows, shipped_references, write_references
+from combrl.evaluation.refine import REFINED_METHOD
+from combrl.planners import OptimiserOptions, candidate_plans, optimise_episodes
+from combrl.planners.optimise import decode_actions, encode_actions
+from combrl.planners.robustness import check_robust
+from combrl.planners.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
 
 
 def _actions(record: dict) -> np.ndarray | None:

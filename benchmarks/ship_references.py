@@ -9,8 +9,8 @@ Every map of the three tasks' evaluation sets must have a score whose episode re
 import argparse
 from pathlib import Path
 
-from evaluation import BestKnownStore
-from evaluation.references import REFERENCES_FILE, write_references
+from combrl.evaluation import BestKnownStore
+from combrl.evaluation.references import REFERENCES_FILE, write_references
 
 
 def main() -> None:

@@ -30,9 +30,9 @@ import time
 
 from _common import median_rate, random_stepper, write_json
 
-import envs
-from rl import PRESET_CONTROLLERS, preset
-from rl.training import trainer_class
+from combrl import envs
+from combrl.rl import PRESET_CONTROLLERS, preset
+from combrl.rl.training import trainer_class
 
 
 def main() -> None:

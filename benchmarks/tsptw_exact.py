@@ -18,8 +18,8 @@ import time
 
 from _common import write_json
 
-from planners import PlanError, SolverOptions, solve
-from planners.problems import random_tsptw
+from combrl.planners import PlanError, SolverOptions, solve
+from combrl.planners.problems import random_tsptw
 
 
 def main() -> None:

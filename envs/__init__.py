@@ -3,12 +3,11 @@
 Importing this package registers ``combrl/PointTSP-v0``, ``combrl/TimedTSP-v0`` and
 ``combrl/ColourMatch-v0`` for ``gymnasium.make`` and ``gymnasium.make_vec``. The plan-guided
 variants (SPEC section 5) live in :mod:`envs.variants` and take their planner as an argument;
-``import planners`` registers them as ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0``
+``import combrl.planners`` registers them as ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0``
 with the exact planner as default, since this package imports nothing above it.
 
-Importing changes nothing in the process environment. Offscreen rendering without a display
-needs ``MUJOCO_GL=egl`` (or ``osmesa``) set before MuJoCo is first imported; the ``combrl``
-command sets it for itself.
+Importing changes nothing in the process environment. Rendering works without a display and
+without ``MUJOCO_GL`` set: the renderer then picks an offscreen backend itself (EGL, then OSMesa).
 """
 
 import gymnasium
@@ -72,8 +71,8 @@ def _register() -> None:
             continue
         gymnasium.register(
             id=env_id,
-            entry_point="envs.env:TaskEnv",
-            vector_entry_point="envs.env:TaskVectorEnv",
+            entry_point="combrl.envs.env:TaskEnv",
+            vector_entry_point="combrl.envs.env:TaskVectorEnv",
             max_episode_steps=HORIZON,
             kwargs={"task": name},
         )

@@ -7,9 +7,14 @@ Figure 5 (left); the evaluation's figures reuse it.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import contextlib
+import importlib
+import os
+import sys
+import threading
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -25,7 +30,7 @@ if TYPE_CHECKING:  # matplotlib loads only when something is drawn
     from ._batch import TaskBatch
     from .rules import TaskState
 
-__all__ = ["COLOUR_RGBA", "MujocoRenderer", "draw_instance", "save_figure", "save_frame"]
+__all__ = ["COLOUR_RGBA", "MujocoRenderer", "offscreen_renderer", "draw_instance", "save_figure", "save_frame"]
 
 COLOUR_RGBA = np.array([[0.15, 0.35, 0.95, 0.9], [0.15, 0.75, 0.25, 0.9], [0.9, 0.15, 0.15, 0.9]])
 """ColourMatch colours 0 = blue, 1 = green, 2 = red."""
@@ -43,6 +48,69 @@ def _render_model_xml(n_zones: int) -> str:
     return load_model_xml().replace("</worldbody>", bodies + "\n  </worldbody>")
 
 
+HEADLESS_BACKENDS = ("egl", "osmesa")
+"""Offscreen OpenGL backends tried, in this order, on a Linux machine with no display."""
+
+_CONTEXT_CHOICE = threading.Lock()
+
+
+def _headless() -> bool:
+    """MuJoCo's own choice of GL backend would fail: Linux, no display, and MUJOCO_GL not set."""
+    chosen = os.environ.get("MUJOCO_GL") or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    return sys.platform.startswith("linux") and not chosen
+
+
+def _context_class(backend: str) -> Any:
+    """MuJoCo's GL context class for ``backend`` (``egl`` or ``osmesa``). Importing it sets
+    ``PYOPENGL_PLATFORM`` (PyOpenGL reads it once, at its own first import); the process
+    environment is put back as it was, so that the choice stays this renderer's."""
+    before = os.environ.get("PYOPENGL_PLATFORM")
+    try:
+        return importlib.import_module(f"mujoco.{backend}").GLContext
+    finally:
+        if before is None:
+            os.environ.pop("PYOPENGL_PLATFORM", None)
+        else:
+            os.environ["PYOPENGL_PLATFORM"] = before
+
+
+@contextlib.contextmanager
+def _renderers_use(context_class: Any) -> Iterator[None]:
+    """``mujoco.Renderer`` builds its context from ``gl_context.GLContext``, the class MuJoCo picked
+    from ``MUJOCO_GL`` at import; for one construction it uses ``context_class`` instead (the
+    renderer keeps the context it made, so nothing else sees the swap)."""
+    from mujoco.rendering.classic import gl_context
+
+    with _CONTEXT_CHOICE:
+        chosen = gl_context.GLContext
+        gl_context.GLContext = context_class
+        try:
+            yield
+        finally:
+            gl_context.GLContext = chosen
+
+
+def offscreen_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    """A ``mujoco.Renderer`` that works without a display and without the caller setting anything.
+
+    Where ``MUJOCO_GL`` is set or a display is there, MuJoCo's own choice is used. On a headless
+    Linux machine (where MuJoCo would pick GLFW and fail), the first of :data:`HEADLESS_BACKENDS`
+    that makes a context is; ``os.environ`` is left as it was."""
+    if not _headless():
+        return mujoco.Renderer(model, height=height, width=width)
+    failures = []
+    for backend in HEADLESS_BACKENDS:
+        try:
+            with _renderers_use(_context_class(backend)):
+                return mujoco.Renderer(model, height=height, width=width)
+        except Exception as error:  # a missing library raises ImportError, OSError or a GL error
+            failures.append(f"{backend}: {str(error).splitlines()[0] if str(error) else type(error).__name__}")
+    raise RuntimeError(
+        f"no offscreen OpenGL backend works on this machine ({'; '.join(failures)}): install EGL "
+        "(Debian: libegl1) or OSMesa (libosmesa6), or set MUJOCO_GL to a backend that works"
+    )
+
+
 class MujocoRenderer:
     """Offscreen RGB frames of one row of a :class:`~envs._batch.TaskBatch`, from a top camera."""
 
@@ -52,7 +120,7 @@ class MujocoRenderer:
         self._zone_mocap = np.array([self.model.body(f"zone{i}").mocapid[0] for i in range(n_zones)])
         self._zone_geoms = np.array([self.model.geom(f"zone{i}").id for i in range(n_zones)])
         self._camera = self.model.camera("top").id
-        self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+        self._renderer = offscreen_renderer(self.model, height, width)
 
     @staticmethod
     def zone_colours(state: TaskState, row: int) -> np.ndarray:

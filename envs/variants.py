@@ -77,7 +77,7 @@ class _GuidedBatch(TaskBatch):
         if use_plans and planner is None:
             raise ValueError(
                 "this plan-guided env needs a planner: pass planner=… (a callable instance -> zone "
-                "order, e.g. planners.zone_order), or import planners and use the registered id "
+                "order, e.g. combrl.planners.zone_order), or import combrl.planners and use the registered id "
                 f"combrl/{task}-Ordered-v0 / -Goal-v0, whose default planner is the exact one"
             )
         super().__init__(task, batch_size, **kwargs)

@@ -37,7 +37,7 @@ _CTRL_SPEC = mujoco.mjtState.mjSTATE_CTRL
 
 def load_model_xml() -> str:
     """The robot's MJCF, shipped as package data."""
-    return resources.files("envs").joinpath("assets/point.xml").read_text()
+    return resources.files("combrl.envs").joinpath("assets/point.xml").read_text()
 
 
 def _default_threads() -> int:

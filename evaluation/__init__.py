@@ -3,7 +3,7 @@
 The three uses, from Python (the ``combrl`` commands ``solve``, ``evaluate`` and ``report`` call
 exactly these)::
 
-    from evaluation import BestKnownStore, best_known, evaluate, write_report
+    from combrl.evaluation import BestKnownStore, best_known, evaluate, write_report
 
     with BestKnownStore("results/best_known.sqlite") as store:
         scores = best_known(["PointTSP"], store=store)       # plan, bound, drive, record

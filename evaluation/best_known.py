@@ -21,8 +21,8 @@ from typing import Literal
 import numpy as np
 from tqdm import tqdm
 
-import envs
-from planners import (
+from combrl import envs
+from combrl.planners import (
     OptimiserOptions,
     SolverOptions,
     candidate_plans,
@@ -30,10 +30,10 @@ from planners import (
     plan_instance,
     run_plans,
 )
-from planners.bound import inertial_bound
-from planners.optimise import encode_actions
-from planners.tasks import CANDIDATE_SCALES, straight_line_bound
-from planners.travel import MEASURED_ENVELOPES
+from combrl.planners.bound import inertial_bound
+from combrl.planners.optimise import encode_actions
+from combrl.planners.tasks import CANDIDATE_SCALES, straight_line_bound
+from combrl.planners.travel import MEASURED_ENVELOPES
 
 from .references import ensure_references
 from .runner import distinct_maps

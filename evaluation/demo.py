@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-import envs
+from combrl import envs
 
 from .best_known import BASELINE_METHOD
 from .video import record_episode
@@ -63,7 +63,7 @@ def demo_baseline(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from envs.rendering import draw_instance, save_figure, save_frame
+    from combrl.envs.rendering import draw_instance, save_figure, save_frame
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -36,8 +36,8 @@ import numpy.typing as npt  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from envs import Instance  # noqa: E402
-from envs.rendering import draw_instance, save_figure  # noqa: E402
+from combrl.envs import Instance  # noqa: E402
+from combrl.envs.rendering import draw_instance, save_figure  # noqa: E402
 
 from .statistics import Interval  # noqa: E402
 

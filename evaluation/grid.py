@@ -28,10 +28,9 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import envs
-import rl
-from envs._io import atomic_write
-from envs._version import combrl_version
+from combrl import envs, rl
+from combrl.envs._io import atomic_write
+from combrl.envs._version import combrl_version
 
 from .runner import EvaluationResult, evaluate, record_evaluation
 from .store import BestKnownStore, EpisodeRow, StoreError
@@ -219,6 +218,14 @@ def validate(spec: GridSpec) -> GridSpec:
     except (KeyError, ValueError, TypeError) as error:  # ConfigError is a ValueError
         raise GridError(str(error).strip("'\"")) from None
     return spec
+
+
+def require_ray() -> None:
+    """Ray Tune is an optional extra of combrl: say how to install it before anything is written."""
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None or importlib.util.find_spec("ray.tune") is None:
+        raise GridError("combrl grid runs on Ray Tune, which is not installed: pip install 'combrl[grid]'")
 
 
 def check_address(address: str, timeout_s: float = 3.0) -> None:
@@ -489,6 +496,7 @@ def run_grid(
     the finished trials' evaluations in ``store``. ``address`` joins a running Ray cluster;
     ``storage`` (a path or URI shared by the cluster's nodes) is where Tune keeps trials and
     checkpoints, ``out`` by default."""
+    require_ray()
     spec = validate(spec)
     out = Path(out).resolve()
     if (out / SPEC_FILE).exists():
@@ -563,6 +571,7 @@ def resume_grid(
 ) -> GridResult:
     """Continue the grid in ``out`` whose driver stopped: finished trials stay finished,
     unfinished ones resume from their last checkpoints, failed ones are tried again."""
+    require_ray()
     out = Path(out).resolve()
     if not (out / SPEC_FILE).exists():
         raise GridError(f"{out} holds no grid ({SPEC_FILE} is missing): start one with --presets/--tasks/--seeds")

@@ -12,7 +12,7 @@ import functools
 import json
 from importlib import resources
 
-import envs
+from combrl import envs
 
 __all__ = ["PublishedScore", "paper_scores"]
 
@@ -34,7 +34,7 @@ class PublishedScore:
 
 @functools.cache
 def _paper_table() -> dict:
-    return json.loads(resources.files("evaluation").joinpath("data/paper_scores.json").read_text("utf-8"))
+    return json.loads(resources.files("combrl.evaluation").joinpath("data/paper_scores.json").read_text("utf-8"))
 
 
 def paper_scores(task: str) -> list[PublishedScore]:

@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-import envs
-from envs._io import atomic_write
-from planners import Plan, replay_actions, run_plans
-from planners.optimise import decode_actions, drive_plans
+from combrl import envs
+from combrl.envs._io import atomic_write
+from combrl.planners import Plan, replay_actions, run_plans
+from combrl.planners.optimise import decode_actions, drive_plans
 
 from .store import BestKnown, BestKnownStore, StoreError
 

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-import envs
-from planners import Plan
-from planners.optimise import decode_actions, drive_plans, encode_actions
-from planners.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
+from combrl import envs
+from combrl.planners import Plan
+from combrl.planners.optimise import decode_actions, drive_plans, encode_actions
+from combrl.planners.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
 
 from .best_known import SoundnessError, _certified_bound, _open_store
 from .references import ensure_references, plan_of_record

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-import envs
-from envs._io import atomic_write
+from combrl import envs
+from combrl.envs._io import atomic_write
 
 from . import statistics as stats
 from .store import BestKnownStore, EpisodeRow
@@ -322,7 +322,7 @@ def _visit_times(table: ScoreTable, n_zones: int) -> np.ndarray:
 
 def _example_trajectories(task: str, methods: list[str]) -> tuple[envs.Instance, dict[str, np.ndarray]]:
     """Re-drive the first evaluation map with each built-in method, recording the paths."""
-    from envs.play import play_episodes
+    from combrl.envs.play import play_episodes
 
     from .runner import policy_factory
 
@@ -343,7 +343,7 @@ def _example_trajectories(task: str, methods: list[str]) -> tuple[envs.Instance,
 
 def _return_variance(task: str, rollouts: int = 20) -> dict[float, np.ndarray]:
     """Variance of the truncated return over ``rollouts`` random-policy rollouts from one start."""
-    from envs.play import play_episodes
+    from combrl.envs.play import play_episodes
 
     from .runner import RandomPolicy
 

@@ -26,16 +26,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-import envs
-from envs import Instance, TaskVectorEnv
-from envs.play import Policy, play_episodes
+from combrl import envs
+from combrl.envs import Instance, TaskVectorEnv
+from combrl.envs.play import Policy, play_episodes
 
 from .references import ensure_references
 from .store import BestKnownStore, EpisodeRow
 
 if TYPE_CHECKING:  # planners and rl load only for the policies that need them
-    from planners import Plan, PlanFollower
-    from rl.policy import CheckpointPolicy, Network
+    from combrl.planners import Plan, PlanFollower
+    from combrl.rl.policy import CheckpointPolicy, Network
 
 __all__ = [
     "EvaluationResult",
@@ -69,7 +69,7 @@ class RandomPolicy:
 
 
 def _scripted_factory(env: TaskVectorEnv, seed: int) -> PlanFollower:
-    from planners import PlanFollower, plan_instance
+    from combrl.planners import PlanFollower, plan_instance
 
     instances = [inst for inst in env.instances if inst is not None]
     if len(instances) != env.num_envs:
@@ -91,7 +91,7 @@ class _CheckpointFactory:
         self.controller = controller  # a plan-following policy drives in the goal env (policy_env)
 
     def __call__(self, env: TaskVectorEnv, seed: int) -> CheckpointPolicy:
-        from rl.policy import CheckpointPolicy
+        from combrl.rl.policy import CheckpointPolicy
 
         return CheckpointPolicy(self.model, seed)
 
@@ -105,17 +105,17 @@ class _HierarchyFactory:
         """Zone-goals: its learned high level, or a rule in its place (``rl.hierarchy.HIGH_LEVEL_RULES``)."""
 
     def __call__(self, env: TaskVectorEnv, seed: int) -> Policy:
-        from rl.hierarchy import HierarchicalPolicy
+        from combrl.rl.hierarchy import HierarchicalPolicy
 
         return HierarchicalPolicy(self.controller, self.high, self.low, self.config, env, seed, self.high_level)
 
 
 def _checkpoint_factory(path: Path, task: str) -> tuple[PolicyFactory, str]:
-    from rl import HRL_CONTROLLERS
-    from rl.checkpoint import CheckpointError, load_checkpoint
-    from rl.hierarchy import hierarchy_from_checkpoint
-    from rl.policy import policy_from_checkpoint
-    from rl.training import controller_of
+    from combrl.rl import HRL_CONTROLLERS
+    from combrl.rl.checkpoint import CheckpointError, load_checkpoint
+    from combrl.rl.hierarchy import hierarchy_from_checkpoint
+    from combrl.rl.policy import policy_from_checkpoint
+    from combrl.rl.training import controller_of
 
     try:
         data = load_checkpoint(path, task=task)  # read once, then built as what it holds
@@ -234,7 +234,7 @@ def policy_env(factory: PolicyFactory, task: str, num_envs: int, **env_kwargs: A
     controller = getattr(factory, "controller", "flat")
     if controller == "flat":
         return TaskVectorEnv(task, num_envs, **env_kwargs)
-    from rl.training import make_env
+    from combrl.rl.training import make_env
 
     return make_env(task, num_envs, controller, evaluation=True, **env_kwargs)
 

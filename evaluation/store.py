@@ -557,7 +557,7 @@ class BestKnownStore:
         """
         # Imported here, not at the top: importing ``envs`` loads MuJoCo and Gymnasium, which a
         # process that only opens the store (a spawned worker) does not need.
-        from envs._io import atomic_write
+        from combrl.envs._io import atomic_write
 
         records = self.all()
 
@@ -577,7 +577,7 @@ class BestKnownStore:
         The file is ``{"schema_version": 1, "records": [{column: value, ...}, ...]}``
         with missing values as ``null`` and ``plan`` as nested JSON.
         """
-        from envs._io import atomic_write  # lazily, as in export_csv
+        from combrl.envs._io import atomic_write  # lazily, as in export_csv
 
         document = {
             "schema_version": SCHEMA_VERSION,

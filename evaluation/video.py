@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-import envs
-from envs._io import atomic_path
-from envs.play import play_episodes
+from combrl import envs
+from combrl.envs._io import atomic_path
+from combrl.envs.play import play_episodes
 
 from .runner import EVAL_GAMMA, policy_env, policy_factory
 

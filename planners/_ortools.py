@@ -66,7 +66,7 @@ import time
 import numpy as np
 from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
-from envs.rules import counted_entries
+from combrl.envs.rules import counted_entries
 
 from .problems import DeadlineTSPProblem, Plan, PlanError, SolverOptions, TSPProblem, TSPTWProblem, path_cost
 from .solve import PlanInterrupted

@@ -44,8 +44,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from envs import ZONE_RADIUS, Instance
-from envs.rules import COOLDOWN_STEPS, bonus_bound, entry_counts, hamming_distance, next_colour
+from combrl.envs import ZONE_RADIUS, Instance
+from combrl.envs.rules import COOLDOWN_STEPS, bonus_bound, entry_counts, hamming_distance, next_colour
 
 from .travel import ACCEL, COM_OFFSET, DECAY, SPEED, SUBSTEP_DT, LowerBoundModel, node_positions
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares
 
-from envs import ZONE_RADIUS, Instance
+from combrl.envs import ZONE_RADIUS, Instance
 
 from .controller import ControllerParams, run_plans
 from .tasks import plan_instance

@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from envs import MAX_SPEED, ZONE_RADIUS, Instance, TaskVectorEnv
-from envs.play import EpisodeRecord, play_episodes
-from envs.rules import COOLDOWN_STEPS, TaskState, nearest_wanted_zone
-from envs.world import MAX_YAW_RATE
+from combrl.envs import MAX_SPEED, ZONE_RADIUS, Instance, TaskVectorEnv
+from combrl.envs.play import EpisodeRecord, play_episodes
+from combrl.envs.rules import COOLDOWN_STEPS, TaskState, nearest_wanted_zone
+from combrl.envs.world import MAX_YAW_RATE
 
 from .problems import ColourProblem, Plan, SolverOptions
 

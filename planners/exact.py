@@ -26,7 +26,7 @@ from typing import TypeAlias
 
 import numpy as np
 
-from envs.rules import entry_counts, next_colour
+from combrl.envs.rules import entry_counts, next_colour
 
 from .problems import (
     ColourProblem,

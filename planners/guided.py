@@ -10,8 +10,8 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 
-from envs import HORIZON, TASKS, Instance
-from envs.variants import VARIANTS, variant_id
+from combrl.envs import HORIZON, TASKS, Instance
+from combrl.envs.variants import VARIANTS, variant_id
 
 from .problems import SolverOptions, TSPProblem
 from .solve import solve
@@ -53,8 +53,8 @@ def register_guided_envs() -> None:
                 continue
             gymnasium.register(
                 id=env_id,
-                entry_point=f"envs.variants:{variant}Env",
-                vector_entry_point=f"envs.variants:{variant}VectorEnv",
+                entry_point=f"combrl.envs.variants:{variant}Env",
+                vector_entry_point=f"combrl.envs.variants:{variant}VectorEnv",
                 max_episode_steps=HORIZON,
                 kwargs={"task": task, "planner": zone_order},
             )

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from envs import HORIZON, Instance, TaskVectorEnv
+from combrl.envs import HORIZON, Instance, TaskVectorEnv
 
 from .controller import ControllerParams, PlanFollower, bang_bang
 from .problems import Plan

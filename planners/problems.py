@@ -12,7 +12,7 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from envs.rules import COOLDOWN_STEPS
+from combrl.envs.rules import COOLDOWN_STEPS
 
 __all__ = [
     "ColourProblem",

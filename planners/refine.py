@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from envs import Instance
-from envs.rules import counted_entries
+from combrl.envs import Instance
+from combrl.envs.rules import counted_entries
 
 from .travel import TurnAwareModel
 

@@ -31,8 +31,8 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from envs import HORIZON, Instance, rules
-from envs.world import SUBSTEPS, load_model_xml
+from combrl.envs import HORIZON, Instance, rules
+from combrl.envs.world import SUBSTEPS, load_model_xml
 
 __all__ = ["PERTURBATIONS", "RobustCheck", "check_robust"]
 

@@ -62,7 +62,15 @@ def solve(problem, options: SolverOptions | None = None) -> Plan:
         if isinstance(problem, DeadlineTSPProblem):
             return _ortools.solve_deadline(problem, options)
     elif method in ("python-tsp", "python-tsp-heuristic"):
-        from . import _pythontsp
+        try:
+            from . import _pythontsp
+        except ModuleNotFoundError as error:
+            if not (error.name or "").startswith("python_tsp"):
+                raise
+            raise PlanError(
+                f"method {method!r} needs python-tsp, an optional extra: pip install 'combrl[python-tsp]' "
+                "(or use method 'exact' or 'ortools')"
+            ) from None
 
         if isinstance(problem, TSPProblem):
             return _pythontsp.solve_tsp(problem, options, heuristic=method == "python-tsp-heuristic")

@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 
-from envs import HORIZON, Instance
-from envs.rules import COOLDOWN_STEPS, bonus_bound, counted_entries, hamming_distance
+from combrl.envs import HORIZON, Instance
+from combrl.envs.rules import COOLDOWN_STEPS, bonus_bound, counted_entries, hamming_distance
 
 from .bound import inertial_bound
 from .problems import ColourProblem, DeadlineTSPProblem, Plan, SolverOptions, TSPProblem

@@ -47,9 +47,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from envs import ZONE_RADIUS, TaskEnv
-from envs.instances import Instance
-from envs.world import MAX_YAW_RATE, SUBSTEPS, load_model_xml
+from combrl.envs import ZONE_RADIUS, TaskEnv
+from combrl.envs.instances import Instance
+from combrl.envs.world import MAX_YAW_RATE, SUBSTEPS, load_model_xml
 
 from .optimise import ReplayMismatch, replay_actions
 

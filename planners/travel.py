@@ -18,8 +18,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.special import lambertw
 
-from envs import ZONE_RADIUS, Instance
-from envs.world import MAX_SPEED
+from combrl.envs import ZONE_RADIUS, Instance
+from combrl.envs.world import MAX_SPEED
 
 __all__ = [
     "ACCEL",

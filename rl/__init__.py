@@ -3,8 +3,7 @@
 
 From Python, the ``combrl train`` command is::
 
-    import rl
-
+    from combrl import rl
     result = rl.train("PointTSP", rl.preset("ppo-0.99", "PointTSP", entropy_coef=0.01),
                       frames=1_000_000, seed=0, out="runs/ppo", preset_name="ppo-0.99")
     result = rl.resume("runs/ppo", frames=2_000_000)   # continues bit for bit

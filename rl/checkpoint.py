@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from envs._io import atomic_write
+from combrl.envs._io import atomic_write
 
 __all__ = ["FORMAT", "CheckpointError", "load_checkpoint", "load_weights", "save_checkpoint"]
 

@@ -55,7 +55,7 @@ from .ppo import gae, ppo_epochs
 from .training import SCALARS, Trainer, episode_summary, final_observations, reduce_entropy
 
 if TYPE_CHECKING:
-    from envs import TaskVectorEnv
+    from combrl.envs import TaskVectorEnv
 
 __all__ = [
     "HIGH_LEVEL_RULES",
@@ -261,12 +261,12 @@ class Hierarchy:
 
     def check_env(self, env: TaskVectorEnv) -> None:
         """Refuse an env this agent cannot act in, naming the one it needs."""
-        from envs.variants import GoalVectorEnv
+        from combrl.envs.variants import GoalVectorEnv
 
         if self.controller == "zone-goals" and not isinstance(env, GoalVectorEnv):
             raise ConfigError(
                 f"a zone-goals agent sets goal zones, and {type(env).__name__} has none: act in "
-                "envs.variants.GoalVectorEnv(task, n, auto_goals=False) (rl.training.make_env(task, n, "
+                "combrl.envs.variants.GoalVectorEnv(task, n, auto_goals=False) (combrl.rl.training.make_env(task, n, "
                 "'zone-goals') builds it)"
             )
 

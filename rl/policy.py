@@ -15,7 +15,7 @@ from .networks import PaperActorCritic, SmallActorCritic
 Network = PaperActorCritic | SmallActorCritic
 
 if TYPE_CHECKING:
-    from envs import TaskVectorEnv
+    from combrl.envs import TaskVectorEnv
 
 __all__ = ["CheckpointPolicy", "load_policy", "policy_from_checkpoint"]
 
@@ -55,7 +55,7 @@ def policy_from_checkpoint(data: dict, path: str | Path, device: str = "auto") -
     if (controller := controller_of(data)) in HRL_CONTROLLERS:
         raise CheckpointError(
             f"{path} is a hierarchical ({controller}) agent, not one flat policy: load it with "
-            "rl.hierarchy.load_hierarchy (combrl evaluate takes either)"
+            "combrl.rl.hierarchy.load_hierarchy (combrl evaluate takes either)"
         )
     config = config_from_dict(data["config"])
     model = config.build_network(data["agent_dim"], data["zone_dim"])

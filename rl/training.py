@@ -30,9 +30,9 @@ import torch
 from gymnasium.vector import AutoresetMode
 from tqdm import tqdm
 
-import envs
-from envs._io import atomic_write
-from envs._version import combrl_version
+from combrl import envs
+from combrl.envs._io import atomic_write
+from combrl.envs._version import combrl_version
 
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .config import (
@@ -109,13 +109,13 @@ def make_env(
         return envs.TaskVectorEnv(task, num_envs, **kwargs)
     reward = "task" if evaluation else "shaped"
     if controller == "plan-following":
-        from envs.variants import GoalVectorEnv
-        from planners import zone_order
+        from combrl.envs.variants import GoalVectorEnv
+        from combrl.planners import zone_order
 
         return GoalVectorEnv(task, num_envs, reward=reward, planner=zone_order, **kwargs)
     if controller in ("ordered", "ordered-exact"):
-        from envs.variants import OrderedVectorEnv
-        from planners import ortools_zone_order, zone_order
+        from combrl.envs.variants import OrderedVectorEnv
+        from combrl.planners import ortools_zone_order, zone_order
 
         if controller == "ordered" and envs.task_spec(task).has_colours:
             raise ConfigError(
@@ -125,7 +125,7 @@ def make_env(
         planner = ortools_zone_order if controller == "ordered" else zone_order
         return OrderedVectorEnv(task, num_envs, reward=reward, planner=planner, **kwargs)
     if controller == "zone-goals":  # the high level sets the goals
-        from envs.variants import GoalVectorEnv
+        from combrl.envs.variants import GoalVectorEnv
 
         return GoalVectorEnv(task, num_envs, reward=reward, auto_goals=False, **kwargs)
     raise ConfigError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLERS)}")

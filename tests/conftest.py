@@ -1,13 +1,7 @@
-"""Test-wide set-up. ``envs`` no longer picks MuJoCo's GL backend at import (no import-time side
-effects), so the tests, which render offscreen without a display, pick EGL themselves."""
+"""Test-wide set-up. Rendering needs nothing set: without a display, the renderer picks an
+offscreen GL backend itself (``combrl.envs.rendering.offscreen_renderer``)."""
 
-import os
-
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
-
-
-import pytest  # noqa: E402 (after the GL choice, which must precede any MuJoCo import)
+import pytest
 
 
 @pytest.fixture(autouse=True)
@@ -15,6 +9,8 @@ def _no_shipped_references(request, monkeypatch, tmp_path_factory):
     """Stores made by tests start empty, so that what a test records is all they hold; the
     tests of the shipped references themselves (marked ``shipped_references``) see the table."""
     if request.node.get_closest_marker("shipped_references") is None:
-        import evaluation.references
+        import combrl.evaluation.references
 
-        monkeypatch.setattr(evaluation.references, "REFERENCES_FILE", tmp_path_factory.getbasetemp() / "none.json.gz")
+        monkeypatch.setattr(
+            combrl.evaluation.references, "REFERENCES_FILE", tmp_path_factory.getbasetemp() / "none.json.gz"
+        )

@@ -1,4 +1,4 @@
-"""The command line, end to end (in-process, through ``combrl_cli.main``)."""
+"""The command line, end to end (in-process, through ``cli.main``)."""
 
 import csv
 import json
@@ -8,15 +8,15 @@ from pathlib import Path
 
 import pytest
 
-import combrl_cli
-from evaluation import BestKnownStore
+from combrl import cli
+from combrl.evaluation import BestKnownStore
 
 DATA = Path(__file__).parent / "planners" / "data"
 
 
 def test_plan_prints_known_optima_as_json(capsys):
     for name, optimum in [("burma14.tsp", 3323), ("ulysses16.tsp", 6859)]:
-        assert combrl_cli.main(["plan", str(DATA / name), "--json"]) == 0
+        assert cli.main(["plan", str(DATA / name), "--json"]) == 0
         out = json.loads(capsys.readouterr().out)
         assert out["cost"] == optimum and out["optimal"] is True and out["method"] == "exact"
         assert out["tour"][0] == out["tour"][-1] == 1  # TSPLIB numbering, closed from node 1
@@ -25,9 +25,7 @@ def test_plan_prints_known_optima_as_json(capsys):
 
 
 def test_plan_with_ortools_is_never_better_than_the_optimum(capsys):
-    assert (
-        combrl_cli.main(["plan", str(DATA / "burma14.tsp"), "--method", "ortools", "--time-limit", "1", "--json"]) == 0
-    )
+    assert cli.main(["plan", str(DATA / "burma14.tsp"), "--method", "ortools", "--time-limit", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["cost"] >= 3323 and out["method"] == "ortools"
 
@@ -37,20 +35,20 @@ def test_plan_reports_malformed_files_with_the_line(tmp_path, capsys):
     bad.write_text(
         "NAME : bad\nTYPE : TSP\nDIMENSION : 3\nEDGE_WEIGHT_TYPE : EUC_2D\nNODE_COORD_SECTION\n1 0 0\n2 3\n3 0 4\nEOF\n"
     )
-    assert combrl_cli.main(["plan", str(bad)]) == 2
+    assert cli.main(["plan", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "line 7" in err and "bad.tsp" in err
 
 
 def test_plan_unknown_file(capsys):
-    assert combrl_cli.main(["plan", "/nonexistent/file.tsp"]) == 2
+    assert cli.main(["plan", "/nonexistent/file.tsp"]) == 2
     assert "error" in capsys.readouterr().err
 
 
 def test_solve_records_best_known_scores(tmp_path, capsys):
     store = tmp_path / "scores.sqlite"
     args = ["solve", "--task", "pointtsp", "--instances", "1000000-1000001", "--store", str(store)]
-    assert combrl_cli.main(args) == 0
+    assert cli.main(args) == 0
     out = capsys.readouterr().out
     assert "PointTSP (2 maps" in out and "| mean return |" in out
     with sqlite3.connect(store) as db:
@@ -58,17 +56,17 @@ def test_solve_records_best_known_scores(tmp_path, capsys):
     assert len(rows) == 2
     assert all(15 < best <= bound for _, best, bound in rows)
     # Solving again cannot lower a score: the second run sets no new best.
-    assert combrl_cli.main(args) == 0
+    assert cli.main(args) == 0
     assert "| 0 |" in capsys.readouterr().out
 
 
 def test_solve_optimise_records_an_episode_that_replay_plays_again(tmp_path, capsys):
     store = tmp_path / "scores.sqlite"
     solve = ["solve", "--task", "timedtsp", "--instances", "1000036", "--store", str(store)]
-    assert combrl_cli.main([*solve, "--optimise", "--budget", "3000", "--samples", "4"]) == 0
+    assert cli.main([*solve, "--optimise", "--budget", "3000", "--samples", "4"]) == 0
     out = capsys.readouterr().out
     assert "optimiser budget 3000 steps per map" in out and "| scripted return |" in out
-    assert combrl_cli.main(["replay", "--task", "timedtsp", "--instance", "1000036", "--store", str(store)]) == 0
+    assert cli.main(["replay", "--task", "timedtsp", "--instance", "1000036", "--store", str(store)]) == 0
     out = capsys.readouterr().out
     assert "method scripted+mpc, replayed from its actions" in out and "success True" in out
     recorded, replayed = (float(x) for x in re.findall(r"(?:recorded|replayed) (\d+\.\d+)", out))
@@ -76,14 +74,14 @@ def test_solve_optimise_records_an_episode_that_replay_plays_again(tmp_path, cap
 
 
 def test_solve_rejects_bad_seed_lists(capsys):
-    assert combrl_cli.main(["solve", "--instances", "ten"]) == 2
+    assert cli.main(["solve", "--instances", "ten"]) == 2
     assert "bad seed list" in capsys.readouterr().err
 
 
 def test_train_reports_bad_input(tmp_path, capsys):
-    assert combrl_cli.main(["train", "--task", "snake", "--out", str(tmp_path)]) == 2
+    assert cli.main(["train", "--task", "snake", "--out", str(tmp_path)]) == 2
     assert "unknown task 'snake'" in capsys.readouterr().err
-    assert combrl_cli.main(["train", "--resume", str(tmp_path / "nothing")]) == 2
+    assert cli.main(["train", "--resume", str(tmp_path / "nothing")]) == 2
     assert "no checkpoint" in capsys.readouterr().err
 
 
@@ -121,19 +119,19 @@ BAD_INPUTS = [
     (["solve", "--optimise", "--budget", "0"], "solve", "--budget / --samples: budget must be an integer >= 1"),
     (["solve", "--budget", "5000"], "solve", "--budget set the optimiser: add --optimise to run it"),
     (["replay", "--instance", "5", "--store", "/no/such.sqlite"], "replay", "no best-known episode of PointTSP map 5"),
-    (["solve", "--method", "magic"], "solve", "invalid choice 'magic' for --method: choose one of exact, ortools"),
+    (["solve", "--method", "magic"], "solve", "invalid choice 'magic' for argument '--method'. Expected one of ('exact', 'ortools')"),
     (["evaluate", "--policy", "scripted", "--task", "snake"], "evaluate", "unknown task 'snake'"),
     (["evaluate", "--policy", "scripted", "--episodes", "0"], "evaluate", "--episodes must be >= 1"),
     (["evaluate", "--policy", "scripted", "--episodes", "two"], "evaluate", "--episodes"),
     (["evaluate", "--policy", "no_such_module:factory", "--task", "pointtsp"], "evaluate", "cannot load policy"),
     (["evaluate", "--policy", "fancy", "--task", "pointtsp"], "evaluate", "unknown policy 'fancy'"),
-    (["evaluate"], "evaluate", "missing required argument(s): --policy"),
+    (["evaluate"], "evaluate", "Missing from combrl evaluate: --policy"),
     (["train", "--preset", "ppo-2"], "train", "unknown preset 'ppo-2'; choose one of ppo-0.99"),
     (["train", "--task", "snake"], "train", "unknown task 'snake'"),
     (["train", "--frames", "0"], "train", "frames must be >= 1"),
     (["train", "--gamma", "1.5"], "train", "gamma must be in (0, 1]"),
     (["train", "--resume", "/no/such/run"], "train", "no checkpoint"),
-    (["train", "--no-such-flag", "1"], "train", "unrecognized arguments: --no-such-flag 1"),
+    (["train", "--no-such-flag", "1"], "train", "Unrecognized options: --no-such-flag"),
     (["report", "--store", "/no/such/store.sqlite"], "report", "no store at /no/such/store.sqlite: run 'combrl solve'"),
     (["plan", "/nonexistent/file.tsp"], "plan", "nonexistent"),
     (["plan", str(DATA / "burma14.tsp"), "--method", "annealing"], "plan", "invalid choice 'annealing'"),
@@ -147,7 +145,7 @@ BAD_INPUTS = [
 @pytest.mark.parametrize("argv, command, expected", BAD_INPUTS, ids=[" ".join(a[0]) or "nothing" for a in BAD_INPUTS])
 def test_bad_input_is_one_line_naming_the_fix_and_exit_2(argv, command, expected, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # nothing a failed command might write lands in the checkout
-    assert combrl_cli.main(argv) == 2
+    assert cli.main(argv) == 2
     assert expected in _one_line_error(capsys, command)
 
 
@@ -174,20 +172,20 @@ def test_a_non_sqlite_store_and_a_foreign_checkpoint_are_refused(not_sqlite, for
         (["evaluate", "--policy", str(foreign_checkpoint), "--task", "pointtsp", "--instances", "1"], "evaluate"),
         (["train", "--resume", str(foreign_checkpoint)], "train"),
     ]:
-        assert combrl_cli.main(argv) == 2, argv
+        assert cli.main(argv) == 2, argv
         err = _one_line_error(capsys, command)
         assert str(not_sqlite if "notes" in err else foreign_checkpoint.parent) in err, err
     assert not_sqlite.read_text().startswith("these are my notes")  # and nothing was written into it
 
 
 def test_version(capsys):
-    assert combrl_cli.main(["--version"]) == 0
+    assert cli.main(["--version"]) == 0
     assert capsys.readouterr().out.startswith("combrl ")
 
 
 def _help_text(capsys, argv) -> str:
     with pytest.raises(SystemExit) as exit_:
-        combrl_cli.main(argv)
+        cli.main(argv)
     assert exit_.value.code == 0
     # tyro draws boxes; keep the words
     return " ".join(capsys.readouterr().out.replace("│", " ").replace("╭", " ").split())
@@ -198,7 +196,7 @@ def test_train_help_lists_every_configuration_field_with_its_docstring(capsys):
 
     from tyro._docstrings import get_field_docstring
 
-    from rl import PPOConfig
+    from combrl.rl import PPOConfig
 
     text = _help_text(capsys, ["train", "--help"])
     for field in dataclasses.fields(PPOConfig):
@@ -239,7 +237,7 @@ def test_train_one_update_with_two_overridden_fields_records_them(tmp_path, caps
         "--out",
         str(out),
     ]
-    assert combrl_cli.main(argv) == 0
+    assert cli.main(argv) == 0
     assert "parameters" in capsys.readouterr().out
     config = json.loads((out / "config.json").read_text())
     assert config["config"]["entropy_coef"] == 0.01 and config["config"]["hidden"] == 16
@@ -247,29 +245,28 @@ def test_train_one_update_with_two_overridden_fields_records_them(tmp_path, caps
     assert config["network"]["parameters"] > 0 and config["controller"] == "flat"
     # The same folder again: refused, naming both ways out, and the run is untouched.
     before = (out / "checkpoint.pt").read_bytes()
-    assert combrl_cli.main(argv) == 2
+    assert cli.main(argv) == 2
     err = _one_line_error(capsys, "train")
     assert "--resume" in err and "--overwrite" in err
     assert (out / "checkpoint.pt").read_bytes() == before
     # --resume takes --eval-every: the next update also logs its return on one evaluation map.
-    assert (
-        combrl_cli.main(["train", "--resume", str(out), "--frames", "512", "--eval-every", "1", "--eval-maps", "1"])
-        == 0
-    )
+    assert cli.main(["train", "--resume", str(out), "--frames", "512", "--eval-every", "1", "--eval-maps", "1"]) == 0
     with open(out / "progress.csv", newline="") as handle:
         logged = [row["eval_return_mean"] for row in csv.DictReader(handle)]
     assert logged[0] == "" and float(logged[1]) > -1e9
-    assert combrl_cli.main(["train", "--resume", str(out), "--frames", "768", "--eval-maps", "0"]) == 2
+    assert cli.main(["train", "--resume", str(out), "--frames", "768", "--eval-maps", "0"]) == 2
     assert "eval_maps must be in 1" in _one_line_error(capsys, "train")
 
 
-def test_the_cli_picks_the_gl_backend_before_anything_imports_mujoco():
-    # MuJoCo reads MUJOCO_GL when it is first imported, so `combrl` may set it only if importing
-    # the CLI module loads none of the toolkit (and so no MuJoCo) yet.
+def test_importing_the_cli_loads_none_of_the_toolkit():
+    # Each command imports what it uses, when it runs (`combrl --help` stays fast).
     import subprocess
     import sys
 
-    code = "import sys, combrl_cli; assert not {'mujoco', 'envs', 'torch'} & set(sys.modules), sorted(sys.modules)"
+    code = (
+        "import sys; from combrl import cli; "
+        "assert not {'mujoco', 'combrl.envs', 'torch'} & set(sys.modules), sorted(sys.modules)"
+    )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
 
@@ -281,9 +278,9 @@ def test_the_command_list_and_the_light_commands_help_load_neither_torch_nor_muj
 
     for args in (["--help"], ["solve", "--help"], ["evaluate", "--help"], ["report", "--help"]):
         code = (
-            "import contextlib, io, sys, combrl_cli\n"
+            "import contextlib, io, sys\nfrom combrl import cli\n"
             "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
-            f"    try:\n        combrl_cli.main({args!r})\n    except SystemExit:\n        pass\n"
+            f"    try:\n        cli.main({args!r})\n    except SystemExit:\n        pass\n"
             "assert out.getvalue().startswith('usage: combrl'), out.getvalue()[:200]\n"
             "assert not {'torch', 'mujoco'} & set(sys.modules), sorted({'torch', 'mujoco'} & set(sys.modules))"
         )
@@ -311,8 +308,9 @@ def test_plan_ctrl_c_prints_the_best_tour_so_far_and_exits_130(tmp_path):
     # The child says when its imports are done, so that a loaded machine's slow start is not
     # mistaken for the solve.
     code = (
-        "import combrl_cli, planners, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-        "print('imported', file=sys.stderr, flush=True); sys.exit(combrl_cli.main())"
+        "import signal, sys; from combrl import cli, planners; "
+        "signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "print('imported', file=sys.stderr, flush=True); sys.exit(cli.main())"
     )
     argv = [sys.executable, "-c", code, "plan", str(path)]
     child = subprocess.Popen([*argv, "--method", "ortools", "--time-limit", "60", "--json"], cwd=root,
@@ -336,7 +334,7 @@ def test_commands_other_than_train_parse_without_importing_torch():
     import sys
 
     code = (
-        "import sys, combrl_cli; parsed = combrl_cli._parse(['plan', 'x.tsp', '--method', 'ortools']); "
+        "import sys; from combrl import cli; parsed = cli._parse(['plan', 'x.tsp', '--method', 'ortools']); "
         "assert parsed.method == 'ortools' and 'torch' not in sys.modules, sorted(sys.modules)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -348,23 +346,23 @@ def test_refine_retimes_a_scripted_best_and_replay_plays_it(tmp_path, capsys):
     retimes it: faster, method trajopt) -> replay."""
     store = tmp_path / "scores.sqlite"
     where = ["--instances", "5", "--store", str(store)]
-    assert combrl_cli.main(["solve", "--task", "pointtsp", *where]) == 0
+    assert cli.main(["solve", "--task", "pointtsp", *where]) == 0
     capsys.readouterr()
     with BestKnownStore(store) as db:
         record = db.get("PointTSP", 5)
         assert record is not None and record.method == "scripted" and "actions" not in record.plan
-    assert combrl_cli.main(["refine", "--task", "pointtsp", *where]) == 0
+    assert cli.main(["refine", "--task", "pointtsp", *where]) == 0
     row = capsys.readouterr().out.splitlines()[-3]  # the table's one row
     before, retimed, after = (float(x) for x in row.split("|")[1:4])
     assert after == retimed > before + 0.3  # measured: 25.21 -> 26.36 (the plan driven again, then retimed)
-    assert combrl_cli.main(["replay", "--task", "pointtsp", "--instance", "5", "--store", str(store)]) == 0
+    assert cli.main(["replay", "--task", "pointtsp", "--instance", "5", "--store", str(store)]) == 0
     out = capsys.readouterr().out
     assert "method trajopt, replayed from its actions" in out and f"recorded {after:.6f}, replayed {after:.6f}" in out
 
 
 def test_refine_refuses_colourmatch_and_a_margin_outside_the_zone(tmp_path, capsys):
     store = ["--store", str(tmp_path / "s.sqlite")]
-    assert combrl_cli.main(["refine", "--task", "colourmatch", *store]) == 2
+    assert cli.main(["refine", "--task", "colourmatch", *store]) == 2
     assert "cooldowns" in capsys.readouterr().err
-    assert combrl_cli.main(["refine", "--margin", "0.25", *store]) == 2
+    assert cli.main(["refine", "--margin", "0.25", *store]) == 2
     assert "margin" in capsys.readouterr().err

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-import envs
-from evaluation import BestKnownStore
+from combrl import envs
+from combrl.evaluation import BestKnownStore
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(steps_per_update=256, num_envs=16, minibatch_size=128, epochs=1, hidden=16)

@@ -8,10 +8,10 @@ import sqlite3
 import numpy as np
 import pytest
 
-import combrl_cli
-from evaluation import BestKnownStore, StoreError, evaluate, write_report
-from evaluation.runner import PolicyError
-from rl import RunFolderError, Trainer, preset, train
+from combrl import cli
+from combrl.evaluation import BestKnownStore, StoreError, evaluate, write_report
+from combrl.evaluation.runner import PolicyError
+from combrl.rl import RunFolderError, Trainer, preset, train
 
 SMALL = dict(num_envs=4, steps_per_update=256, minibatch_size=128, epochs=1, hidden=16)
 MAPS = [1_000_000, 1_000_001]
@@ -102,7 +102,7 @@ def test_case3_a_repeated_map_is_refused_up_front(tmp_path, capsys):
             evaluate("random", "PointTSP", seeds=[1_000_000, 1_000_000, 1_000_001], episodes=2, store=store)
         assert store.episodes() == []
     assert (
-        combrl_cli.main(
+        cli.main(
             [
                 "evaluate",
                 "--policy",
@@ -164,7 +164,7 @@ def test_case8_report_does_not_write_a_schema_into_an_empty_file(tmp_path, capsy
     empty.touch()
     with pytest.raises(StoreError, match="is empty"):
         BestKnownStore(empty, create=False)
-    assert combrl_cli.main(["report", "--store", str(empty), "--out", str(tmp_path / "r")]) == 2
+    assert cli.main(["report", "--store", str(empty), "--out", str(tmp_path / "r")]) == 2
     assert "is empty" in capsys.readouterr().err
     assert empty.stat().st_size == 0
 
@@ -198,7 +198,7 @@ def test_case8_a_broken_module_policy_is_a_clear_error(name, message, tmp_path, 
     with pytest.raises(PolicyError, match=message):
         evaluate(spec, "PointTSP", seeds=MAPS[:1], episodes=1)
     assert (
-        combrl_cli.main(
+        cli.main(
             [
                 "evaluate",
                 "--policy",
@@ -220,7 +220,7 @@ def test_case8_a_broken_module_policy_is_a_clear_error(name, message, tmp_path, 
 
 
 def test_case8_train_frames_0_writes_nothing_and_fails(tmp_path, capsys):
-    assert combrl_cli.main(["train", "--frames", "0", "--out", str(tmp_path / "run")]) == 2
+    assert cli.main(["train", "--frames", "0", "--out", str(tmp_path / "run")]) == 2
     assert "frames must be >= 1" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
 
@@ -230,6 +230,6 @@ def test_case8_resume_and_evaluate_take_a_run_folder_or_its_checkpoint(tmp_path)
     by_folder = evaluate(str(tmp_path / "run"), "PointTSP", seeds=MAPS[:1], episodes=1)
     by_file = evaluate(str(tmp_path / "run" / "checkpoint.pt"), "PointTSP", seeds=MAPS[:1], episodes=1)
     assert np.array_equal(by_folder.returns, by_file.returns)
-    assert combrl_cli.main(["train", "--resume", str(tmp_path / "run" / "checkpoint.pt"), "--frames", "512"]) == 0
-    assert combrl_cli.main(["train", "--resume", str(tmp_path / "run"), "--frames", "768"]) == 0
+    assert cli.main(["train", "--resume", str(tmp_path / "run" / "checkpoint.pt"), "--frames", "512"]) == 0
+    assert cli.main(["train", "--resume", str(tmp_path / "run"), "--frames", "768"]) == 0
     assert [r["frames"] for r in _rows(tmp_path / "run" / "progress.csv")] == ["256", "512", "768"]

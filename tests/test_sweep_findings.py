@@ -6,15 +6,14 @@ import time
 
 import pytest
 
-import combrl_cli
-import envs
-from evaluation import BestKnownStore
-from evaluation.runner import evaluate
-from evaluation.store import StoreError
-from planners import read_tsplib
-from planners.optimise import decode_actions
-from rl import PPOConfig
-from rl.config import ConfigError
+from combrl import cli, envs
+from combrl.evaluation import BestKnownStore
+from combrl.evaluation.runner import evaluate
+from combrl.evaluation.store import StoreError
+from combrl.planners import read_tsplib
+from combrl.planners.optimise import decode_actions
+from combrl.rl import PPOConfig
+from combrl.rl.config import ConfigError
 
 
 def _one_line_error(capsys, command: str, text: str) -> None:
@@ -43,10 +42,10 @@ def test_the_library_store_refuses_a_return_above_the_stored_bound(tmp_path):
 def test_a_seed_range_past_the_seeds_that_exist_is_refused_before_it_expands(tmp_path, capsys, command):
     began = time.perf_counter()
     policy = ["--policy", "scripted"] if command == "evaluate" else []
-    code = combrl_cli.main([command, *policy, "--instances", "0-999999999999", "--store", str(tmp_path / "s.sqlite")])
+    code = cli.main([command, *policy, "--instances", "0-999999999999", "--store", str(tmp_path / "s.sqlite")])
     assert code == 2 and time.perf_counter() - began < 5
     _one_line_error(capsys, command, "seeds are 0 … 4294967294")
-    assert combrl_cli.main(["grid", "--seeds", "0-4294967295000", "--out", str(tmp_path / "g")]) == 2
+    assert cli.main(["grid", "--seeds", "0-4294967295000", "--out", str(tmp_path / "g")]) == 2
     capsys.readouterr()
     assert not (tmp_path / "s.sqlite").exists() and not (tmp_path / "g").exists()
 
@@ -55,8 +54,8 @@ def test_the_largest_instance_seed_is_named_right():
     envs.make_instance("PointTSP", 4_294_967_294)  # the last map that exists
     with pytest.raises(envs.InstanceError, match="0 … 4294967294, got 4294967295"):
         envs.make_instance("PointTSP", 4_294_967_295)
-    with pytest.raises(combrl_cli.UsageError, match="too many|more than"):
-        combrl_cli.parse_seeds("0-4294967294")
+    with pytest.raises(cli.UsageError, match="too many|more than"):
+        cli.parse_seeds("0-4294967294")
 
 
 def test_evaluate_checks_its_seed_and_size_before_it_plays(tmp_path, capsys):
@@ -65,7 +64,7 @@ def test_evaluate_checks_its_seed_and_size_before_it_plays(tmp_path, capsys):
     with pytest.raises(ValueError, match="more than the 100,000"):
         evaluate("random", "PointTSP", episodes=10_000_000)
     store = tmp_path / "s.sqlite"
-    assert combrl_cli.main(["evaluate", "--policy", "random", "--seed", str(2**63), "--store", str(store)]) == 2
+    assert cli.main(["evaluate", "--policy", "random", "--seed", str(2**63), "--store", str(store)]) == 2
     _one_line_error(capsys, "evaluate", "seed must be an integer")
 
 
@@ -75,7 +74,7 @@ FLAGS = ["--learning-rate inf", "--entropy-coef nan", "--value-coef nan", "--ini
 @pytest.mark.parametrize("flag", FLAGS)
 def test_non_finite_training_flags_are_refused_before_a_folder_is_made(tmp_path, capsys, flag):
     out = tmp_path / "run"
-    assert combrl_cli.main(["train", "--out", str(out), "--frames", "100", *flag.split()]) == 2
+    assert cli.main(["train", "--out", str(out), "--frames", "100", *flag.split()]) == 2
     _one_line_error(capsys, "train", "must be a finite number")
     assert not out.exists()
     with pytest.raises(ConfigError, match="learning_rate must be a finite number"):
@@ -106,10 +105,10 @@ def test_a_stored_plan_whose_actions_are_not_encoded_breaks_nothing(tmp_path, ca
     store = tmp_path / "s.sqlite"
     with BestKnownStore(store) as db:
         db.offer("PointTSP", 5, 20.0, method="mine", version="1", plan={"order": [1, 2], "actions": 12})
-    assert combrl_cli.main(["replay", "--task", "pointtsp", "--instance", "5", "--store", str(store)]) == 2
+    assert cli.main(["replay", "--task", "pointtsp", "--instance", "5", "--store", str(store)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "encoded actions" in err, err
-    assert combrl_cli.main(["refine", "--task", "pointtsp", "--instances", "5", "--store", str(store)]) == 2
+    assert cli.main(["refine", "--task", "pointtsp", "--instances", "5", "--store", str(store)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "cannot be retimed" in err, err
 
@@ -122,7 +121,7 @@ TINY_RUN += ["--epochs", "1", "--network", "small"]
 def tiny_run(tmp_path_factory):
     """A finished one-update run folder (its checkpoint is what the tests below damage or evaluate)."""
     out = tmp_path_factory.mktemp("tiny") / "run"
-    assert combrl_cli.main(["train", "--out", str(out), *TINY_RUN]) == 0
+    assert cli.main(["train", "--out", str(out), *TINY_RUN]) == 0
     return out
 
 
@@ -141,13 +140,13 @@ def test_overwrite_deletes_nothing_when_the_new_run_is_refused(tiny_run, tmp_pat
     out = tmp_path / "run"
     shutil.copytree(tiny_run, out)
     before = (out / "checkpoint.pt").read_bytes()
-    assert combrl_cli.main(["train", "--out", str(out), *TINY_RUN, "--overwrite", *bad]) == 2
+    assert cli.main(["train", "--out", str(out), *TINY_RUN, "--overwrite", *bad]) == 2
     capsys.readouterr()
     assert (out / "checkpoint.pt").read_bytes() == before and (out / "progress.csv").exists()
 
 
 def test_one_run_owns_its_folder(tmp_path):
-    from rl.training import RunFolderError, _run_folder_lock, train
+    from combrl.rl.training import RunFolderError, _run_folder_lock, train
 
     out = tmp_path / "run"
     with _run_folder_lock(out):  # another process's run, as far as the lock can tell
@@ -159,7 +158,7 @@ def test_one_run_owns_its_folder(tmp_path):
 def test_a_damaged_checkpoint_is_refused(tiny_run, tmp_path, capsys):
     import torch
 
-    from rl.checkpoint import CheckpointError, load_checkpoint
+    from combrl.rl.checkpoint import CheckpointError, load_checkpoint
 
     raw = bytearray((tiny_run / "checkpoint.pt").read_bytes())
     data = torch.load(tiny_run / "checkpoint.pt", weights_only=True)
@@ -172,20 +171,20 @@ def test_a_damaged_checkpoint_is_refused(tiny_run, tmp_path, capsys):
     damaged.write_bytes(raw)
     with pytest.raises(CheckpointError, match="damaged"):
         load_checkpoint(damaged)
-    assert combrl_cli.main(["evaluate", "--policy", str(damaged), "--store", str(tmp_path / "s.sqlite")]) == 2
+    assert cli.main(["evaluate", "--policy", str(damaged), "--store", str(tmp_path / "s.sqlite")]) == 2
     _one_line_error(capsys, "evaluate", "damaged")
 
 
 def test_evaluations_of_two_checkpoints_never_replace_each_other(tiny_run, tmp_path, capsys):
     other = tmp_path / "other"
-    assert combrl_cli.main(["train", "--out", str(other), *TINY_RUN, "--seed", "1"]) == 0
+    assert cli.main(["train", "--out", str(other), *TINY_RUN, "--seed", "1"]) == 0
     store = tmp_path / "s.sqlite"
     quick = ["--task", "pointtsp", "--instances", "1000000", "--episodes", "1", "--store", str(store)]
-    assert combrl_cli.main(["evaluate", "--policy", str(tiny_run), *quick]) == 0
+    assert cli.main(["evaluate", "--policy", str(tiny_run), *quick]) == 0
     capsys.readouterr()
-    assert combrl_cli.main(["evaluate", "--policy", str(tiny_run), *quick]) == 0  # the same one again: replaces
+    assert cli.main(["evaluate", "--policy", str(tiny_run), *quick]) == 0  # the same one again: replaces
     assert "recorded before" in capsys.readouterr().out
-    assert combrl_cli.main(["evaluate", "--policy", str(other), *quick]) == 2  # ppo-0.99@400 too, another policy
+    assert cli.main(["evaluate", "--policy", str(other), *quick]) == 2  # ppo-0.99@400 too, another policy
     _one_line_error(capsys, "evaluate", "from another policy")
     with BestKnownStore(store) as db:
         [row] = db.episodes()
@@ -194,7 +193,7 @@ def test_evaluations_of_two_checkpoints_never_replace_each_other(tiny_run, tmp_p
 
 def test_flags_given_with_resume_are_refused_not_ignored(tiny_run, capsys):
     before = (tiny_run / "checkpoint.pt").read_bytes()
-    assert combrl_cli.main(["train", "--resume", str(tiny_run), "--frames", "800", "--seed", "3", "--epochs=2"]) == 2
+    assert cli.main(["train", "--resume", str(tiny_run), "--frames", "800", "--seed", "3", "--epochs=2"]) == 2
     _one_line_error(capsys, "train", "--epochs, --seed would be ignored")
     assert (tiny_run / "checkpoint.pt").read_bytes() == before
 
@@ -203,7 +202,7 @@ def test_a_failing_grid_trial_is_one_plain_line_not_rays_coloured_traceback():
     """What Tune logs for a failed attempt, and what the grid's summary shows, name the trial's own
     error without the worker's title, colour codes or traceback."""
     ray_exceptions = pytest.importorskip("ray.exceptions")
-    from evaluation.grid import _OneLineTrialErrors, error_line
+    from combrl.evaluation.grid import _OneLineTrialErrors, error_line
 
     error = ray_exceptions.RayTaskError(
         "_trial", "Traceback (most recent call last):\n  File ...\nValueError: bad", ValueError("bad steps"),

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from envs import TaskEnv, TaskVectorEnv, make_instance
-from envs.variants import OrderedEnv
+from combrl.envs import TaskEnv, TaskVectorEnv, make_instance
+from combrl.envs.variants import OrderedEnv
 
 # --- 3. reset options ---------------------------------------------------------------------------
 

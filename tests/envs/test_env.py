@@ -6,11 +6,11 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
-import envs
-from envs import TaskEnv, TaskVectorEnv, make_instance
-from envs.rules import nearest_wanted_zone
-from envs.variants import variant_id
-from planners import steer  # importing planners registers the plan-guided ids
+from combrl import envs
+from combrl.envs import TaskEnv, TaskVectorEnv, make_instance
+from combrl.envs.rules import nearest_wanted_zone
+from combrl.envs.variants import variant_id
+from combrl.planners import steer  # importing planners registers the plan-guided ids
 
 VARIANT_IDS = [variant_id(task, variant) for task in envs.TASKS for variant in ("Ordered", "Goal")]
 

@@ -7,8 +7,8 @@ import gymnasium
 import numpy as np
 import pytest
 
-import envs
-from envs import Instance, InstanceError, make_instance
+from combrl import envs
+from combrl.envs import Instance, InstanceError, make_instance
 
 
 def reference_layout(seed: int, n: int):

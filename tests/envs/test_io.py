@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from envs._io import atomic_path, atomic_write
+from combrl.envs._io import atomic_path, atomic_write
 
 
 def test_writes_text_bytes_and_through_a_callable(tmp_path):
@@ -134,7 +134,7 @@ def test_concurrent_processes_never_produce_a_mixed_file(tmp_path):
     target = tmp_path / "shared.txt"
     script = textwrap.dedent("""
         import sys
-        from envs._io import atomic_write
+        from combrl.envs._io import atomic_write
         k, target = int(sys.argv[1]), sys.argv[2]
         for _ in range(10):
             atomic_write(target, chr(65 + k) * (1 << 20))

@@ -1,3 +1,7 @@
+import os
+import subprocess
+import sys
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -6,8 +10,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-import envs
-from envs.rendering import draw_instance, save_figure, save_frame
+from combrl import envs
+from combrl.envs.rendering import draw_instance, save_figure, save_frame
 
 
 def distinct_colours(image):
@@ -54,3 +58,22 @@ def test_top_down_drawing(tmp_path):
     image = matplotlib.image.imread(out)
     assert image.shape[0] > 100 and image.shape[1] > 100
     assert distinct_colours(image) > 5
+
+
+def test_render_works_headless_with_nothing_set_and_leaves_the_environment_alone():
+    # A new user's machine: no display, no MUJOCO_GL. MuJoCo alone would pick GLFW and fail; the
+    # renderer finds an offscreen backend itself and leaves os.environ as it found it.
+    code = (
+        "import os, gymnasium, combrl.envs\n"
+        "from mujoco.rendering.classic import gl_context\n"
+        "chosen, before = gl_context.GLContext, dict(os.environ)\n"
+        "env = gymnasium.make('combrl/PointTSP-v0', render_mode='rgb_array')\n"
+        "env.reset(seed=0)\n"
+        "frame = env.render()\n"
+        "assert frame.shape == (480, 480, 3) and frame.std() > 10, (frame.shape, frame.std())\n"
+        "assert dict(os.environ) == before, set(os.environ.items()) ^ set(before.items())\n"
+        "assert gl_context.GLContext is chosen  # MuJoCo's own choice is put back\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-3000:]

@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from envs import Instance, rules
+from combrl.envs import Instance, rules
 
 FAR = np.array([[2.9, 2.9]])  # a point in no zone
 

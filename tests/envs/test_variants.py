@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-import envs
-from envs import TaskVectorEnv, make_instance
-from envs.variants import GoalEnv, GoalVectorEnv, OrderedEnv, OrderedVectorEnv, variant_id
-from planners import steer, zone_order  # importing planners registers the plan-guided ids
+from combrl import envs
+from combrl.envs import TaskVectorEnv, make_instance
+from combrl.envs.variants import GoalEnv, GoalVectorEnv, OrderedEnv, OrderedVectorEnv, variant_id
+from combrl.planners import steer, zone_order  # importing planners registers the plan-guided ids
 
 VARIANT_IDS = [variant_id(task, variant) for task in envs.TASKS for variant in ("Ordered", "Goal")]
 
@@ -65,7 +65,7 @@ def test_make_and_make_vec_build_the_variants(env_id):
 
 
 def test_ordered_feature_is_the_remaining_plan_of_the_default_planner():
-    from planners.tasks import plan_instance
+    from combrl.planners.tasks import plan_instance
 
     inst = make_instance("PointTSP", 1_000_000)
     plan = list(plan_instance(inst).zone_order)
@@ -331,12 +331,13 @@ def test_envs_imports_nothing_above_it_and_leaves_the_environment_alone():
     # The layering is envs <- planners <- rl <- evaluation: building every id that `import envs`
     # registers must load none of the layers above, and importing must not touch os.environ.
     code = (
-        "import os, sys; before = dict(os.environ); import envs, envs.variants, gymnasium; "
-        "assert dict(os.environ) == before, 'import envs changed os.environ'; "
+        "import os, sys; before = dict(os.environ); import combrl.envs.variants, gymnasium; from combrl import envs; "
+        "assert dict(os.environ) == before, 'import combrl.envs changed os.environ'; "
         "ids = [i for i in gymnasium.registry if i.startswith('combrl/')]; "
         "assert len(ids) == 3, ids; [gymnasium.make(i).reset(seed=0) for i in ids]; "
         "envs.variants.OrderedEnv('PointTSP', planner=lambda i: [0]).reset(seed=0); "
-        "above = [m for m in sys.modules if m.split('.')[0] in ('planners', 'rl', 'evaluation')]; "
+        "above = [m for m in sys.modules if m.split('.')[:2] in "
+        "(['combrl', 'planners'], ['combrl', 'rl'], ['combrl', 'evaluation'])]; "
         "assert not above, above"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

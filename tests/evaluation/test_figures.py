@@ -16,9 +16,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-import envs
-from evaluation import figures
-from evaluation.statistics import Interval, return_variance_vs_horizon
+from combrl import envs
+from combrl.evaluation import figures
+from combrl.evaluation.statistics import Interval, return_variance_vs_horizon
 
 # (lowest, highest) allowed ratio of saved pixel size to figsize * DPI, per axis. The tight
 # bbox crops ~10 % of margin and an outside legend can add up to ~half the width.
@@ -285,7 +285,7 @@ def test_trajectories(tmp_path):
 
 
 def test_a_path_that_leaves_the_arena_is_drawn_whole():
-    from envs.rendering import draw_instance
+    from combrl.envs.rendering import draw_instance
 
     instance = envs.make_instance("PointTSP", 1_000_000)
     path = np.array([instance.robot_xy, [2.9, 0.0], [4.5, -3.8]])  # out past the east wall

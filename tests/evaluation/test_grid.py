@@ -22,9 +22,9 @@ from pathlib import Path
 import pytest
 import torch
 
-import combrl_cli
-from evaluation import BestKnownStore
-from evaluation.grid import EXPERIMENT, GridError, GridSpec, parse_overrides, run_grid, trial_method
+from combrl import cli
+from combrl.evaluation import BestKnownStore
+from combrl.evaluation.grid import EXPERIMENT, GridError, GridSpec, parse_overrides, run_grid, trial_method
 
 ray = pytest.importorskip("ray")
 
@@ -40,7 +40,7 @@ def _tiny(presets=("ppo-0.99",), seeds=(0,), frames=800, cpus=1) -> GridSpec:
 
 
 def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-c", "import sys, combrl_cli; sys.exit(combrl_cli.main())", "grid", *args]
+    return [sys.executable, "-m", "combrl", "grid", *args]
 
 
 def _results(out: Path, trial: str) -> list[dict]:
@@ -80,7 +80,7 @@ def _stored_seeds(store: Path) -> set[int]:
 )
 def test_bad_input_is_one_line_before_any_trial_starts(tmp_path, capsys, args, message):
     out = tmp_path / "grid"
-    code = combrl_cli.main(["grid", "--out", str(out), "--frames", "400", *args])
+    code = cli.main(["grid", "--out", str(out), "--frames", "400", *args])
     err = capsys.readouterr().err.strip()
     assert code == 2 and message in err and len(err.splitlines()) == 1, err
     assert not out.exists() and not ray.is_initialized()  # nothing written, Ray never started
@@ -165,7 +165,7 @@ def test_a_tiny_grid_runs_to_the_end_and_the_report_lists_its_seeds(local_ray, t
         assert (run / "checkpoint.pt").exists() and (run / "config.json").exists()  # the trainer's own folder
     report = tmp_path / "report"
     runs = str(tmp_path / "grid")
-    assert combrl_cli.main(["report", "--store", str(store), "--out", str(report), "--runs", runs]) == 0
+    assert cli.main(["report", "--store", str(store), "--out", str(report), "--runs", runs]) == 0
     rows = json.loads((report / "results.json").read_text())
     assert {r["method"]: r["seeds"] for r in rows if r["method"] in methods.values()} == {
         m: 2 for m in methods.values()
@@ -177,7 +177,7 @@ def test_a_tiny_grid_runs_to_the_end_and_the_report_lists_its_seeds(local_ray, t
 
 @pytest.mark.slow
 def test_a_killed_worker_resumes_and_ends_bit_for_bit_where_an_uninterrupted_run_ends(local_ray, tmp_path):
-    import rl
+    from combrl import rl
 
     spec = _tiny(frames=4000)  # 10 updates
     out = tmp_path / "grid"
@@ -214,8 +214,8 @@ def test_a_trial_moved_to_another_node_resumes_from_its_tune_checkpoint_alone(tm
     # What a trial restarted where its run folder is gone has: the files it last reported.
     import shutil
 
-    import rl
-    from evaluation.grid import restore_run_folder
+    from combrl import rl
+    from combrl.evaluation.grid import restore_run_folder
 
     config = _tiny().config("ppo-0.99", "PointTSP")
     first = rl.train("PointTSP", config, frames=800, seed=0, out=tmp_path / "first", preset_name="ppo-0.99")

@@ -7,9 +7,9 @@ import sqlite3
 import numpy as np
 import pytest
 
-import envs
-import evaluation.references as references
-from evaluation import (
+import combrl.evaluation.references as references
+from combrl import envs
+from combrl.evaluation import (
     OPTIMISED_METHOD,
     BestKnownStore,
     SoundnessError,
@@ -18,9 +18,9 @@ from evaluation import (
     format_summary,
     replay,
 )
-from planners import OptimiserOptions, replay_actions
-from planners.optimise import decode_actions, encode_actions
-from planners.robustness import check_robust
+from combrl.planners import OptimiserOptions, replay_actions
+from combrl.planners.optimise import decode_actions, encode_actions
+from combrl.planners.robustness import check_robust
 
 SEEDS = (1_000_000, 1_000_001)
 

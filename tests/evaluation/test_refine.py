@@ -2,8 +2,8 @@
 
 import pytest
 
-from evaluation import BestKnownStore
-from evaluation.refine import refine_best_known
+from combrl.evaluation import BestKnownStore
+from combrl.evaluation.refine import refine_best_known
 
 
 def test_a_score_without_actions_is_skipped_and_the_store_unchanged(tmp_path):
@@ -22,7 +22,7 @@ def test_only_the_tsp_tasks_are_retimed(tmp_path):
 
 
 def test_the_summary_names_the_maps_it_could_not_retime(tmp_path):
-    from evaluation.refine import format_refine_summary
+    from combrl.evaluation.refine import format_refine_summary
 
     with BestKnownStore(tmp_path / "s.sqlite") as store:
         store.offer("TimedTSP", 7, 20.0, method="hand", version="test", plan=None)

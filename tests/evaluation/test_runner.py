@@ -6,10 +6,10 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-import combrl_cli
-from evaluation.report import ReportError, collect_scores, summarise, write_report
-from evaluation.runner import PolicyError, evaluate
-from evaluation.store import BestKnownStore
+from combrl import cli
+from combrl.evaluation.report import ReportError, collect_scores, summarise, write_report
+from combrl.evaluation.runner import PolicyError, evaluate
+from combrl.evaluation.store import BestKnownStore
 
 SEEDS = [1_000_000, 1_000_001, 1_000_002]
 
@@ -66,14 +66,11 @@ def test_bad_policies_and_empty_store(tmp_path):
 def test_report_writes_tables_and_figures(tmp_path):
     store_path = tmp_path / "s.sqlite"
     assert (
-        combrl_cli.main(
-            ["solve", "--task", "colourmatch", "--instances", "1000000-1000002", "--store", str(store_path)]
-        )
-        == 0
+        cli.main(["solve", "--task", "colourmatch", "--instances", "1000000-1000002", "--store", str(store_path)]) == 0
     )
     for policy in ("scripted", "random"):
         assert (
-            combrl_cli.main(
+            cli.main(
                 [
                     "evaluate",
                     "--policy",
@@ -97,10 +94,7 @@ def test_report_writes_tables_and_figures(tmp_path):
     (tmp_path / "runs" / "ppo" / "progress.csv").write_text(
         "frames,episode_return_mean,eval_return_mean\n100,1.0,\n200,2.0,5.0\n300,3.0,\n400,4.0,7.5\n"
     )
-    assert (
-        combrl_cli.main(["report", "--store", str(store_path), "--out", str(out), "--runs", str(tmp_path / "runs")])
-        == 0
-    )
+    assert cli.main(["report", "--store", str(store_path), "--out", str(out), "--runs", str(tmp_path / "runs")]) == 0
     index = (out / "index.md").read_text()
     assert "episodes set a new best-known score" in index and "| scripted | ColourMatch |" in index
     rows = json.loads((out / "results.json").read_text())
@@ -126,7 +120,7 @@ def test_report_writes_tables_and_figures(tmp_path):
     assert means == sorted(means, reverse=True)
     with BestKnownStore(store_path) as store:
         assert {r.method for r in store.episodes()} == {"scripted", "random"}
-    assert combrl_cli.main(["report", "--store", str(store_path), "--out", str(out), "--compare", "none",
+    assert cli.main(["report", "--store", str(store_path), "--out", str(out), "--compare", "none",
                             "--runs", str(tmp_path / "runs")]) == 0  # fmt: skip
     assert "Beside published scores" not in (out / "index.md").read_text()
     check_booktabs((out / "results.tex").read_text(), tables=4, rows=len(rows))
@@ -158,10 +152,10 @@ def check_booktabs(tex: str, *, tables: int, rows: int) -> None:
 
 
 def test_report_cli_errors(tmp_path, capsys):
-    assert combrl_cli.main(["report", "--store", str(tmp_path / "none.sqlite")]) == 2
+    assert cli.main(["report", "--store", str(tmp_path / "none.sqlite")]) == 2
     assert "no store" in capsys.readouterr().err
     assert (
-        combrl_cli.main(
+        cli.main(
             ["evaluate", "--policy", "/no/such/ckpt.pt", "--task", "pointtsp", "--store", str(tmp_path / "s.sqlite")]
         )
         == 2
@@ -171,7 +165,7 @@ def test_report_cli_errors(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_checkpoints_evaluate_reproducibly_and_only_on_their_task(tmp_path):
-    from rl import Trainer, preset
+    from combrl.rl import Trainer, preset
 
     trainer = Trainer(
         "PointTSP",
@@ -193,7 +187,7 @@ def test_checkpoints_evaluate_reproducibly_and_only_on_their_task(tmp_path):
 
 
 def test_report_draws_learning_curves_from_training_runs(tmp_path):
-    from evaluation.report import _learning_curves
+    from combrl.evaluation.report import _learning_curves
 
     for method, seeds in (("ppo", ["0", "1"]), ("vd", [None])):
         for seed in seeds:
@@ -209,7 +203,7 @@ def test_report_draws_learning_curves_from_training_runs(tmp_path):
 
 
 def test_evaluation_map_curves_are_read_where_runs_logged_them_and_only_there(tmp_path):
-    from evaluation.report import _learning_curves
+    from combrl.evaluation.report import _learning_curves
 
     (tmp_path / "runs" / "ppo").mkdir(parents=True)
     (tmp_path / "runs" / "ppo" / "progress.csv").write_text(
@@ -224,7 +218,7 @@ def test_evaluation_map_curves_are_read_where_runs_logged_them_and_only_there(tm
 
 
 def test_a_run_that_has_not_ended_an_episode_is_skipped_not_fatal(tmp_path):
-    from evaluation.report import _learning_curves
+    from combrl.evaluation.report import _learning_curves
 
     for method, log in (
         ("young", "frames,episode_return_mean\n100,\n200,nan\n"),
@@ -238,7 +232,7 @@ def test_a_run_that_has_not_ended_an_episode_is_skipped_not_fatal(tmp_path):
 
 
 def test_the_improvement_table_reads_against_the_strongest_method_in_score_order():
-    from evaluation.report import ScoreTable, improvement_table
+    from combrl.evaluation.report import ScoreTable, improvement_table
 
     rng = np.random.default_rng(0)
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from evaluation.statistics import (
+from combrl.evaluation.statistics import (
     Interval,
     _pairwise_wins,
     _poi_replicates,

@@ -10,7 +10,7 @@ from datetime import UTC, datetime, timedelta, timezone
 import numpy as np
 import pytest
 
-from evaluation import APPLICATION_ID, SCHEMA_VERSION, BestKnown, BestKnownStore, StoreError
+from combrl.evaluation import APPLICATION_ID, SCHEMA_VERSION, BestKnown, BestKnownStore, StoreError
 
 OFFER = {"method": "greedy", "version": "0.1.0"}
 

@@ -4,8 +4,8 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from evaluation.runner import PolicyError, evaluate
-from evaluation.video import VideoResult, record_episode
+from combrl.evaluation.runner import PolicyError, evaluate
+from combrl.evaluation.video import VideoResult, record_episode
 
 MAP = 1_000_000
 

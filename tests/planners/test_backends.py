@@ -13,8 +13,8 @@ import random
 import numpy as np
 import pytest
 
-from planners import _ortools, _pythontsp
-from planners.problems import (
+from combrl.planners import _ortools, _pythontsp
+from combrl.planners.problems import (
     DeadlineTSPProblem,
     PlanError,
     SolverOptions,

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import combrl_cli
-from planners import FormatError, PlanError, SolverOptions, TSPProblem, _pythontsp, read_problem, solve
-from planners.files import MAX_NODES, read_tsplib, read_tsptw
+from combrl import cli
+from combrl.planners import FormatError, PlanError, SolverOptions, TSPProblem, _pythontsp, read_problem, solve
+from combrl.planners.files import MAX_NODES, read_tsplib, read_tsptw
 
 DATA = Path(__file__).parent / "data"
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,7 +40,7 @@ def dp_must_not_run(monkeypatch):
 
 
 def test_case5_plan_att48_with_python_tsp_is_refused_naming_other_backends(dp_must_not_run, capsys):
-    assert combrl_cli.main(["plan", str(DATA / "att48.tsp"), "--method", "python-tsp"]) == 2
+    assert cli.main(["plan", str(DATA / "att48.tsp"), "--method", "python-tsp"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("combrl plan: error: python-tsp's exact DP handles up to"), err
     assert "this problem has 48" in err
@@ -107,7 +107,7 @@ def test_case8_typo_dimension_1e9_is_a_format_error_at_its_line(tmp_path):
     # then a set of 10^9 ints, which here fails fast with a MemoryError instead of swamping the host.
     code = (
         "import sys\n"
-        "from planners import FormatError, read_problem\n"
+        "from combrl.planners import FormatError, read_problem\n"
         "try:\n"
         "    read_problem(sys.argv[1])\n"
         "except FormatError as error:\n"
@@ -183,7 +183,7 @@ def test_tsptw_node_count_typo_fails_on_the_first_row_without_allocating(tmp_pat
 
 
 def test_a_plan_validates_itself_as_its_docstring_promises():
-    from planners import Plan, PlanError
+    from combrl.planners import Plan, PlanError
 
     good = dict(cost=3.0, objective="length", optimal=True, method="exact", runtime_s=0.0)
     Plan(order=(1, 2, 3), **good)

@@ -12,12 +12,12 @@ import mujoco
 import numpy as np
 import pytest
 
-import envs
-from envs.world import MAX_SPEED, SUBSTEPS, load_model_xml
-from planners import replay_actions
-from planners.optimise import drive_plans
-from planners.tasks import plan_instance, upper_bound
-from planners.travel import COM_OFFSET, ENV_DT, SPEED, max_distance_from_rest
+from combrl import envs
+from combrl.envs.world import MAX_SPEED, SUBSTEPS, load_model_xml
+from combrl.planners import replay_actions
+from combrl.planners.optimise import drive_plans
+from combrl.planners.tasks import plan_instance, upper_bound
+from combrl.planners.travel import COM_OFFSET, ENV_DT, SPEED, max_distance_from_rest
 
 
 def _origin_displacements(controls: np.ndarray, yaw0: float, run_up: int = 0) -> np.ndarray:
@@ -104,7 +104,7 @@ def test_hand_made_instances_near_the_start_never_beat_the_bound(distance):
 
 
 def test_solve_names_the_measured_ingredients_and_their_margins():
-    from evaluation.best_known import bound_ingredients
+    from combrl.evaluation.best_known import bound_ingredients
 
     line = bound_ingredients()
     assert "ACCEL 3.01 m/s² (2.0 % above the largest measured, 2.95)" in line

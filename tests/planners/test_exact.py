@@ -5,9 +5,9 @@ import itertools
 import numpy as np
 import pytest
 
-import envs
-from envs import rules
-from planners import (
+from combrl import envs
+from combrl.envs import rules
+from combrl.planners import (
     ColourProblem,
     DeadlineTSPProblem,
     PlanError,
@@ -16,7 +16,7 @@ from planners import (
     TSPTWProblem,
     solve,
 )
-from planners.exact import fewest_colour_changes, solve_tsptw_labels
+from combrl.planners.exact import fewest_colour_changes, solve_tsptw_labels
 
 
 def random_matrix(rng, n, symmetric):
@@ -192,7 +192,7 @@ def test_exact_is_fast_on_the_task_sizes():
     import time
 
     inst = envs.make_instance("PointTSP", 1_000_003)
-    from planners.tasks import problem_for
+    from combrl.planners.tasks import problem_for
 
     problem = problem_for(inst)
     solve(problem)  # builds the cached index tables
@@ -248,7 +248,7 @@ def test_tsptw_pruning_uses_shortest_paths_not_direct_travel():
 
 
 def test_tsptw_beyond_the_dp_limit_is_solved_exactly_and_a_state_explosion_is_refused():
-    from planners.problems import random_tsptw
+    from combrl.planners.problems import random_tsptw
 
     problem = random_tsptw(40, 60, seed=3)  # 41 nodes: past max_exact_nodes (18)
     plan = solve(problem)

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planners.files import FormatError, read_problem, read_tsplib, read_tsptw
-from planners.problems import PlanError, TSPProblem, TSPTWProblem
+from combrl.planners.files import FormatError, read_problem, read_tsplib, read_tsptw
+from combrl.planners.problems import PlanError, TSPProblem, TSPTWProblem
 
 DATA = Path(__file__).parent / "data"
 
@@ -256,7 +256,7 @@ def test_geo_instances_match_scalar_formula(name):
 
 @pytest.mark.parametrize("name", [k for k, (n, _, _) in KNOWN.items() if n <= 16])
 def test_exact_solver_finds_known_optimum(name):
-    from planners import SolverOptions, solve
+    from combrl.planners import SolverOptions, solve
 
     n, optimum, _ = KNOWN[name]
     plan = solve(read_tsplib(DATA / f"{name}.tsp"), SolverOptions(method="exact"))
@@ -300,7 +300,7 @@ def test_tsptw_tiny():
 
 
 def test_exact_solver_tsptw_tiny():
-    from planners import SolverOptions, solve
+    from combrl.planners import SolverOptions, solve
 
     plan = solve(read_tsptw(DATA / "tsptw_tiny5.txt"), SolverOptions(method="exact"))
     assert plan.cost == 16

@@ -21,11 +21,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import combrl_cli
-import envs
-from planners import PlanError, SolverOptions, TSPProblem, TSPTWProblem, _ortools, read_problem, solve
-from planners.problems import DeadlineTSPProblem
-from planners.solve import PlanInterrupted
+from combrl import cli, envs
+from combrl.planners import PlanError, SolverOptions, TSPProblem, TSPTWProblem, _ortools, read_problem, solve
+from combrl.planners.problems import DeadlineTSPProblem
+from combrl.planners.solve import PlanInterrupted
 
 DATA = Path(__file__).parent / "data"
 ROOT = Path(__file__).resolve().parents[2]
@@ -176,7 +175,7 @@ def test_eval_map_problems_keep_their_results():
 
 
 def _problem_for(task: str, seed: int):
-    from planners import problem_for
+    from combrl.planners import problem_for
 
     return problem_for(envs.make_instance(task, seed))
 
@@ -191,7 +190,7 @@ def test_case7_time_limit_is_finite_positive_and_at_most_a_day(limit):
 
 
 def test_case7_cli_refuses_an_infinite_time_limit_without_a_traceback(capsys):
-    assert combrl_cli.main(["plan", str(DATA / "burma14.tsp"), "--method", "ortools", "--time-limit", "inf"]) == 2
+    assert cli.main(["plan", str(DATA / "burma14.tsp"), "--method", "ortools", "--time-limit", "inf"]) == 2
     assert "at most 24 h" in capsys.readouterr().err
 
 
@@ -293,8 +292,8 @@ CHILD = """
 import json, math, signal, sys
 signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal (see _ctrl_c_delivered)
 import numpy as np
-from planners import SolverOptions, TSPProblem, solve
-from planners.solve import PlanInterrupted
+from combrl.planners import SolverOptions, TSPProblem, solve
+from combrl.planners.solve import PlanInterrupted
 xy = np.random.default_rng(0).uniform(0, 100, (100, 2))
 problem = TSPProblem(np.linalg.norm(xy[:, None] - xy[None], axis=-1), closed=True)
 print("solving", flush=True)

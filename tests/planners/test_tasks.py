@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-import envs
-from planners import PlanError
-from planners.controller import ControllerParams, run_plans
-from planners.tasks import candidate_plans, plan_instance, straight_line_bound
-from planners.travel import LowerBoundModel, max_distance_from_rest, steps_from_rest
+from combrl import envs
+from combrl.planners import PlanError
+from combrl.planners.controller import ControllerParams, run_plans
+from combrl.planners.tasks import candidate_plans, plan_instance, straight_line_bound
+from combrl.planners.travel import LowerBoundModel, max_distance_from_rest, steps_from_rest
 
 
 @pytest.mark.slow
@@ -58,7 +58,7 @@ def test_controller_params_are_validated():
     with pytest.raises(ValueError, match="one plan per instance"):
         run_plans([envs.make_instance("PointTSP", 1)], [])
     with pytest.raises(PlanError):
-        from planners import SolverOptions
+        from combrl.planners import SolverOptions
 
         SolverOptions(time_limit_s=0)
 

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import torch
 
-import envs
-from planners import OptimiserOptions, optimise_episodes, plan_instance, replay_actions, upper_bound
-from planners.trajectory import RefineOptions, RobotModel, refine_episode, refine_episodes
+from combrl import envs
+from combrl.planners import OptimiserOptions, optimise_episodes, plan_instance, replay_actions, upper_bound
+from combrl.planners.trajectory import RefineOptions, RobotModel, refine_episode, refine_episodes
 
 
 @pytest.fixture(scope="module")

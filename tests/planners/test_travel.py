@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-import envs
-from envs.world import MAX_SPEED
-from planners.tasks import straight_line_bound
-from planners.travel import (
+from combrl import envs
+from combrl.envs.world import MAX_SPEED
+from combrl.planners.tasks import straight_line_bound
+from combrl.planners.travel import (
     ACCEL,
     DECAY,
     ENV_DT,

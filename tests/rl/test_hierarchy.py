@@ -13,12 +13,11 @@ import numpy as np
 import pytest
 import torch
 
-import envs
-import rl
-from evaluation.runner import evaluate
-from rl import ConfigError, preset
-from rl.checkpoint import CheckpointError
-from rl.hierarchy import (
+from combrl import envs, rl
+from combrl.evaluation.runner import evaluate
+from combrl.rl import ConfigError, preset
+from combrl.rl.checkpoint import CheckpointError
+from combrl.rl.hierarchy import (
     HierarchicalTrainer,
     Hierarchy,
     HighLevelNetwork,
@@ -352,7 +351,7 @@ def test_four_updates_equal_two_then_resume_then_two_bit_for_bit(name, tmp_path)
     "name", [n if n in ("fixed-skills", "zone-goals") else pytest.param(n, marks=pytest.mark.slow) for n in HRL_PRESETS]
 )
 def test_a_checkpoint_of_any_method_is_a_policy_recorded_under_its_method_name(name, tmp_path):
-    from evaluation.store import BestKnownStore
+    from combrl.evaluation.store import BestKnownStore
 
     task = "ColourMatch" if name == "zone-goals" else "PointTSP"
     rl.train(task, preset(name, task, **TINY), frames=400, out=tmp_path / "run", preset_name=name)
@@ -373,7 +372,7 @@ def test_a_hierarchical_checkpoint_for_another_task_or_as_a_flat_policy_is_refus
         rl.load_policy(tmp_path / "checkpoint.pt", "PointTSP")
     with pytest.raises(CheckpointError, match="trained on PointTSP, not TimedTSP"):
         load_hierarchy(tmp_path / "checkpoint.pt", "TimedTSP")
-    from rl.checkpoint import load_checkpoint, save_checkpoint
+    from combrl.rl.checkpoint import load_checkpoint, save_checkpoint
 
     data = load_checkpoint(tmp_path / "checkpoint.pt")
     data["high_model"].pop("logits.weight")
@@ -401,7 +400,7 @@ def test_impossible_skills_are_refused_with_the_fix_named(tmp_path):
 
 
 def test_a_zone_goals_agent_on_an_env_without_goals_is_refused():
-    import envs
+    from combrl import envs
 
     config = preset("zone-goals", "PointTSP", **TINY)
     high, low, _ = build_levels("zone-goals", config, 8, 3)
@@ -412,9 +411,9 @@ def test_a_zone_goals_agent_on_an_env_without_goals_is_refused():
 
 
 def test_the_cli_offers_every_controller():
-    import combrl_cli
+    from combrl import cli
 
-    hints = typing.get_type_hints(combrl_cli._train_command("ppo-0.99", "PointTSP"))
+    hints = typing.get_type_hints(cli._train_command("ppo-0.99", "PointTSP"))
     (literal,) = [a for a in typing.get_args(hints["controller"]) if a is not type(None)]
     assert set(typing.get_args(literal)) == set(rl.CONTROLLERS)
 
@@ -430,7 +429,7 @@ def test_parameter_counts_per_level_near_spec_8():
 
 
 def test_rules_in_place_of_the_zone_goals_high_level_pick_valid_goals_by_their_rule():
-    from rl.hierarchy import rule_goals
+    from combrl.rl.hierarchy import rule_goals
 
     agent = torch.zeros(2, 8)
     agent[:, 1:3] = torch.tensor([[0.0, 0.0], [0.5, 0.5]])  # robot at x/3, y/3
@@ -448,8 +447,8 @@ def test_rules_in_place_of_the_zone_goals_high_level_pick_valid_goals_by_their_r
 
 
 def test_evaluate_ablates_a_zone_goals_high_level_and_records_it_under_its_own_name(tmp_path):
-    from evaluation import BestKnownStore
-    from evaluation.runner import PolicyError, evaluate
+    from combrl.evaluation import BestKnownStore
+    from combrl.evaluation.runner import PolicyError, evaluate
 
     rl.train(
         "TimedTSP", preset("zone-goals", "TimedTSP", **TINY), frames=400, out=tmp_path / "zg", preset_name="zone-goals"

@@ -9,7 +9,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from rl import ConfigError, PaperActorCritic, PPOConfig, build_network, config_from_dict, value_loss
+from combrl.rl import ConfigError, PaperActorCritic, PPOConfig, build_network, config_from_dict, value_loss
 
 
 class LiteralReference(nn.Module):
@@ -182,9 +182,9 @@ def test_presets_train_the_paper_network_and_old_configurations_load_as_the_smal
 
 
 def test_device_cuda_without_a_gpu_is_a_clear_error_and_auto_falls_back(tmp_path, capsys):
-    import combrl_cli
-    from rl import ConfigError
-    from rl.config import resolve_device
+    from combrl import cli
+    from combrl.rl import ConfigError
+    from combrl.rl.config import resolve_device
 
     if torch.cuda.is_available():
         pytest.skip("this machine has a GPU")
@@ -192,7 +192,7 @@ def test_device_cuda_without_a_gpu_is_a_clear_error_and_auto_falls_back(tmp_path
     with pytest.raises(ConfigError, match="no usable CUDA GPU"):
         resolve_device("cuda")
     argv = ["train", "--device", "cuda", "--frames", "256", "--out", str(tmp_path / "run")]
-    assert combrl_cli.main(argv) == 2
+    assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--device cuda: this machine has no usable CUDA GPU" in err
     assert not (tmp_path / "run" / "checkpoint.pt").exists()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from rl import ActorCritic, OrderInvariantEncoder, gae, gaussian_nll, policy_loss
+from combrl.rl import ActorCritic, OrderInvariantEncoder, gae, gaussian_nll, policy_loss
 
 
 def gae_by_hand(rewards, values, next_values, terminated, truncated, gamma, lam):

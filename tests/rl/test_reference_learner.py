@@ -13,12 +13,12 @@ import pytest
 import torch
 from torch import nn
 
-import envs
-from rl import PPOConfig, config_from_dict, gae, preset
-from rl.config import EARLIER_LEARNER
-from rl.hierarchy import HierarchicalTrainer, build_levels
-from rl.ppo import ppo_epochs
-from rl.training import Trainer
+from combrl import envs
+from combrl.rl import PPOConfig, config_from_dict, gae, preset
+from combrl.rl.config import EARLIER_LEARNER
+from combrl.rl.hierarchy import HierarchicalTrainer, build_levels
+from combrl.rl.ppo import ppo_epochs
+from combrl.rl.training import Trainer
 
 SMALL = dict(network="paper", hidden=16, threads=1, device="cpu")
 
@@ -306,8 +306,8 @@ def test_the_diayn_bonus_is_zero_on_an_episodes_final_step(tmp_path):
 
 # ------------------------------------------------------------------------------ the TSP-solver
 def test_the_tsp_solvers_order_is_or_tools_closed_tour_from_the_start():
-    from planners import SolverOptions, TSPProblem, ortools_zone_order, solve
-    from rl.training import make_env
+    from combrl.planners import SolverOptions, TSPProblem, ortools_zone_order, solve
+    from combrl.rl.training import make_env
 
     ratios = []
     for seed in range(1_000_000, 1_000_020):

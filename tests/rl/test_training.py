@@ -12,8 +12,17 @@ import time
 import pytest
 import torch
 
-import envs
-from rl import PRESETS, CheckpointError, ConfigError, PPOConfig, Trainer, load_checkpoint, preset, save_checkpoint
+from combrl import envs
+from combrl.rl import (
+    PRESETS,
+    CheckpointError,
+    ConfigError,
+    PPOConfig,
+    Trainer,
+    load_checkpoint,
+    preset,
+    save_checkpoint,
+)
 
 TINY = dict(steps_per_update=256, num_envs=16, minibatch_size=64, epochs=2, time_limit=10, hidden=16)
 
@@ -70,7 +79,7 @@ def test_sigkill_while_writing_leaves_the_previous_checkpoint(tmp_path):
     save_checkpoint(path, {"task": "PointTSP", "preset": "x", "weights": torch.zeros(10)})
     script = textwrap.dedent(f"""
         import torch
-        from rl.checkpoint import save_checkpoint
+        from combrl.rl.checkpoint import save_checkpoint
         big = torch.randn(50_000_000)  # 200 MB: the write takes a while
         while True:
             save_checkpoint({str(path)!r}, {{"task": "PointTSP", "preset": "x", "weights": big}})
@@ -127,7 +136,7 @@ def test_paper_presets():
     "task", [t if t == "PointTSP" else pytest.param(t, marks=pytest.mark.slow) for t in envs.TASKS]
 )
 def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path, task):
-    from evaluation.runner import evaluate
+    from combrl.evaluation.runner import evaluate
 
     config = preset("ppo-0.99", task, **TINY)
     trainer = Trainer(task, config, seed=0, out=tmp_path, preset="ppo-0.99", controller="plan-following")
@@ -145,7 +154,7 @@ def test_plan_following_controller_trains_on_the_goal_env_and_evaluates(tmp_path
 
 
 def test_a_run_logs_returns_on_the_evaluation_maps_and_keeps_weights_only_points(tmp_path):
-    from evaluation.runner import evaluate
+    from combrl.evaluation.runner import evaluate
 
     trainer = Trainer("PointTSP", PPOConfig(**TINY), seed=1, out=tmp_path / "run")
     trainer.eval_every, trainer.eval_maps = 2, 2

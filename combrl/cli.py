@@ -5,9 +5,10 @@ calls the library function of its use and prints. Every error, from the parser o
 takes one path: ``combrl <command>: error: <what and how to fix it>`` on stderr and exit 2.
 """
 
+import contextlib
 import dataclasses
+import io
 import json
-import os
 import re
 import sys
 from collections.abc import Callable, Sequence
@@ -40,7 +41,7 @@ checked before it is expanded, so ``0-999999999999`` is refused, not a MemoryErr
 def parse_seeds(text: str) -> list[int]:
     """``eval`` -> the 100 evaluation seeds; ``1,2,5-9`` -> those seeds (each at most the largest
     instance seed, ``envs.MAX_INSTANCE_SEED``)."""
-    import envs
+    from combrl import envs
 
     if text.strip() == "eval":
         return list(envs.EVALUATION_SEEDS)
@@ -64,7 +65,7 @@ def parse_seeds(text: str) -> list[int]:
 
 def parse_tasks(text: str) -> list[str]:
     """``all`` -> the three tasks; otherwise one task name or a comma list, in any case."""
-    import envs
+    from combrl import envs
 
     if text.strip().lower() == "all":
         return list(envs.TASKS)
@@ -107,9 +108,9 @@ class Solve:
     misses a deadline may still meet them all after the search)."""
 
     def run(self) -> int:
-        from envs._version import combrl_version
-        from evaluation import best_known, format_summary
-        from planners import OptimiserOptions
+        from combrl.envs._version import combrl_version
+        from combrl.evaluation import best_known, format_summary
+        from combrl.planners import OptimiserOptions
 
         optimiser = None
         tuning = [f for f in dataclasses.fields(self) if f.name in ("budget", "samples", "plans")]
@@ -151,9 +152,9 @@ class Refine:
     """MuJoCo runs per map: the first, then re-fits of the thrust to the headings each run had."""
 
     def run(self) -> int:
-        from envs._version import combrl_version
-        from evaluation.refine import format_refine_summary, refine_best_known
-        from planners.trajectory import RefineOptions
+        from combrl.envs._version import combrl_version
+        from combrl.evaluation.refine import format_refine_summary, refine_best_known
+        from combrl.planners.trajectory import RefineOptions
 
         try:
             options = RefineOptions(margin=self.margin, rounds=self.rounds)
@@ -187,8 +188,8 @@ class Replay:
     rotated by the start heading (planners.check_robust); exit 1 if any return differs."""
 
     def run(self) -> int:
-        import envs
-        from evaluation import BestKnownStore, replay, shipped_references
+        from combrl import envs
+        from combrl.evaluation import BestKnownStore, replay, shipped_references
 
         task = envs.canonical_task_name(self.task)
         record: Any = None
@@ -223,9 +224,9 @@ class Replay:
 
 def _print_robustness(task: str, seed: int, record: Any) -> int:
     """``replay --check-robust``: the episode's return under each perturbation (exit 1 if one differs)."""
-    import envs
-    from evaluation.references import episode_actions
-    from planners.robustness import PERTURBATIONS, check_robust
+    from combrl import envs
+    from combrl.evaluation.references import episode_actions
+    from combrl.planners.robustness import PERTURBATIONS, check_robust
 
     instance = envs.make_instance(task, seed)
     [check] = check_robust([instance], [episode_actions(task, seed, record)])
@@ -252,8 +253,8 @@ class Plan:
     """Print the plan as JSON."""
 
     def run(self) -> int:
-        from planners import SolverOptions, read_problem, solve
-        from planners.solve import PlanInterrupted
+        from combrl.planners import SolverOptions, read_problem, solve
+        from combrl.planners.solve import PlanInterrupted
 
         problem = read_problem(self.file)
         options = SolverOptions(method=self.method, time_limit_s=self.time_limit)
@@ -267,7 +268,7 @@ class Plan:
         return 0
 
     def _print(self, problem: Any, plan: Any) -> None:
-        from planners import TSPProblem
+        from combrl.planners import TSPProblem
 
         # TSPLIB numbers its nodes from 1; the TSPTW format's depot is node 0.
         base = 1 if isinstance(problem, TSPProblem) else 0
@@ -323,7 +324,7 @@ class Grid:
     """Best-known SQLite file the driver records the evaluations in."""
 
     def run(self) -> int:
-        from evaluation.grid import GridSpec, parse_overrides, resume_grid, run_grid
+        from combrl.evaluation.grid import GridSpec, parse_overrides, resume_grid, run_grid
 
         if self.resume is not None:
             result = resume_grid(self.resume, store=self.store, address=self.address, progress=print)
@@ -385,8 +386,8 @@ class Evaluate:
     TimedTSP), recorded as <method>[<rule>]: an ablation of the high level."""
 
     def run(self) -> int:
-        from envs._version import combrl_version
-        from evaluation import BestKnownStore, evaluate
+        from combrl.envs._version import combrl_version
+        from combrl.evaluation import BestKnownStore, evaluate
 
         if self.episodes < 1:
             raise UsageError(f"--episodes must be >= 1, got {self.episodes}")
@@ -435,7 +436,7 @@ class Report:
     each task's strongest)."""
 
     def run(self) -> int:
-        from evaluation import BestKnownStore, write_report
+        from combrl.evaluation import BestKnownStore, write_report
 
         if not Path(self.store).is_file():
             raise UsageError(
@@ -464,7 +465,7 @@ class Instance:
     """The instance seed (evaluation maps: 1000000-1000099)."""
 
     def run(self) -> int:
-        import envs
+        from combrl import envs
 
         print(json.dumps(envs.make_instance(self.task, self.seed).to_dict(), indent=1))
         return 0
@@ -488,8 +489,8 @@ class Render:
     """Seeds the env and a stochastic policy."""
 
     def run(self) -> int:
-        import envs
-        from evaluation import record_episode
+        from combrl import envs
+        from combrl.evaluation import record_episode
 
         task = envs.canonical_task_name(self.task)
         video = record_episode(
@@ -514,7 +515,7 @@ class Demo:
     """Video frame width and height in pixels."""
 
     def run(self) -> int:
-        from evaluation import demo_baseline
+        from combrl.evaluation import demo_baseline
 
         for shown in demo_baseline(Path(self.out), size=self.size, progress=True):
             print(
@@ -539,7 +540,7 @@ class _TrainSummary:
 
 
 def _train_command(default_preset: str, default_task: str) -> type[Any]:
-    import rl
+    from combrl import rl
 
     @dataclasses.dataclass
     class Train:
@@ -605,7 +606,7 @@ def _train_command(default_preset: str, default_task: str) -> type[Any]:
                     eval_maps=self.eval_maps,
                 )
             else:
-                import envs
+                from combrl import envs
 
                 canonical = envs.canonical_task_name(self.task)
                 if canonical != default_task:  # the flag named another task than the pre-scan found
@@ -645,8 +646,7 @@ def _flag_value(argv: list[str], flag: str) -> str | None:
 
 def _train_defaults(argv: list[str]) -> tuple[str, str]:
     """(preset, canonical task) from the command line, so that the preset's values are defaults."""
-    import envs
-    import rl
+    from combrl import envs, rl
 
     given = [t.split("=")[0] for t in argv if t.startswith("--")]
     resumable = {"--resume", "--frames", "--help", "--eval-every", "--eval-maps"}
@@ -723,34 +723,30 @@ def _command_union(argv: list[str]) -> Any:
 # ------------------------------------------------------------------------------ errors
 
 
-def _parse_error_message(event: object) -> str:
-    """One line for one of tyro's parse-error events (tyro._errors, pinned tyro version)."""
-    from tyro import _errors
-
-    def flag(argument: Any) -> str:
-        return argument.display_name() if argument is not None else "an argument"
-
-    if isinstance(event, _errors.InvalidChoice):
-        return f"invalid choice {event.value!r} for {flag(event.argument)}: choose one of {', '.join(event.choices)}"
-    if isinstance(event, _errors.BadValue):
-        given = f" {event.offending_value!r}" if event.offending_value is not None else ""
-        return f"bad value{given} for {flag(event.argument)}: {event.reason}"
-    if isinstance(event, _errors.UnrecognizedArgs):
-        return f"unrecognized arguments: {' '.join(event.tokens)}"
-    if isinstance(event, _errors.MissingArgs):
-        names = ", ".join(a.arg.display_name() for a in event.missing_arguments)
-        return f"missing required argument(s): {names}"
-    if isinstance(event, _errors.MissingSubcommand):
-        return f"missing command: choose one of {', '.join(COMMAND_ORDER)}"
-    if isinstance(event, _errors.InstantiationFailure):
-        return f"{flag(event.argument) + ': ' if event.argument is not None else ''}{event.message}"
-    return f"could not parse the command line ({type(event).__name__})"
-
-
 class _ParseError(Exception):
-    def __init__(self, prog: str, message: str):
+    def __init__(self, command: str | None, message: str):
         super().__init__(message)
-        self.prog, self.message = prog, message
+        self.command, self.message = command, message
+
+
+_RULE = re.compile(r"^\s*[-─━]{8,}\s*$")
+_HELP_HINT = re.compile(r"For full helptext,? (?:run|see):?\s+(\S+(?: \S+)*?) --help")
+
+
+def _one_line(printed: str) -> tuple[str | None, str]:
+    """(command, one line) from the error box tyro printed: the box's body between its first two
+    rules, unwrapped. Only tyro's public ``tyro.cli`` is used (its output is read, not its internals),
+    so another tyro release can change the wording of a message but never its one-line shape."""
+    raw = [line.strip() for line in printed.splitlines()]
+    lines = [line.strip(" │┃") for line in raw]
+    # A separator is the box's top or bottom border (the top one holds the title) or a rule inside it.
+    rules = [i for i, line in enumerate(lines) if raw[i].startswith(("╭", "╰")) or _RULE.match(line)]
+    body = lines[rules[0] + 1 : rules[1]] if len(rules) >= 2 else lines
+    message = " ".join(" ".join(body).split()) or "could not parse the command line"
+    hint = _HELP_HINT.search(" ".join(" ".join(lines).split()))
+    words = hint.group(1).split() if hint else []
+    command = words[1] if len(words) > 1 and words[1] in COMMAND_ORDER else None
+    return command, message
 
 
 def _fail(command: str | None, message: str) -> int:
@@ -761,37 +757,34 @@ def _fail(command: str | None, message: str) -> int:
 
 
 def _parse(argv: list[str]) -> _Command:
+    """The command ``argv`` names, parsed; a parse error raises :class:`_ParseError` with one line
+    (tyro's error box is caught, not printed). ``--help`` prints as tyro prints it."""
+    printed = io.StringIO()
     try:
-        from tyro import _errors
-    except ImportError:  # another tyro than the pinned one: its own error boxes, still exit 2
-        return tyro.cli(_command_union(argv), args=argv, prog=PROG, description=DESCRIPTION)
-
-    def hook(event: object) -> None:
-        raise _ParseError(getattr(event, "prog", PROG), _parse_error_message(event))
-
-    with _errors.on_parse_error(hook):
-        return tyro.cli(_command_union(argv), args=argv, prog=PROG, description=DESCRIPTION)
+        with contextlib.redirect_stderr(printed):
+            return tyro.cli(_command_union(argv), args=argv, prog=PROG, description=DESCRIPTION)
+    except SystemExit as exit:
+        if exit.code in (0, None):
+            raise
+        raise _ParseError(*_one_line(printed.getvalue())) from None
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv in (["--version"], ["-V"]):
-        from envs._version import combrl_version
+        from combrl.envs._version import combrl_version
 
         print(f"{PROG} {combrl_version()}")
         return 0
-    # Offscreen rendering without a display needs EGL; MuJoCo reads this when it is first imported,
-    # so the application (never the library) sets it, before any command imports the envs.
-    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-        os.environ["MUJOCO_GL"] = "egl"
-    command = argv[0] if argv and not argv[0].startswith("-") else None
+    if not argv:
+        return _fail(None, f"missing command: choose one of {', '.join(COMMAND_ORDER)}")
+    command = argv[0] if not argv[0].startswith("-") else None
     if command is not None and command not in COMMAND_ORDER:
         return _fail(None, f"unknown command {command!r}: choose one of {', '.join(COMMAND_ORDER)}")
     try:
         parsed = _parse(argv)
     except _ParseError as error:
-        command_name = error.prog.split()[1] if len(error.prog.split()) > 1 else command
-        return _fail(command_name if command_name in COMMAND_ORDER else None, error.message)
+        return _fail(error.command or command, error.message)
     except (ValueError, OSError) as error:  # the train pre-scan: unknown preset or task
         return _fail(command, str(error))
     try:
@@ -801,7 +794,3 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except (ValueError, RuntimeError, OSError) as error:
         return _fail(command, str(error).splitlines()[0] if str(error) else type(error).__name__)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
