@@ -15,11 +15,13 @@ policy's mean and standard deviation and the critic's value (PPO-VD: its mean an
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import torch
 from torch import nn
 from torch.nn import functional as F
+
+ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
 __all__ = [
     "HEADS",
@@ -64,7 +66,7 @@ def _unit_rows(weight: torch.Tensor) -> None:
     weight /= weight.square().sum(dim=1, keepdim=True).sqrt()
 
 
-def reference_init(module: nn.Module) -> nn.Module:
+def reference_init(module: ModuleT) -> ModuleT:
     """The reference's ``init_params`` on every Linear of ``module``: weights N(0, 1) with each row
     scaled to unit norm, biases 0.
 

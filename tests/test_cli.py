@@ -119,7 +119,11 @@ BAD_INPUTS = [
     (["solve", "--optimise", "--budget", "0"], "solve", "--budget / --samples: budget must be an integer >= 1"),
     (["solve", "--budget", "5000"], "solve", "--budget set the optimiser: add --optimise to run it"),
     (["replay", "--instance", "5", "--store", "/no/such.sqlite"], "replay", "no best-known episode of PointTSP map 5"),
-    (["solve", "--method", "magic"], "solve", "invalid choice 'magic' for argument '--method'. Expected one of ('exact', 'ortools')"),
+    (
+        ["solve", "--method", "magic"],
+        "solve",
+        "invalid choice 'magic' for argument '--method'. Expected one of ('exact', 'ortools')",
+    ),
     (["evaluate", "--policy", "scripted", "--task", "snake"], "evaluate", "unknown task 'snake'"),
     (["evaluate", "--policy", "scripted", "--episodes", "0"], "evaluate", "--episodes must be >= 1"),
     (["evaluate", "--policy", "scripted", "--episodes", "two"], "evaluate", "--episodes"),
