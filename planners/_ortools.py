@@ -68,8 +68,16 @@ from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
 from combrl.envs.rules import counted_entries
 
-from .problems import DeadlineTSPProblem, Plan, PlanError, SolverOptions, TSPProblem, TSPTWProblem, path_cost
-from .solve import PlanInterrupted
+from .problems import (
+    DeadlineTSPProblem,
+    Plan,
+    PlanError,
+    PlanInterrupted,
+    SolverOptions,
+    TSPProblem,
+    TSPTWProblem,
+    path_cost,
+)
 
 __all__ = ["solve_deadline", "solve_tsp", "solve_tsptw"]
 

@@ -15,6 +15,7 @@ import numpy as np
 from combrl.envs.rules import COOLDOWN_STEPS
 
 __all__ = [
+    "PlanInterrupted",
     "ColourProblem",
     "DeadlineTSPProblem",
     "Plan",
@@ -28,6 +29,19 @@ __all__ = [
 
 class PlanError(ValueError):
     """A problem or a solver option is invalid, or no feasible plan exists."""
+
+
+class PlanInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a search early; ``plan`` is the best plan it had (``plan.interrupted``).
+
+    A ``KeyboardInterrupt``, not a return value: a caller that solves many problems in a loop
+    stops at Ctrl-C as it always did, and only a caller that wants the partial result (the CLI's
+    ``plan`` command) catches this and reads ``plan``.
+    """
+
+    def __init__(self, plan: Plan):
+        super().__init__(f"interrupted; the best plan found so far costs {plan.cost:g} ({plan.objective})")
+        self.plan = plan
 
 
 def _matrix(values, name: str) -> np.ndarray:

@@ -12,25 +12,13 @@ from .problems import (
     DeadlineTSPProblem,
     Plan,
     PlanError,
+    PlanInterrupted,
     SolverOptions,
     TSPProblem,
     TSPTWProblem,
 )
 
 __all__ = ["PlanInterrupted", "solve"]
-
-
-class PlanInterrupted(KeyboardInterrupt):
-    """Ctrl-C stopped a search early; ``plan`` is the best plan it had (``plan.interrupted``).
-
-    A ``KeyboardInterrupt``, not a return value: a caller that solves many problems in a loop
-    stops at Ctrl-C as it always did, and only a caller that wants the partial result (the CLI's
-    ``plan`` command) catches this and reads ``plan``.
-    """
-
-    def __init__(self, plan: Plan):
-        super().__init__(f"interrupted; the best plan found so far costs {plan.cost:g} ({plan.objective})")
-        self.plan = plan
 
 
 def solve(problem, options: SolverOptions | None = None) -> Plan:

@@ -9,6 +9,7 @@ From Python, the ``combrl train`` command is::
     result = rl.resume("runs/ppo", frames=2_000_000)   # continues bit for bit
 """
 
+from . import hierarchy  # registers the hierarchical agents' trainer (training.trainer_class finds it)
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .config import HRL_CONTROLLERS, PRESET_CONTROLLERS, PRESETS, ConfigError, PPOConfig, config_from_dict, preset
 from .networks import (
@@ -26,6 +27,7 @@ from .ppo import gae, gaussian_nll, policy_loss, value_loss
 from .training import CONTROLLERS, RunFolderError, Trainer, TrainResult, resume, train
 
 __all__ = [
+    "hierarchy",
     "CONTROLLERS",
     "HRL_CONTROLLERS",
     "PRESET_CONTROLLERS",

@@ -390,7 +390,7 @@ def decision_gae(
     return advantages, advantages + values
 
 
-class HierarchicalTrainer(Trainer):
+class HierarchicalTrainer(Trainer, controllers=HRL_CONTROLLERS):
     """One training run of a hierarchical agent (``controller`` one of :data:`HRL_CONTROLLERS`):
     the flat trainer's loop, logs, checkpoints and exact resume, with two levels."""
 

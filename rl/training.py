@@ -141,7 +141,18 @@ def obs_tensors(obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]
 
 
 class Trainer:
-    """One training run of one preset on one task, in ``out``."""
+    """One training run of one preset on one task, in ``out``.
+
+    A subclass that trains other controllers names them (``class HierarchicalTrainer(Trainer,
+    controllers=HRL_CONTROLLERS)``) and :func:`trainer_class` finds it, so this module never
+    imports the modules that build on it."""
+
+    _by_controller: dict[str, type[Trainer]] = {}
+
+    def __init_subclass__(cls, controllers: tuple[str, ...] = (), **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        for controller in controllers:
+            Trainer._by_controller[controller] = cls
 
     def __init__(
         self,
@@ -556,12 +567,11 @@ class Trainer:
 
 
 def trainer_class(controller: str) -> type[Trainer]:
-    """The trainer of ``controller``: hierarchical agents have their own (:mod:`rl.hierarchy`)."""
-    if controller in HRL_CONTROLLERS:
-        from .hierarchy import HierarchicalTrainer
-
-        return HierarchicalTrainer
-    return Trainer
+    """The trainer of ``controller``: hierarchical agents have their own (:mod:`rl.hierarchy`,
+    which ``combrl.rl`` imports, so it is registered before anything here runs)."""
+    if controller in HRL_CONTROLLERS and controller not in Trainer._by_controller:
+        raise RuntimeError(f"no trainer registered for {controller!r}: import combrl.rl.hierarchy")
+    return Trainer._by_controller.get(controller, Trainer)
 
 
 def staggered_starts(config: PPOConfig) -> np.ndarray | None:
