@@ -12,25 +12,13 @@ from .problems import (
     DeadlineTSPProblem,
     Plan,
     PlanError,
+    PlanInterrupted,
     SolverOptions,
     TSPProblem,
     TSPTWProblem,
 )
 
 __all__ = ["PlanInterrupted", "solve"]
-
-
-class PlanInterrupted(KeyboardInterrupt):
-    """Ctrl-C stopped a search early; ``plan`` is the best plan it had (``plan.interrupted``).
-
-    A ``KeyboardInterrupt``, not a return value: a caller that solves many problems in a loop
-    stops at Ctrl-C as it always did, and only a caller that wants the partial result (the CLI's
-    ``plan`` command) catches this and reads ``plan``.
-    """
-
-    def __init__(self, plan: Plan):
-        super().__init__(f"interrupted; the best plan found so far costs {plan.cost:g} ({plan.objective})")
-        self.plan = plan
 
 
 def solve(problem, options: SolverOptions | None = None) -> Plan:
@@ -62,7 +50,15 @@ def solve(problem, options: SolverOptions | None = None) -> Plan:
         if isinstance(problem, DeadlineTSPProblem):
             return _ortools.solve_deadline(problem, options)
     elif method in ("python-tsp", "python-tsp-heuristic"):
-        from . import _pythontsp
+        try:
+            from . import _pythontsp
+        except ModuleNotFoundError as error:
+            if not (error.name or "").startswith("python_tsp"):
+                raise
+            raise PlanError(
+                f"method {method!r} needs python-tsp, an optional extra: pip install 'combrl[python-tsp]' "
+                "(or use method 'exact' or 'ortools')"
+            ) from None
 
         if isinstance(problem, TSPProblem):
             return _pythontsp.solve_tsp(problem, options, heuristic=method == "python-tsp-heuristic")
