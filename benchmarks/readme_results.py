@@ -6,7 +6,7 @@ means over the 100 evaluation maps), the paper's best reported learned method
 (``benchmarks/results/learning_study*.csv``). ``--write`` puts it into README.md between its markers;
 the test suite fails when the README's copy differs from what this prints.
 
-    python benchmarks/readme_results.py --write README.md
+    python benchmarks/readme_results.py --write README.md --write-studies docs/studies.md
 """
 
 from __future__ import annotations
@@ -24,14 +24,57 @@ from combrl.evaluation.references import shipped_references
 
 RESULTS = Path(__file__).resolve().parent / "results"
 START, END = "<!-- results table: benchmarks/readme_results.py -->", "<!-- end of results table -->"
+STUDY_START = "<!-- reference learner study table: benchmarks/readme_results.py -->"
+STUDY_END = "<!-- end of reference learner study table -->"
 
 
-def _study_rows(task: str) -> list[dict[str, str]]:
-    path = RESULTS / ("learning_study.csv" if task == "PointTSP" else f"learning_study_{task}.csv")
+def _csv(path: Path) -> list[dict[str, str]]:
     if not path.exists():
         return []
     with path.open() as handle:
         return list(csv.DictReader(handle))
+
+
+def _study_rows(task: str, suffix: str = "") -> list[dict[str, str]]:
+    name = "learning_study" if task == "PointTSP" else f"learning_study_{task}"
+    return _csv(RESULTS / f"{name}{suffix}.csv")
+
+
+def _policy_std(task: str, method: str, seed: str, frames: str) -> float | None:
+    """The low level's policy σ logged at the update that ended at ``frames``."""
+    log = RESULTS / "study_runs" / "reference" / task / method / f"seed{seed}" / "progress.csv"
+    row = next((r for r in _csv(log) if r["frames"] == frames and r.get("policy_std")), None)
+    return float(row["policy_std"]) if row else None
+
+
+def studies_table() -> str:
+    """Every point of the studies on the reference's learner: the mean over the seeds measured with
+    its 90 % bootstrap interval over seeds and maps (``learning_study*_seeds.csv``), the policy's σ
+    at that point, and for Zone-goals the same low level under rule-based high levels."""
+    lines = [
+        "| task | method | frames | seeds | mean return [90 % CI] | policy σ | "
+        "high level uniform / nearest / earliest deadline |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task in envs.TASKS:
+        points = _study_rows(task)
+        for row in _study_rows(task, "_seeds"):
+            if row["learner"] != "reference":
+                continue
+            same = [r for r in points if (r["method"], r["frames"]) == (row["method"], row["frames"])]
+            same = [r for r in same if r["learner"] == "reference"]
+            sigmas = [s for r in same if (s := _policy_std(task, r["method"], r["seed"], r["frames"])) is not None]
+            sigma = f"{np.mean(sigmas):.2f}" if sigmas else "—"
+            rules = ["high_uniform", "high_nearest", "high_earliest_deadline"]
+            ablation = " / ".join(
+                f"{np.mean([float(r[k]) for r in same]):.2f}" if all(r.get(k) for r in same) else "—" for k in rules
+            )
+            lines.append(
+                f"| {task} | {row['method']} | {int(row['frames']) / 1e6:.2f} M | {row['seeds']} | "
+                f"{float(row['eval_return_mean']):.2f} [{float(row['ci_low']):.2f}, {float(row['ci_high']):.2f}] | "
+                f"{sigma} | {ablation if 'zone-goals' in row['method'] else '—'} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def headline_table() -> str:
@@ -61,23 +104,35 @@ def headline_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def _between(text: str, start: str, end: str, table: str) -> str:
+    head, found, rest = text.partition(start + "\n")
+    _, found_end, tail = rest.partition(end)
+    if not found or not found_end:
+        raise ValueError(f"the page needs the markers {start!r} and {end!r}")
+    return head + start + "\n" + table + end + tail
+
+
 def with_table(readme: str) -> str:
     """``readme`` with the text between the markers replaced by today's table."""
-    head, found, rest = readme.partition(START + "\n")
-    _, found_end, tail = rest.partition(END)
-    if not found or not found_end:
-        raise ValueError(f"README.md needs the markers {START!r} and {END!r}")
-    return head + START + "\n" + headline_table() + END + tail
+    return _between(readme, START, END, headline_table())
+
+
+def with_studies_table(page: str) -> str:
+    """``docs/studies.md`` with its table of the reference learner's points brought up to date."""
+    return _between(page, STUDY_START, STUDY_END, studies_table())
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", type=Path, help="put the table into this README")
+    parser.add_argument("--write-studies", type=Path, help="put the study table into this page (docs/studies.md)")
     args = parser.parse_args()
-    if args.write is None:
-        print(headline_table(), end="")
-    else:
+    if args.write is None and args.write_studies is None:
+        print(headline_table() + "\n" + studies_table(), end="")
+    if args.write is not None:
         atomic_write(args.write, with_table(args.write.read_text()))
+    if args.write_studies is not None:
+        atomic_write(args.write_studies, with_studies_table(args.write_studies.read_text()))
 
 
 if __name__ == "__main__":

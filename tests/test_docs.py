@@ -133,6 +133,8 @@ def test_the_readme_results_table_is_the_committed_results():
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    readme = (ROOT / "README.md").read_text()
-    assert module.with_table(readme) == readme, "run: python benchmarks/readme_results.py --write README.md"
+    readme, studies = (ROOT / "README.md").read_text(), (ROOT / "docs" / "studies.md").read_text()
+    fix = "run: python benchmarks/readme_results.py --write README.md --write-studies docs/studies.md"
+    assert module.with_table(readme) == readme, fix
+    assert module.with_studies_table(studies) == studies, fix
     assert len(readme.splitlines()) <= 150
