@@ -135,6 +135,21 @@ def main() -> None:
                 rows.append(row)
                 print(row, flush=True)
                 _write(rows, out, task, args.store)
+                _update_docs()
+
+
+def _update_docs() -> None:
+    """The README's results table and docs/studies.md's table of points are made from the results
+    files: when this study writes the committed ones, it writes those tables again too (a test
+    fails when they differ), so each commit of study results carries its own docs."""
+    if RESULTS.resolve() != (Path(__file__).resolve().parent / "results"):
+        return  # a study into another folder (a test's) leaves the repository's docs alone
+    import readme_results
+
+    root = Path(__file__).resolve().parents[1]
+    for page, update in ((root / "README.md", readme_results.with_table),
+                         (root / "docs" / "studies.md", readme_results.with_studies_table)):  # fmt: skip
+        atomic_write(page, update(page.read_text()))
 
 
 def _is(row: dict, method: str, seed: int) -> bool:
