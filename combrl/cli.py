@@ -428,9 +428,10 @@ class Report:
     """Best-known SQLite file to read (it must exist)."""
     runs: str = "runs"
     """Training runs folder, for learning curves (skipped if missing)."""
-    compare: str = "paper"
-    """Reference rows beside the store's methods: paper (its reported means, labelled as such;
-    never stored, so they set no best-known score) or none."""
+    compare: str = "paper,studies"
+    """Reference rows beside the store's methods, a comma list: paper (its reported means),
+    studies (this toolkit's study points, every episode, shipped with the package), or none. They
+    are labelled and never stored, so they set no best-known score."""
     baseline: str | None = None
     """A method the probability-of-improvement table also compares every method with (beside
     each task's strongest)."""

@@ -361,14 +361,16 @@ def _return_variance(task: str, rollouts: int = 20) -> dict[float, np.ndarray]:
     return stats.return_variance_vs_horizon(rewards, VARIANCE_GAMMAS)
 
 
-COMPARE = ("paper", "none")
+COMPARE = ("paper", "studies", "none")
 """What a report can show beside the store's methods: ``paper`` (its reported means, Table 1)."""
 
 
-def reference_table(rows: list[dict], task: str, compare: tuple[str, ...]) -> str:
-    """Markdown: the store's methods on ``task`` beside the published reference rows, by mean
-    return. A reference row is labelled with its provenance and holds a mean only."""
-    from .published import paper_scores
+def reference_table(rows: list[dict], task: str, compare: tuple[str, ...], store: BestKnownStore | None = None) -> str:
+    """Markdown: the store's methods on ``task`` beside the reference rows, by mean return. A paper
+    row is labelled with its provenance and holds a mean only; a study point has its episodes, so
+    its normalised IQM (against ``store``'s best-known scores) is shown with its 90 % CI, as the
+    store's methods' is in the results table."""
+    from .published import paper_scores, study_scores
 
     entries = [
         (
@@ -381,6 +383,17 @@ def reference_table(rows: list[dict], task: str, compare: tuple[str, ...]) -> st
     ]
     if "paper" in compare:
         entries += [(s.mean_return, f"{s.name} ({s.method})", s.provenance) for s in paper_scores(task)]
+    if "studies" in compare:
+        for point in study_scores(task):
+            what = f"{point.provenance}: {point.returns.shape[1]} maps × {point.returns.shape[2]} episodes"
+            if store is not None:
+                best = store.best_returns(task, point.instance_seeds)
+                usable = np.isfinite(best) & (best > 0)
+                if usable.any():
+                    normalised = stats.normalise(point.returns[:, usable], best[usable])
+                    ci = stats.bootstrap_ci(normalised, stats.iqm, n_boot=2000, rng=0)
+                    what += f"; normalised IQM {ci.point:.3f} [{ci.low:.3f}, {ci.high:.3f}]"
+            entries.append((float(point.returns.mean()), point.method, what))
     lines = ["| method | mean return | what it is |", "|---|---|---|"]
     lines += [f"| {method} | {mean:.2f} | {what} |" for mean, method, what in sorted(entries, key=lambda e: -e[0])]
     return "\n".join(lines)
@@ -392,7 +405,7 @@ def write_report(
     *,
     runs: str | Path | None = None,
     progress: bool = False,
-    compare: tuple[str, ...] = ("paper",),
+    compare: tuple[str, ...] = ("paper", "studies"),
     baseline: str | None = None,
 ) -> Path:
     """Write ``out/index.md`` with the tables (also as CSV and JSON) and the figures.
@@ -518,12 +531,13 @@ def write_report(
     ]
     if compare:
         lines += [
-            "**Beside published scores** (reference rows are means the paper reported, not runs in this "
-            "store: raw undiscounted return on the same 100 evaluation maps, with far more frames)",
+            "**Beside reference scores** (not runs in this store, and never recorded in it: the paper's "
+            "reported means, with far more frames, and this toolkit's study points, every episode on the "
+            "same evaluation maps; raw undiscounted return)",
             "",
         ]
         for task in sorted({r["task"] for r in rows}):
-            lines += [f"*{task}*", "", reference_table(rows, task, compare), ""]
+            lines += [f"*{task}*", "", reference_table(rows, task, compare, store), ""]
     improvements = improvement_table(tables, store, baseline=baseline)
     if improvements:
         lines += [

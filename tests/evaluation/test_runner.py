@@ -112,7 +112,7 @@ def test_report_writes_tables_and_figures(tmp_path):
         assert figure.name in index
     # Beside the paper's reported means, each labelled as one, in the order of their scores;
     # they are no runs of the store: no best-known score moved and no row of theirs was stored.
-    section = index[index.index("**Beside published scores**") :]
+    section = index[index.index("**Beside reference scores**") :]
     assert "| Zone-goals (zone-goals) | 18.95 | paper (reported mean, 150 M frames) |" in section
     assert "| scripted | " in section and "this store (1 seeds × 3 maps × 2 episodes)" in section
     table = [line for line in section.split("*ColourMatch*")[1].splitlines() if line.count("|") == 4][2:]
@@ -122,7 +122,7 @@ def test_report_writes_tables_and_figures(tmp_path):
         assert {r.method for r in store.episodes()} == {"scripted", "random"}
     assert cli.main(["report", "--store", str(store_path), "--out", str(out), "--compare", "none",
                             "--runs", str(tmp_path / "runs")]) == 0  # fmt: skip
-    assert "Beside published scores" not in (out / "index.md").read_text()
+    assert "Beside reference scores" not in (out / "index.md").read_text()
     check_booktabs((out / "results.tex").read_text(), tables=4, rows=len(rows))
     for png in figures:  # every figure also as a vector file beside it
         assert png.with_suffix(".pdf").read_bytes().startswith(b"%PDF-") and png.with_suffix(".svg").exists()

@@ -1,0 +1,95 @@
+"""Ship the studies' points with the package: every evaluation episode of the reference learner's
+study (``benchmarks/results/study_store.sqlite``) as ``evaluation/data/study_scores.json.gz``, so that
+``combrl report`` shows them beside a user's methods (``--compare studies``) with the same statistics.
+
+One entry per (task, method at frames, training seed): the study CSV's provenance (learner,
+network, preset, version) and the return of every episode on the 100 evaluation maps. The study
+writes it again whenever it records a point.
+
+    python benchmarks/ship_study_scores.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import gzip
+import json
+import re
+from collections import defaultdict
+from pathlib import Path
+
+from combrl import envs
+from combrl.envs._io import atomic_write
+from combrl.evaluation import BestKnownStore
+
+RESULTS = Path(__file__).resolve().parent / "results"
+OUT = Path(__file__).resolve().parents[1] / "evaluation" / "data" / "study_scores.json.gz"
+POINT = re.compile(r"^(?P<method>.+)@(?P<frames>\d+)(?:\[(?P<high>[\w-]+)\])?$")
+
+
+def _provenance(task: str) -> dict[tuple[str, int, int], dict[str, str]]:
+    """The study CSV's row of each reference-learner point, by (method, frames, seed)."""
+    name = "learning_study" if task == "PointTSP" else f"learning_study_{task}"
+    path = RESULTS / f"{name}.csv"
+    if not path.exists():
+        return {}
+    with path.open() as handle:
+        rows = [r for r in csv.DictReader(handle) if r.get("learner") == "reference"]
+    return {(r["method"], int(r["frames"]), int(r["seed"])): r for r in rows}
+
+
+def study_points(store_path: Path = RESULTS / "study_store.sqlite") -> list[dict]:
+    """The points of the reference learner's studies, with their per-episode returns."""
+    points = []
+    with BestKnownStore(store_path) as store:
+        for task in envs.TASKS:
+            provenance = _provenance(task)
+            groups: defaultdict[tuple[str, int], list] = defaultdict(list)
+            for row in store.episodes(task=task):
+                groups[(row.method, row.train_seed)].append(row)
+            for (name, seed), rows in sorted(groups.items()):
+                match = POINT.match(name)
+                if match is None:
+                    continue
+                method, frames = match["method"], int(match["frames"])
+                row = provenance.get((method, frames, seed))
+                if row is None:
+                    continue  # only the reference learner's points, each with its CSV row
+                maps = sorted({r.instance_seed for r in rows})
+                episodes = sorted({(r.eval_seed, r.episode) for r in rows})
+                by_key = {(r.instance_seed, (r.eval_seed, r.episode)): r for r in rows}
+                points.append(
+                    {
+                        "task": task,
+                        "method": method,
+                        "high_level": match["high"] or "learned",
+                        "frames": frames,
+                        "seed": seed,
+                        "learner": row["learner"],
+                        "network": row["network"],
+                        "preset": row["preset"],
+                        "version": row["version"],
+                        "instance_seeds": maps,
+                        "returns": [[by_key[(i, e)].episode_return for e in episodes] for i in maps],
+                        "success": [[bool(by_key[(i, e)].success) for e in episodes] for i in maps],
+                    }
+                )
+    return points
+
+
+def write(out: Path = OUT) -> Path:
+    table = {"format": "combrl-study-scores", "version": 1, "points": study_points()}
+    data = gzip.compress(json.dumps(table, separators=(",", ":")).encode(), mtime=0)
+    return atomic_write(out, data, binary=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args()
+    print(f"wrote {write(args.out)}")
+
+
+if __name__ == "__main__":
+    main()
