@@ -175,6 +175,71 @@ def plot_normalised_returns(
         return save_figure(fig, path, VECTOR_FORMATS)
 
 
+AGGREGATE_METRICS = ("IQM", "mean", "median", "optimality gap")
+"""The panels of :func:`plot_aggregate_metrics`, in order (rliable's four)."""
+PROFILE_THRESHOLDS = np.linspace(0.0, 1.0, 21)
+"""The normalised scores τ at which :func:`plot_performance_profile` is evaluated."""
+
+
+def plot_aggregate_metrics(results: Mapping[str, Mapping[str, Interval]], path: str | Path) -> Path:
+    """rliable's aggregate-metrics figure: one panel per metric of :data:`AGGREGATE_METRICS`,
+    one row per method, the point and its bootstrap interval.
+
+    ``results[metric][method]`` is the :class:`~evaluation.statistics.Interval` of that metric
+    over the method's normalised scores (higher is better, but for the optimality gap)."""
+    _require_nonempty(results, "results")
+    metrics = [m for m in AGGREGATE_METRICS if m in results] + [m for m in results if m not in AGGREGATE_METRICS]
+    methods = list(dict.fromkeys(method for per in results.values() for method in per))
+    fig, axes = plt.subplots(1, len(metrics), figsize=(2.4 * len(metrics), 0.45 * len(methods) + 1.4), dpi=DPI)
+    try:
+        axes = np.atleast_1d(axes)
+        for ax, metric in zip(axes, metrics, strict=True):
+            for row, method in enumerate(methods):
+                iv = results[metric].get(method)
+                if iv is None or not math.isfinite(iv.point):
+                    continue
+                ax.barh(row, iv.high - iv.low, left=iv.low, height=0.6, color=f"C{row % 10}", alpha=0.75)
+                ax.plot([iv.point], [row], marker="|", markersize=14, color="0.1")  # seen where the CI is 0 wide
+            ax.set_title(metric, fontsize=10)
+            ax.set_xlim(-0.05, 1.05)  # normalised scores and the gap both lie in [0, 1]
+            ax.set_yticks(range(len(methods)), methods if ax is axes[0] else [""] * len(methods))
+            ax.set_xlabel("normalised score", fontsize=8)
+            ax.grid(axis="x", alpha=0.3)
+            ax.invert_yaxis()
+        levels = {iv.level for per in results.values() for iv in per.values()}
+        fig.suptitle(
+            f"Aggregate metrics of the normalised return ({', '.join(f'{lv:.0%}' for lv in sorted(levels))} "
+            "bootstrap CIs; optimality gap: lower is better)",
+            fontsize=10,
+            y=1.02,
+        )
+        return save_figure(fig, path, VECTOR_FORMATS)
+    finally:
+        plt.close(fig)
+
+
+def plot_performance_profile(
+    profiles: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]], path: str | Path, *, level: float = 0.90
+) -> Path:
+    """rliable's performance profile: for each method, the fraction of its scores above each
+    normalised score τ of :data:`PROFILE_THRESHOLDS`, with its bootstrap band.
+
+    ``profiles[method]`` is ``(fraction, low, high)``, each one value per threshold."""
+    _require_nonempty(profiles, "profiles")
+    with _figure(CURVE_FIGSIZE) as (fig, ax):
+        for m, (method, (fraction, low, high)) in enumerate(profiles.items()):
+            ax.plot(PROFILE_THRESHOLDS, fraction, color=f"C{m % 10}", label=method, lw=1.5)
+            ax.fill_between(PROFILE_THRESHOLDS, low, high, color=f"C{m % 10}", alpha=0.2, lw=0)
+        ax.set_xlabel("normalised return τ (return / best-known)")
+        ax.set_ylabel("fraction of episodes with score > τ")
+        ax.set_xlim(0.0, 1.0)
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(alpha=0.3)
+        _titled(fig, ax, "Performance profile", f"bands: {level:.0%} bootstrap CI over seeds and maps")
+        _legend_outside(ax)
+        return save_figure(fig, path, VECTOR_FORMATS)
+
+
 # ----------------------------------------------------------------- learning curves
 
 

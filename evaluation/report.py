@@ -365,6 +365,63 @@ COMPARE = ("paper", "studies", "none")
 """What a report can show beside the store's methods: ``paper`` (its reported means, Table 1)."""
 
 
+def _normalised(table: ScoreTable, store: BestKnownStore) -> np.ndarray | None:
+    """[S, I', E] returns / best-known on the maps with a positive best-known score (or None)."""
+    best = store.best_returns(table.task, table.instance_seeds)
+    usable = np.isfinite(best) & (best > 0)
+    return stats.normalise(table.returns[:, usable], best[usable]) if usable.any() else None
+
+
+def pooled_normalised(tables: list[ScoreTable], store: BestKnownStore) -> dict[str, tuple[np.ndarray, str]]:
+    """Each method's normalised scores over all its tasks (maps of every task side by side, as
+    rliable pools tasks), with what they cover; a method whose tasks differ in seeds or episodes
+    per map is shown per task instead."""
+    by_method: defaultdict[str, list[tuple[str, np.ndarray]]] = defaultdict(list)
+    for table in tables:
+        scores = _normalised(table, store)
+        if scores is not None:
+            by_method[table.method].append((table.task, scores))
+    pooled: dict[str, tuple[np.ndarray, str]] = {}
+    for method, parts in by_method.items():
+        shapes = {(s.shape[0], s.shape[2]) for _, s in parts}
+        if len(shapes) == 1:
+            x = np.concatenate([s for _, s in parts], axis=1)
+            pooled[method] = (x, f"{', '.join(t for t, _ in parts)} ({x.shape[0]} seeds × {x.shape[1]} maps)")
+        else:
+            for task, s in parts:
+                pooled[f"{method} ({task})"] = (s, f"{task} ({s.shape[0]} seeds × {s.shape[1]} maps)")
+    return pooled
+
+
+_METRICS = {"IQM": stats.iqm, "mean": stats.mean, "median": stats.median, "optimality gap": stats.optimality_gap}
+
+
+def aggregate_metrics(pooled: dict[str, tuple[np.ndarray, str]], n_boot: int = 2000) -> dict[str, dict]:
+    """``result[metric][method]``: the Interval of each of rliable's four aggregate metrics."""
+    return {
+        metric: {method: stats.bootstrap_ci(x, fn, n_boot=n_boot, rng=0) for method, (x, _) in pooled.items()}
+        for metric, fn in _METRICS.items()
+    }
+
+
+def performance_profiles(pooled: dict[str, tuple[np.ndarray, str]], n_boot: int = 200) -> dict[str, tuple]:
+    """``result[method]``: (fraction above τ, low, high) at each of the profile's thresholds."""
+    from .figures import PROFILE_THRESHOLDS
+
+    profiles = {}
+    for method, (x, _) in pooled.items():
+        bands = [
+            stats.bootstrap_ci(x, lambda a, tau=tau: float((a > tau).mean()), n_boot=n_boot, rng=0)
+            for tau in PROFILE_THRESHOLDS
+        ]
+        profiles[method] = (
+            stats.performance_profile(x, PROFILE_THRESHOLDS),
+            np.array([b.low for b in bands]),
+            np.array([b.high for b in bands]),
+        )
+    return profiles
+
+
 def reference_table(rows: list[dict], task: str, compare: tuple[str, ...], store: BestKnownStore | None = None) -> str:
     """Markdown: the store's methods on ``task`` beside the reference rows, by mean return. A paper
     row is labelled with its provenance and holds a mean only; a study point has its episodes, so
@@ -447,6 +504,22 @@ def write_report(
                 "Normalised return (IQM, 90 % CI) per method and task",
                 figures.plot_normalised_returns(dict(intervals), fig_dir / "normalised_returns.png"),
                 coverage_notes([r for r in rows if "normalised_iqm" in r]),
+            )
+        )
+        pooled = pooled_normalised(tables, store)
+        metrics = aggregate_metrics(pooled)
+        made.append(
+            (
+                "Aggregate metrics of the normalised return (IQM, mean, median, optimality gap; 90 % CIs)",
+                figures.plot_aggregate_metrics(metrics, fig_dir / "aggregate_metrics.png"),
+                [f"{name}: every episode of {what}" for name, (_, what) in pooled.items()],
+            )
+        )
+        made.append(
+            (
+                "Performance profile: the fraction of episodes above each normalised return",
+                figures.plot_performance_profile(performance_profiles(pooled), fig_dir / "performance_profile.png"),
+                [],
             )
         )
     for task in tqdm(

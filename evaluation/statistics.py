@@ -43,7 +43,10 @@ __all__ = [
     "fraction_of_bound",
     "iqm",
     "mean",
+    "median",
     "normalise",
+    "optimality_gap",
+    "performance_profile",
     "probability_of_improvement",
     "probability_of_improvement_ci",
     "return_variance_vs_horizon",
@@ -171,11 +174,31 @@ def iqm(x: npt.ArrayLike) -> float:
     return float(scipy.stats.trim_mean(flat, 0.25))
 
 
+def median(x: npt.ArrayLike) -> float:
+    """Median over all entries of ``x``."""
+    return float(np.median(_finite_array(x, "x")))
+
+
+def optimality_gap(x: npt.ArrayLike) -> float:
+    """How far the normalised scores ``x`` fall short of the best-known (1.0) on average, a
+    score above it counting as 0 short (rliable's optimality gap with γ = 1)."""
+    return float(np.mean(np.maximum(1.0 - _finite_array(x, "x"), 0.0)))
+
+
+def performance_profile(x: npt.ArrayLike, thresholds: npt.ArrayLike) -> np.ndarray:
+    """For each threshold τ, the fraction of the scores ``x`` above τ (rliable's score
+    distribution, over every episode of every seed and map)."""
+    flat = _finite_array(x, "x").ravel()
+    return (flat[None, :] > np.asarray(thresholds, dtype=np.float64)[:, None]).mean(axis=1)
+
+
 # Batched forms of the built-in statistics, one value per leading row of a
 # [n, S, I, E] stack of bootstrap samples; a user callable is applied row by row.
 _BATCHED: dict[Callable[..., float], Callable[[np.ndarray], np.ndarray]] = {
     mean: lambda batch: batch.reshape(batch.shape[0], -1).mean(axis=1),
     iqm: lambda batch: scipy.stats.trim_mean(batch.reshape(batch.shape[0], -1), 0.25, axis=1),
+    median: lambda batch: np.median(batch.reshape(batch.shape[0], -1), axis=1),
+    optimality_gap: lambda batch: np.maximum(1.0 - batch.reshape(batch.shape[0], -1), 0.0).mean(axis=1),
 }
 
 

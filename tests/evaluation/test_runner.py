@@ -102,7 +102,7 @@ def test_report_writes_tables_and_figures(tmp_path):
     assert 0 < scripted["fraction_of_bound"] <= 1
     assert scripted["new_best"] == 0  # solve had already recorded these scores
     figures = sorted((out / "figures").glob("*.png"))
-    assert len(figures) == 6  # with the run's two learning-curve figures
+    assert len(figures) == 8  # the aggregate metrics and the performance profile, and the run's two curves
     # Where runs logged evaluation-map returns, those curves come first.
     assert index.index("Learning curves on the evaluation maps") < index.index("Learning curves: training return")
     for figure in figures:

@@ -18,7 +18,10 @@ from combrl.evaluation.statistics import (
     fraction_of_bound,
     iqm,
     mean,
+    median,
     normalise,
+    optimality_gap,
+    performance_profile,
     probability_of_improvement,
     probability_of_improvement_ci,
     return_variance_vs_horizon,
@@ -176,6 +179,21 @@ def test_vectorised_iqm_equals_the_per_replicate_callable(level_of_resampling):
     assert fast.low == pytest.approx(slow.low, abs=1e-12)
     assert fast.high == pytest.approx(slow.high, abs=1e-12)
     assert fast.point == pytest.approx(iqm(x))
+
+
+def test_median_optimality_gap_and_profile_by_hand():
+    x = np.array([[[0.2, 0.5], [1.0, 0.9], [1.2, 0.0]]])  # [1 seed, 3 maps, 2 episodes]
+    assert median(x) == pytest.approx(0.7)  # of 0, 0.2, 0.5, 0.9, 1.0, 1.2
+    assert optimality_gap(x) == pytest.approx((0.8 + 0.5 + 0.0 + 0.1 + 0.0 + 1.0) / 6)  # 1.2 counts as 0 short
+    np.testing.assert_allclose(performance_profile(x, [0.0, 0.5, 0.95, 1.0]), [5 / 6, 3 / 6, 2 / 6, 1 / 6])
+
+
+@pytest.mark.parametrize("statistic", [median, optimality_gap])
+def test_vectorised_median_and_gap_equal_the_per_replicate_callable(statistic):
+    x = noisy_scores(shape=(3, 20, 2))
+    fast = bootstrap_ci(x, statistic, n_boot=200, rng=5)
+    slow = bootstrap_ci(x, lambda a: statistic(a), n_boot=200, rng=5)
+    assert (fast.low, fast.high) == pytest.approx((slow.low, slow.high), abs=1e-12)
 
 
 def _coded(shape=(3, 4, 2)):
