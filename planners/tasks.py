@@ -12,9 +12,9 @@ from combrl.envs.rules import COOLDOWN_STEPS, bonus_bound, counted_entries, hamm
 
 from .bound import inertial_bound
 from .problems import ColourProblem, DeadlineTSPProblem, Plan, SolverOptions, TSPProblem
-from .refine import refine_order
 from .solve import solve
 from .travel import CalibratedModel, LowerBoundModel, TravelModel, TurnAwareModel
+from .turn_search import turn_search_order
 
 __all__ = [
     "CANDIDATE_SCALES",
@@ -69,11 +69,11 @@ def plan_instance(
     instance: Instance,
     model: TravelModel | None = None,
     options: SolverOptions | None = None,
-    refine: bool = True,
+    turn_search: bool = True,
 ) -> Plan:
     """A plan for ``instance``: its ``zone_order`` is the zones to enter, in order.
 
-    TSP tasks: the solver's order under the model's additive leg times, then (``refine``, with a
+    TSP tasks: the solver's order under the model's additive leg times, then (``turn_search``, with a
     model that predicts turns) a local search under the turn-aware times; the plan's ``cost`` and
     ``arrivals`` are then the turn-aware predictions and ``optimal`` is False.
     """
@@ -82,12 +82,12 @@ def plan_instance(
     if isinstance(problem, ColourProblem):
         return solve(problem, SolverOptions(method="exact") if options is None else options)
     plan = solve(problem, options)
-    if not refine or not isinstance(model, TurnAwareModel):
+    if not turn_search or not isinstance(model, TurnAwareModel):
         return plan
     began = time.perf_counter()
     first = list(plan.zone_order)
     rest = [z for z in range(instance.n_zones) if z not in first]
-    order, _ = refine_order(instance, first + rest, model)
+    order, _ = turn_search_order(instance, first + rest, model)
     times = model.arrival_times(instance, order[None])[0]
     visits = instance.n_zones
     if instance.deadlines is not None:

@@ -89,7 +89,7 @@ class TravelModel(Protocol):
 @runtime_checkable
 class TurnAwareModel(Protocol):
     """A model that predicts the entry times of whole zone orders, turns included (what the local
-    search of ``planners.refine`` ranks orders by; :class:`CalibratedModel`)."""
+    search of ``planners.turn_search`` ranks orders by; :class:`CalibratedModel`)."""
 
     def arrival_times(self, instance: Instance, orders: np.ndarray) -> np.ndarray: ...
 
@@ -183,7 +183,7 @@ class CalibratedModel:
     controller). They are kept as recorded: the fit (now robust) is an offline tool, and a refit
     is a deliberate change of these numbers. :meth:`matrix` is the turn-free part, which the
     exact programmes optimise; :meth:`arrival_times` adds the turns, which the local search in
-    ``planners.refine`` uses.
+    ``planners.turn_search`` uses.
     """
 
     offset: float = 13.7

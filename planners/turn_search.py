@@ -1,4 +1,6 @@
-"""Local search that improves a zone order under the turn-aware calibrated model.
+"""Local search that improves a zone order under the turn-aware calibrated model (the "+turns" of
+a plan method such as ``exact+turns``; "refine" in this toolkit means retiming an episode,
+``combrl refine``).
 
 The exact programmes optimise additive leg costs; the controller's real leg time also grows with
 the turn it makes at a zone (about 20 steps per radian, see ``CalibratedModel``), which no
@@ -16,7 +18,7 @@ from combrl.envs.rules import counted_entries
 
 from .travel import TurnAwareModel
 
-__all__ = ["refine_order", "score_orders"]
+__all__ = ["turn_search_order", "score_orders"]
 
 
 def score_orders(instance: Instance, orders: np.ndarray, model: TurnAwareModel) -> np.ndarray:
@@ -50,7 +52,7 @@ def _neighbours(order: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def refine_order(
+def turn_search_order(
     instance: Instance, order: npt.ArrayLike, model: TurnAwareModel, max_rounds: int = 100
 ) -> tuple[np.ndarray, float]:
     """(better order, its score): best-improvement local search from ``order`` (all N zones)."""
