@@ -18,6 +18,7 @@ case the row's score fields are ``None``.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -26,7 +27,7 @@ import os
 import random
 import sqlite3
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from datetime import UTC, datetime
 from pathlib import Path
@@ -344,17 +345,10 @@ class BestKnownStore:
             return 0
         conn = self._conn
         with _translate_errors(self.path):
-            # IMMEDIATE takes the write lock up front: a deferred transaction that
-            # starts as a reader can fail with SQLITE_BUSY when it tries to upgrade.
-            conn.execute("BEGIN IMMEDIATE")
-            try:
+            with _write_transaction(conn):
                 for row in rows:
                     _refuse_above_bound(conn, row)
                 improved = sum(conn.execute(_OFFER_SQL, row).rowcount for row in rows)
-            except BaseException:
-                _rollback(conn)
-                raise
-            conn.execute("COMMIT")
         return improved
 
     def load_references(self, records: Iterable[Mapping[str, Any]], digest: str) -> int:
@@ -385,8 +379,7 @@ class BestKnownStore:
                 and conn.execute("SELECT 1 FROM loaded_references WHERE digest = ?", (digest,)).fetchone()
             ):
                 return 0
-            conn.execute("BEGIN IMMEDIATE")
-            try:
+            with _write_transaction(conn):
                 # A table of its own, made on first use: files written before it existed
                 # stay valid stores (the layout check covers the two score tables only).
                 conn.execute(_REFERENCES_SCHEMA)
@@ -397,10 +390,6 @@ class BestKnownStore:
                 for bound in bounds:
                     conn.execute(_BOUND_SQL, bound)
                 conn.execute("INSERT INTO loaded_references VALUES (?, ?)", (digest, _utc_iso(None)))
-            except BaseException:
-                _rollback(conn)
-                raise
-            conn.execute("COMMIT")
         return improved
 
     def set_upper_bound(self, task: str, instance_seed: int, bound: float) -> bool:
@@ -413,8 +402,7 @@ class BestKnownStore:
         row = (_check_task(task), _check_seed(instance_seed), _check_finite(bound, "bound"))
         conn = self._conn
         with _translate_errors(self.path):
-            conn.execute("BEGIN IMMEDIATE")  # the check and the write see the same row
-            try:
+            with _write_transaction(conn):  # the check and the write see the same row
                 known = conn.execute(
                     "SELECT best_return FROM best_known WHERE task = ? AND instance_seed = ?", row[:2]
                 ).fetchone()
@@ -424,10 +412,6 @@ class BestKnownStore:
                         f"{known[0]}, so it is not a bound (nothing was written)"
                     )
                 changed = conn.execute(_BOUND_SQL, row).rowcount == 1
-            except BaseException:
-                _rollback(conn)
-                raise
-            conn.execute("COMMIT")
         return changed
 
     # --------------------------------------------------------------------- reads
@@ -503,8 +487,7 @@ class BestKnownStore:
             )
         with _translate_errors(self.path):
             conn = self._conn
-            conn.execute("BEGIN IMMEDIATE")
-            try:
+            with _write_transaction(conn):
                 held = [conn.execute(_EPISODE_POLICY_SQL, key).fetchone() for key in keys]
                 for row, found in zip(rows, held, strict=True):
                     if found is not None and found[0] != row[6]:
@@ -515,10 +498,6 @@ class BestKnownStore:
                         )
                 replaced = sum(found is not None for found in held)
                 conn.executemany(_RECORD_EPISODE_SQL, rows)
-            except BaseException:
-                _rollback(conn)
-                raise
-            conn.execute("COMMIT")
         return Recorded(added=len(rows) - replaced, replaced=replaced)
 
     def episodes(self, method: str | None = None, task: str | None = None) -> list[EpisodeRow]:
@@ -695,8 +674,7 @@ def _migrate_from_v1(conn: sqlite3.Connection, path: Path) -> None:
     in_transaction = conn.in_transaction
     if in_transaction:  # the caller's read snapshot: the migration needs the write lock
         _rollback(conn)
-    conn.execute("BEGIN IMMEDIATE")
-    try:
+    with _write_transaction(conn):
         if conn.execute("PRAGMA user_version").fetchone()[0] == 1:  # nobody migrated it meanwhile
             conn.execute(_EPISODES_SCHEMA.replace("CREATE TABLE episodes", "CREATE TABLE episodes_v2"))
             old = ", ".join(_EPISODE_COLUMNS_V1)
@@ -704,18 +682,13 @@ def _migrate_from_v1(conn: sqlite3.Connection, path: Path) -> None:
             conn.execute("DROP TABLE episodes")
             conn.execute("ALTER TABLE episodes_v2 RENAME TO episodes")
             conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
-    except BaseException:
-        _rollback(conn)
-        raise
-    conn.execute("COMMIT")
     if in_transaction:
         conn.execute("BEGIN DEFERRED")
 
 
 def _create_schema(conn: sqlite3.Connection, path: Path) -> None:
     """Create the table and mark the file, unless another process got there first."""
-    conn.execute("BEGIN IMMEDIATE")
-    try:
+    with _write_transaction(conn):
         # Re-check under the write lock: several processes may find the same blank
         # file, and only the first one to get the lock may create the table.
         if _needs_schema(conn, path):
@@ -725,10 +698,6 @@ def _create_schema(conn: sqlite3.Connection, path: Path) -> None:
             # marked as ours without its table, or the reverse.
             conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
             conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
-    except BaseException:
-        _rollback(conn)
-        raise
-    conn.execute("COMMIT")
 
 
 def _enable_wal(conn: sqlite3.Connection) -> None:
@@ -755,6 +724,22 @@ def _enable_wal(conn: sqlite3.Connection) -> None:
 def _is_busy(err: sqlite3.Error) -> bool:
     # Extended codes (SQLITE_BUSY_SNAPSHOT, ...) keep the primary code in the low byte.
     return (getattr(err, "sqlite_errorcode", 0) or 0) & 0xFF == sqlite3.SQLITE_BUSY
+
+
+@contextlib.contextmanager
+def _write_transaction(conn: sqlite3.Connection) -> Iterator[None]:
+    """One write transaction: ``BEGIN IMMEDIATE`` (the write lock up front: a deferred
+    transaction that starts as a reader can fail with SQLITE_BUSY when it tries to upgrade),
+    ``COMMIT`` at the end, and a rollback on any error, Ctrl-C included. A body that has rolled
+    back itself (nothing to write after all) leaves nothing to commit."""
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        yield
+    except BaseException:
+        _rollback(conn)
+        raise
+    if conn.in_transaction:
+        conn.execute("COMMIT")
 
 
 def _rollback(conn: sqlite3.Connection) -> None:
