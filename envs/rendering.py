@@ -35,7 +35,9 @@ __all__ = ["COLOUR_RGBA", "MujocoRenderer", "offscreen_renderer", "draw_instance
 COLOUR_RGBA = np.array([[0.15, 0.35, 0.95, 0.9], [0.15, 0.75, 0.25, 0.9], [0.9, 0.15, 0.15, 0.9]])
 """ColourMatch colours 0 = blue, 1 = green, 2 = red."""
 _UNVISITED_RGBA = np.array([0.95, 0.6, 0.1, 0.9])
-_VISITED_RGBA = np.array([0.55, 0.55, 0.55, 0.35])
+_VISITED_RGBA = np.array([0.2, 0.2, 0.2, 0.85])
+"""Entered zones: dark and nearly opaque, so they stay clearly marked on the light floor (a pale
+translucent grey was nearly invisible in the videos)."""
 _ZONE_Z = 0.011
 
 

@@ -23,12 +23,13 @@ from typing import Any
 import numpy as np
 
 from combrl import envs
+from combrl.envs import rules
 from combrl.envs._io import atomic_path
 from combrl.envs.play import play_episodes
 
 from .runner import EVAL_GAMMA, policy_env, policy_factory
 
-__all__ = ["VideoResult", "record_episode"]
+__all__ = ["VideoResult", "draw_overlay", "overlay_lines", "record_episode"]
 
 STEPS_PER_SECOND = 50
 """Env steps per simulated second (the envs' ``render_fps``)."""
@@ -50,19 +51,57 @@ class VideoResult:
     """[steps + 1, 2] the robot's positions over the episode."""
 
 
+def overlay_lines(state: Any, episode_return: float, next_zone: int | None) -> list[str]:
+    """The text a frame carries: the step, the return so far, what is left to do (zones not yet
+    entered, or for ColourMatch zones not yet of the target colour) and the next planned zone,
+    when the policy follows a plan."""
+    if state.colours is not None:
+        left = f"zones off colour {int(rules.hamming_distance(state.colours)[0])}"
+    else:
+        left = f"zones left {int((~state.visited[0]).sum())}"
+    lines = [f"step {int(state.t[0])}", f"return {episode_return:.2f}", left]
+    if next_zone is not None:
+        lines.append(f"next zone {next_zone}")
+    return lines
+
+
+def draw_overlay(frame: np.ndarray, lines: list[str]) -> np.ndarray:
+    """``frame`` with ``lines`` in a dark box at its top left, legible at any frame size."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image, "RGBA")
+    size = max(10, frame.shape[0] // 30)
+    try:
+        font: Any = ImageFont.load_default(size=size)
+    except TypeError:  # Pillow without FreeType sizes: its bitmap font
+        font = ImageFont.load_default()
+    text = "\n".join(lines)
+    left, top, right, bottom = draw.multiline_textbbox((0, 0), text, font=font)
+    pad = max(3, size // 3)
+    draw.rectangle((0, 0, right - left + 2 * pad, bottom - top + 2 * pad), fill=(0, 0, 0, 150))
+    draw.multiline_text((pad - left, pad - top), text, font=font, fill=(255, 255, 255, 255))
+    return np.asarray(image)
+
+
 class _Camera:
     """Wraps a policy for :func:`play_episodes`: acts as the policy does, and after each step
     (the ``observe`` hook, forwarded to the policy's own) hands every ``every``-th frame to
-    ``write``."""
+    ``write``, with the overlay (:func:`overlay_lines`) drawn on it unless ``overlay`` is off."""
 
-    def __init__(self, policy: Callable, env: Any, write: Callable[[np.ndarray], None], every: int):
+    def __init__(
+        self, policy: Callable, env: Any, write: Callable[[np.ndarray], None], every: int, overlay: bool = True
+    ):
         self._policy = policy
         self._observe = getattr(policy, "observe", None)
+        self._next_zone = getattr(policy, "next_zone", None)
         self._env = env
         self._write = write
         self._every = every
+        self._overlay = overlay
         self.steps = 0
         self.frames = 0
+        self.episode_return = 0.0
         self._filmed_step = -1
 
     def __call__(self, obs: dict, env: Any) -> np.ndarray:
@@ -72,6 +111,8 @@ class _Camera:
         if self._observe is not None:
             self._observe(info, env, live)
         self.steps += 1
+        if live[0]:
+            self.episode_return += float(info["reward_dense"][0] + info["reward_sparse"][0])
         if self.steps % self._every == 0:
             self.film()
 
@@ -79,7 +120,12 @@ class _Camera:
         """The current frame, once per step however often it is asked for."""
         if self._filmed_step == self.steps:
             return
-        self._write(self._env.render()[0])
+        frame = self._env.render()[0]
+        state = getattr(self._env, "task_state", None)
+        if self._overlay and state is not None:
+            next_zone = self._next_zone(0) if self._next_zone is not None else None
+            frame = draw_overlay(frame, overlay_lines(state, self.episode_return, next_zone))
+        self._write(frame)
         self._filmed_step = self.steps
         self.frames += 1
 
@@ -96,6 +142,7 @@ def record_episode(
     seed: int = 0,
     max_steps: int | None = None,
     progress: bool = False,
+    overlay: bool = True,
 ) -> VideoResult:
     """Play one episode of ``task`` on instance seed ``instance`` with ``policy`` and film it.
 
@@ -109,6 +156,8 @@ def record_episode(
         seed: seeds the env and the policy, as the evaluation's ``seed`` does.
         max_steps: end the episode (truncated) after this many steps; ``None``: the full 2000.
         progress: show a bar of the steps filmed, on a terminal.
+        overlay: draw the step, the return so far, what is left and the next planned zone (for a
+            policy that follows a plan) on every frame.
 
     Returns the video's path, frame count and rate, and the episode's return, length and success.
     """
@@ -139,7 +188,7 @@ def record_episode(
                 ffmpeg_log_level="error",
             )
             try:
-                camera = _Camera(factory(env, seed), env, writer.append_data, frame_every)
+                camera = _Camera(factory(env, seed), env, writer.append_data, frame_every, overlay)
                 camera.film()  # the start
                 [record] = play_episodes(
                     env,

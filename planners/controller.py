@@ -158,6 +158,12 @@ class PlanFollower:
             self.replan: Replanner = replan or (lambda problem: solve_colour(problem, SolverOptions()))
             self.colour_model: TravelModel = colour_model or CalibratedModel()
 
+    def next_zone(self, row: int) -> int | None:
+        """The next zone row ``row``'s plan heads for (None once its plan is done): what a video's
+        overlay shows."""
+        queue = self.queues[row]
+        return int(queue[0]) if queue else None
+
     def _targets(self, state: TaskState, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """[B] current target zone (-1: none) and the zone after it (-1: none)."""
         b = len(self.queues)

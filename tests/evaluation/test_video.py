@@ -54,7 +54,7 @@ def test_the_robot_moves_in_the_video_and_not_when_the_policy_stands_still(tmp_p
         return np.abs(video[-1] - video[0]).max(axis=-1)  # [H, W] per-pixel change, start to end
 
     moving = record_episode(
-        "scripted", "PointTSP", MAP, tmp_path / "moving.mp4", size=128, max_steps=100, frame_every=10
+        "scripted", "PointTSP", MAP, tmp_path / "moving.mp4", size=128, max_steps=100, frame_every=10, overlay=False
     )
     standing = record_episode(
         "tests.evaluation.test_video:still",
@@ -64,6 +64,7 @@ def test_the_robot_moves_in_the_video_and_not_when_the_policy_stands_still(tmp_p
         size=128,
         max_steps=100,
         frame_every=10,
+        overlay=False,  # its step counter would change pixels where nothing moves
     )
     assert moving.frames == standing.frames == 11
     # The codec's noise changes pixels a little; a robot that drives off changes some a lot.
@@ -95,3 +96,26 @@ def test_a_failure_keeps_the_old_video_and_leaves_no_temporary(tmp_path):
         record_episode("random", "PointTSP", MAP, out, size=33)
     assert out.read_bytes() == b"the old video"
     assert [p.name for p in tmp_path.iterdir()] == ["clip.mp4"]
+
+
+def test_the_overlay_reads_the_episode_and_covers_only_its_corner(tmp_path):
+    from combrl import envs
+    from combrl.evaluation.video import overlay_lines
+
+    env = envs.TaskVectorEnv("PointTSP", 1)
+    env.reset(options={"instances": [MAP]})
+    assert overlay_lines(env.task_state, 0.0, 4) == ["step 0", "return 0.00", "zones left 15", "next zone 4"]
+    env.close()
+    env = envs.TaskVectorEnv("ColourMatch", 1)
+    env.reset(options={"instances": [MAP]})
+    lines = overlay_lines(env.task_state, 1.5, None)
+    assert lines[:2] == ["step 0", "return 1.50"] and lines[2].startswith("zones off colour ") and len(lines) == 3
+    env.close()
+
+    kw = dict(size=128, max_steps=60, frame_every=30)
+    plain = frames_of(record_episode("scripted", "PointTSP", MAP, tmp_path / "plain.mp4", overlay=False, **kw).path)
+    shown = frames_of(record_episode("scripted", "PointTSP", MAP, tmp_path / "shown.mp4", **kw).path)
+    changed = np.abs(shown.astype(np.int16) - plain.astype(np.int16)).max(axis=(0, -1)) > 60  # [H, W]
+    rows, cols = np.nonzero(changed)
+    assert len(rows) > 50  # the text is there
+    assert rows.max() < 128 * 0.6 and cols.max() < 128 * 0.75  # and only in the top-left box
