@@ -6,7 +6,7 @@ means over the 100 evaluation maps), the paper's best reported learned method
 (``benchmarks/results/learning_study*.csv``). ``--write`` puts it into README.md between its markers;
 the test suite fails when the README's copy differs from what this prints.
 
-    python benchmarks/readme_results.py --write README.md --write-studies docs/studies.md
+    python benchmarks/readme_results.py --write README.md --write-studies docs/studies.md --write-speed docs/speed.md
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ RESULTS = Path(__file__).resolve().parent / "results"
 START, END = "<!-- results table: benchmarks/readme_results.py -->", "<!-- end of results table -->"
 STUDY_START = "<!-- reference learner study table: benchmarks/readme_results.py -->"
 STUDY_END = "<!-- end of reference learner study table -->"
+SB3_START = "<!-- sb3 table: benchmarks/readme_results.py -->"
+SB3_END = "<!-- end of sb3 table -->"
 
 
 def _csv(path: Path) -> list[dict[str, str]]:
@@ -104,6 +106,21 @@ def headline_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def sb3_table() -> str:
+    """``benchmarks/results/sb3_vecenv.json`` as a table: env steps/s of SB3VecEnv against
+    DummyVecEnv at each count."""
+    import json
+
+    report = json.loads((RESULTS / "sb3_vecenv.json").read_text())
+    lines = ["| envs | SB3VecEnv | DummyVecEnv | ratio |", "|---|---|---|---|"]
+    for row in report["rows"]:
+        lines.append(
+            f"| {row['n']} | {row['sb3vecenv_steps_per_s']:,.0f} | {row['dummyvecenv_steps_per_s']:,.0f} | "
+            f"{row['ratio']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def _between(text: str, start: str, end: str, table: str) -> str:
     head, found, rest = text.partition(start + "\n")
     _, found_end, tail = rest.partition(end)
@@ -122,17 +139,25 @@ def with_studies_table(page: str) -> str:
     return _between(page, STUDY_START, STUDY_END, studies_table())
 
 
+def with_sb3_table(page: str) -> str:
+    """``docs/speed.md`` with the SB3 benchmark's table from its JSON."""
+    return _between(page, SB3_START, SB3_END, sb3_table())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", type=Path, help="put the table into this README")
     parser.add_argument("--write-studies", type=Path, help="put the study table into this page (docs/studies.md)")
+    parser.add_argument("--write-speed", type=Path, help="put the SB3 benchmark's table into this page (docs/speed.md)")
     args = parser.parse_args()
-    if args.write is None and args.write_studies is None:
+    if args.write is None and args.write_studies is None and args.write_speed is None:
         print(headline_table() + "\n" + studies_table(), end="")
     if args.write is not None:
         atomic_write(args.write, with_table(args.write.read_text()))
     if args.write_studies is not None:
         atomic_write(args.write_studies, with_studies_table(args.write_studies.read_text()))
+    if args.write_speed is not None:
+        atomic_write(args.write_speed, with_sb3_table(args.write_speed.read_text()))
 
 
 if __name__ == "__main__":

@@ -134,7 +134,12 @@ def test_the_readme_results_table_is_the_committed_results():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     readme, studies = (ROOT / "README.md").read_text(), (ROOT / "docs" / "studies.md").read_text()
-    fix = "run: python benchmarks/readme_results.py --write README.md --write-studies docs/studies.md"
+    speed = (ROOT / "docs" / "speed.md").read_text()
+    fix = (
+        "run: python benchmarks/readme_results.py --write README.md --write-studies docs/studies.md "
+        "--write-speed docs/speed.md"
+    )
     assert module.with_table(readme) == readme, fix
     assert module.with_studies_table(studies) == studies, fix
+    assert module.with_sb3_table(speed) == speed, fix
     assert len(readme.splitlines()) <= 150
