@@ -435,6 +435,9 @@ class Report:
     baseline: str | None = None
     """A method the probability-of-improvement table also compares every method with (beside
     each task's strongest)."""
+    layout: Literal["own", "one-column", "two-column"] = "own"
+    """Figure width: each figure's own size, or one column (3.5 in) or the full width (7 in) of a
+    two-column paper, fonts at their printed size."""
 
     def run(self) -> int:
         from combrl.evaluation import BestKnownStore, write_report
@@ -451,6 +454,7 @@ class Report:
                 progress=True,
                 compare=tuple(c.strip() for c in self.compare.split(",") if c.strip()),
                 baseline=self.baseline,
+                layout=None if self.layout == "own" else self.layout,
             )
         print(f"report written: {index}")
         return 0

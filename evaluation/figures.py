@@ -69,6 +69,34 @@ TRAJECTORY_FIGSIZE = (5.0, 5.0)
 
 _CAPTION_STYLE: dict[str, Any] = {"fontsize": 8, "color": "0.35"}
 
+LAYOUT_WIDTHS = {"one-column": 3.5, "two-column": 7.0}
+"""Inches: a figure's width in one column of a two-column paper, and across the whole page."""
+_layout_width: float | None = None
+
+
+@contextmanager
+def layout(name: str | None) -> Iterator[None]:
+    """Within it, every figure is drawn :data:`LAYOUT_WIDTHS` ``[name]`` inches wide, its height
+    scaled in proportion and its fonts kept at their point sizes, so that it is printed at 100 % in
+    that layout; ``None``: each figure's own size."""
+    global _layout_width
+    if name is not None and name not in LAYOUT_WIDTHS:
+        raise ValueError(f"unknown layout {name!r}; choose one of {', '.join(LAYOUT_WIDTHS)}")
+    before = _layout_width
+    _layout_width = None if name is None else LAYOUT_WIDTHS[name]
+    try:
+        yield
+    finally:
+        _layout_width = before
+
+
+def _sized(figsize: tuple[float, float]) -> tuple[float, float]:
+    """``figsize`` at the layout's width (see :func:`layout`)."""
+    if _layout_width is None:
+        return figsize
+    width, height = figsize
+    return _layout_width, height * _layout_width / width
+
 
 # ------------------------------------------------------------------------ helpers
 
@@ -91,7 +119,7 @@ def _figure(figsize: tuple[float, float]) -> Iterator[tuple[Figure, Axes]]:
     Closing matters: pyplot keeps every open figure alive, and a long evaluation run draws
     many of them.
     """
-    fig, ax = plt.subplots(figsize=figsize, dpi=DPI)
+    fig, ax = plt.subplots(figsize=_sized(figsize), dpi=DPI)
     try:
         yield fig, ax
     finally:
@@ -190,7 +218,8 @@ def plot_aggregate_metrics(results: Mapping[str, Mapping[str, Interval]], path: 
     _require_nonempty(results, "results")
     metrics = [m for m in AGGREGATE_METRICS if m in results] + [m for m in results if m not in AGGREGATE_METRICS]
     methods = list(dict.fromkeys(method for per in results.values() for method in per))
-    fig, axes = plt.subplots(1, len(metrics), figsize=(2.4 * len(metrics), 0.45 * len(methods) + 1.4), dpi=DPI)
+    figsize = _sized((2.4 * len(metrics), 0.45 * len(methods) + 1.4))
+    fig, axes = plt.subplots(1, len(metrics), figsize=figsize, dpi=DPI)
     try:
         axes = np.atleast_1d(axes)
         for ax, metric in zip(axes, metrics, strict=True):

@@ -464,6 +464,7 @@ def write_report(
     progress: bool = False,
     compare: tuple[str, ...] = ("paper", "studies"),
     baseline: str | None = None,
+    layout: str | None = None,
 ) -> Path:
     """Write ``out/index.md`` with the tables (also as CSV and JSON) and the figures.
 
@@ -471,7 +472,24 @@ def write_report(
     tasks whose figures are drawn, on a terminal. ``compare``: reference rows shown beside the
     store's methods (:data:`COMPARE`; ``()`` or ``("none",)``: none). They are never stored, so
     they set no best-known score. ``baseline``: a method the probability-of-improvement table
-    compares every method with, beside the strongest one."""
+    compares every method with, beside the strongest one. ``layout``: draw every figure for a
+    paper's ``one-column`` or ``two-column`` width (:data:`figures.LAYOUT_WIDTHS`), or at its own
+    size (``None``)."""
+    from . import figures
+
+    with figures.layout(layout):
+        return _write_report(store, out, runs=runs, progress=progress, compare=compare, baseline=baseline)
+
+
+def _write_report(
+    store: BestKnownStore,
+    out: str | Path,
+    *,
+    runs: str | Path | None,
+    progress: bool,
+    compare: tuple[str, ...],
+    baseline: str | None,
+) -> Path:
     unknown = set(compare) - set(COMPARE)
     if unknown:
         raise ReportError(f"unknown --compare {sorted(unknown)[0]!r}; choose from {', '.join(COMPARE)}")

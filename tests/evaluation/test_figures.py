@@ -315,3 +315,19 @@ def test_every_figure_has_a_pdf_and_an_svg_beside_its_png(tmp_path):
     assert pdf.startswith(b"%PDF-") and pdf.rstrip().endswith(b"%%EOF") and len(pdf) > 1000
     root = ElementTree.parse(svg).getroot()  # parses as XML
     assert root.tag.endswith("svg") and len(list(root.iter())) > 50  # drawn, not an empty canvas
+
+
+def test_a_layout_draws_figures_at_a_papers_column_widths(tmp_path):
+    profile = np.linspace(1.0, 0.0, len(figures.PROFILE_THRESHOLDS))
+    profiles = {"a": (profile, profile - 0.05, profile + 0.05)}
+    widths = {}
+    for name in ("one-column", "two-column"):
+        with figures.layout(name):
+            path = figures.plot_performance_profile(profiles, tmp_path / f"{name}.png")
+        widths[name] = matplotlib.image.imread(path).shape[1]
+    own = matplotlib.image.imread(figures.plot_performance_profile(profiles, tmp_path / "own.png")).shape[1]
+    # The tight bounding box adds the outside legend, so compare the widths with each other.
+    assert widths["one-column"] < 0.7 * widths["two-column"] and widths["one-column"] < own
+    with pytest.raises(ValueError, match="unknown layout"):
+        with figures.layout("poster"):
+            pass
