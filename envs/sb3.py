@@ -64,9 +64,7 @@ class SB3VecEnv(VecEnv):
         for row in np.flatnonzero(dones):
             infos[row]["terminal_observation"] = info["final_obs"][row]
             infos[row]["TimeLimit.truncated"] = bool(truncated[row] and not terminated[row])
-        if "is_success" in info:
-            for row in np.flatnonzero(dones):
-                infos[row]["is_success"] = bool(info["final_info"]["is_success"][row])
+            infos[row]["is_success"] = bool(info["final_info"]["is_success"][row])
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
