@@ -110,10 +110,9 @@ def _score_array(
 
 def summarise(table: ScoreTable, store: BestKnownStore, *, n_boot: int = 2000, seed: int = 0) -> dict:
     """One row of the results table: normalised mean and IQM with 90 % CIs, raw returns, etc."""
-    best = store.best_returns(table.task, table.instance_seeds)
+    normalised, usable = _normalised(table, store)
     records = [store.get(table.task, s) for s in table.instance_seeds]
     bounds = np.array([r.upper_bound if r is not None and r.upper_bound is not None else np.nan for r in records])
-    usable = np.isfinite(best) & (best > 0)
     row = {
         "method": table.method,
         "task": table.task,
@@ -128,8 +127,7 @@ def summarise(table: ScoreTable, store: BestKnownStore, *, n_boot: int = 2000, s
         "normalised_instances": int(usable.sum()),
         "instances_incomplete": table.incomplete_instances,
     }
-    if usable.any():
-        normalised = stats.normalise(table.returns[:, usable], best[usable])
+    if normalised is not None:
         if normalised.max() > 1 + 1e-9:
             raise ReportError(
                 f"{table.method} on {table.task}: a return exceeds its instance's best-known score; "
@@ -365,11 +363,12 @@ COMPARE = ("paper", "studies", "none")
 """What a report can show beside the store's methods: ``paper`` (its reported means, Table 1)."""
 
 
-def _normalised(table: ScoreTable, store: BestKnownStore) -> np.ndarray | None:
-    """[S, I', E] returns / best-known on the maps with a positive best-known score (or None)."""
+def _normalised(table: ScoreTable, store: BestKnownStore) -> tuple[np.ndarray | None, np.ndarray]:
+    """[S, I', E] returns / best-known on the maps with a positive best-known score (None if there
+    are none), and which of the table's maps those are."""
     best = store.best_returns(table.task, table.instance_seeds)
     usable = np.isfinite(best) & (best > 0)
-    return stats.normalise(table.returns[:, usable], best[usable]) if usable.any() else None
+    return (stats.normalise(table.returns[:, usable], best[usable]) if usable.any() else None), usable
 
 
 def pooled_normalised(tables: list[ScoreTable], store: BestKnownStore) -> dict[str, tuple[np.ndarray, str]]:
@@ -378,7 +377,7 @@ def pooled_normalised(tables: list[ScoreTable], store: BestKnownStore) -> dict[s
     per map is shown per task instead."""
     by_method: defaultdict[str, list[tuple[str, np.ndarray]]] = defaultdict(list)
     for table in tables:
-        scores = _normalised(table, store)
+        scores, _ = _normalised(table, store)
         if scores is not None:
             by_method[table.method].append((table.task, scores))
     pooled: dict[str, tuple[np.ndarray, str]] = {}
