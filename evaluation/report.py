@@ -12,7 +12,7 @@ import dataclasses
 import io
 import json
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -366,9 +366,17 @@ COMPARE = ("paper", "studies", "none")
 def _normalised(table: ScoreTable, store: BestKnownStore) -> tuple[np.ndarray | None, np.ndarray]:
     """[S, I', E] returns / best-known on the maps with a positive best-known score (None if there
     are none), and which of the table's maps those are."""
-    best = store.best_returns(table.task, table.instance_seeds)
+    return _normalise(store, table.task, table.instance_seeds, table.returns)
+
+
+def _normalise(
+    store: BestKnownStore, task: str, instance_seeds: Sequence[int], returns: np.ndarray
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """``returns`` [S, I, E] over ``instance_seeds`` divided by the store's best-known scores, on
+    the maps that have a positive one (None if none has), and the mask of those maps."""
+    best = store.best_returns(task, instance_seeds)
     usable = np.isfinite(best) & (best > 0)
-    return (stats.normalise(table.returns[:, usable], best[usable]) if usable.any() else None), usable
+    return (stats.normalise(returns[:, usable], best[usable]) if usable.any() else None), usable
 
 
 def pooled_normalised(tables: list[ScoreTable], store: BestKnownStore) -> dict[str, tuple[np.ndarray, str]]:
@@ -443,10 +451,8 @@ def reference_table(rows: list[dict], task: str, compare: tuple[str, ...], store
         for point in study_scores(task):
             what = f"{point.provenance}: {point.returns.shape[1]} maps × {point.returns.shape[2]} episodes"
             if store is not None:
-                best = store.best_returns(task, point.instance_seeds)
-                usable = np.isfinite(best) & (best > 0)
-                if usable.any():
-                    normalised = stats.normalise(point.returns[:, usable], best[usable])
+                normalised, _ = _normalise(store, task, point.instance_seeds, point.returns)
+                if normalised is not None:
                     ci = stats.bootstrap_ci(normalised, stats.iqm, n_boot=2000, rng=0)
                     what += f"; normalised IQM {ci.point:.3f} [{ci.low:.3f}, {ci.high:.3f}]"
             entries.append((float(point.returns.mean()), point.method, what))
