@@ -18,8 +18,8 @@ import numpy as np
 from _common import write_json
 
 from combrl import envs
-from combrl.planners import bound
-from combrl.planners.tasks import straight_line_bound
+from combrl.planners.robot import bound
+from combrl.planners.robot.tasks import straight_line_bound
 
 
 def main() -> None:

@@ -19,7 +19,7 @@ from _common import write_json
 
 from combrl import envs
 from combrl.planners import SolverOptions, solve
-from combrl.planners.tasks import problem_for
+from combrl.planners.robot.tasks import problem_for
 
 
 def summarise(times: list[float], gaps: list[float]) -> dict[str, float | int | None]:

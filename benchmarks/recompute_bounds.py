@@ -22,7 +22,7 @@ from combrl import envs
 from combrl.envs._io import atomic_write
 from combrl.evaluation import BestKnownStore
 from combrl.evaluation.references import REFERENCES_FILE, load_reference_rows, shipped_references, write_references
-from combrl.planners.tasks import upper_bound
+from combrl.planners.robot.tasks import upper_bound
 
 
 def main() -> None:

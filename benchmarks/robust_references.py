@@ -29,10 +29,10 @@ from combrl.evaluation import BestKnownStore
 from combrl.evaluation.best_known import OPTIMISED_METHOD
 from combrl.evaluation.references import REFERENCES_FILE, load_reference_rows, shipped_references, write_references
 from combrl.evaluation.refine import REFINED_METHOD
-from combrl.planners import OptimiserOptions, candidate_plans, optimise_episodes
-from combrl.planners.optimise import decode_actions, encode_actions
-from combrl.planners.robustness import check_robust
-from combrl.planners.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
+from combrl.planners.robot import OptimiserOptions, candidate_plans, optimise_episodes
+from combrl.planners.robot.optimise import decode_actions, encode_actions
+from combrl.planners.robot.robustness import check_robust
+from combrl.planners.robot.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
 
 
 def _actions(record: dict) -> np.ndarray | None:

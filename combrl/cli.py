@@ -110,7 +110,7 @@ class Solve:
     def run(self) -> int:
         from combrl.envs._version import combrl_version
         from combrl.evaluation import best_known, format_summary
-        from combrl.planners import OptimiserOptions
+        from combrl.planners.robot import OptimiserOptions
 
         optimiser = None
         tuning = [f for f in dataclasses.fields(self) if f.name in ("budget", "samples", "plans")]
@@ -154,7 +154,7 @@ class Refine:
     def run(self) -> int:
         from combrl.envs._version import combrl_version
         from combrl.evaluation.refine import format_refine_summary, refine_best_known
-        from combrl.planners.trajectory import RefineOptions
+        from combrl.planners.robot.trajectory import RefineOptions
 
         try:
             options = RefineOptions(margin=self.margin, rounds=self.rounds)
@@ -226,7 +226,7 @@ def _print_robustness(task: str, seed: int, record: Any) -> int:
     """``replay --check-robust``: the episode's return under each perturbation (exit 1 if one differs)."""
     from combrl import envs
     from combrl.evaluation.references import episode_actions
-    from combrl.planners.robustness import PERTURBATIONS, check_robust
+    from combrl.planners.robot.robustness import PERTURBATIONS, check_robust
 
     instance = envs.make_instance(task, seed)
     [check] = check_robust([instance], [episode_actions(task, seed, record)])

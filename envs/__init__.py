@@ -3,7 +3,7 @@
 Importing this package registers ``combrl/PointTSP-v0``, ``combrl/TimedTSP-v0`` and
 ``combrl/ColourMatch-v0`` for ``gymnasium.make`` and ``gymnasium.make_vec``. The plan-guided
 variants (SPEC section 5) live in :mod:`envs.variants` and take their planner as an argument;
-``import combrl.planners`` registers them as ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0``
+``import combrl.planners.robot`` registers them as ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0``
 with the exact planner as default, since this package imports nothing above it.
 
 Importing changes nothing in the process environment. Rendering works without a display and

@@ -15,8 +15,8 @@ subclass, so that the base envs' autoreset (both modes) and the single env's bat
 unchanged: every reset, step and observation of a row passes through it.
 
 The planner is an argument (``planner(instance) -> zone order``): this layer imports nothing of
-``planners``. ``import planners`` registers ``combrl/<Task>-Ordered-v0`` and ``combrl/<Task>-Goal-v0``
-with the exact planner as their default (``planners.zone_order``).
+``planners``. ``import combrl.planners.robot`` registers ``combrl/<Task>-Ordered-v0`` and
+``combrl/<Task>-Goal-v0`` with the exact planner as their default (``planners.robot.zone_order``).
 """
 
 from __future__ import annotations
@@ -77,8 +77,8 @@ class _GuidedBatch(TaskBatch):
         if use_plans and planner is None:
             raise ValueError(
                 "this plan-guided env needs a planner: pass planner=… (a callable instance -> zone "
-                "order, e.g. combrl.planners.zone_order), or import combrl.planners and use the registered id "
-                f"combrl/{task}-Ordered-v0 / -Goal-v0, whose default planner is the exact one"
+                "order, e.g. combrl.planners.robot.zone_order), or import combrl.planners.robot and use the "
+                f"registered id combrl/{task}-Ordered-v0 / -Goal-v0, whose default planner is the exact one"
             )
         super().__init__(task, batch_size, **kwargs)
         self._planner = planner

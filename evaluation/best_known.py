@@ -22,18 +22,12 @@ import numpy as np
 from tqdm import tqdm
 
 from combrl import envs
-from combrl.planners import (
-    OptimiserOptions,
-    SolverOptions,
-    candidate_plans,
-    optimise_episodes,
-    plan_instance,
-    run_plans,
-)
-from combrl.planners.bound import inertial_bound
-from combrl.planners.optimise import encode_actions
-from combrl.planners.tasks import CANDIDATE_SCALES, straight_line_bound
-from combrl.planners.travel import MEASURED_ENVELOPES
+from combrl.planners import SolverOptions
+from combrl.planners.robot import OptimiserOptions, candidate_plans, optimise_episodes, plan_instance, run_plans
+from combrl.planners.robot.bound import inertial_bound
+from combrl.planners.robot.optimise import encode_actions
+from combrl.planners.robot.tasks import CANDIDATE_SCALES, straight_line_bound
+from combrl.planners.robot.travel import MEASURED_ENVELOPES
 
 from .references import ensure_references
 from .runner import distinct_maps

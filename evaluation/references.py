@@ -28,8 +28,9 @@ import numpy as np
 
 from combrl import envs
 from combrl.envs._io import atomic_write
-from combrl.planners import Plan, replay_actions, run_plans
-from combrl.planners.optimise import decode_actions, drive_plans
+from combrl.planners import Plan
+from combrl.planners.robot import replay_actions, run_plans
+from combrl.planners.robot.optimise import decode_actions, drive_plans
 
 from .store import BestKnown, BestKnownStore, StoreError
 

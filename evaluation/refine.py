@@ -22,8 +22,8 @@ from tqdm import tqdm
 
 from combrl import envs
 from combrl.planners import Plan
-from combrl.planners.optimise import decode_actions, drive_plans, encode_actions
-from combrl.planners.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
+from combrl.planners.robot.optimise import decode_actions, drive_plans, encode_actions
+from combrl.planners.robot.trajectory import RETIMED_TASKS, RefineOptions, RobotModel, refine_episode
 
 from .best_known import SoundnessError, _certified_bound, _open_store
 from .references import ensure_references, plan_of_record

@@ -34,7 +34,8 @@ from .references import ensure_references
 from .store import BestKnownStore, EpisodeRow
 
 if TYPE_CHECKING:  # planners and rl load only for the policies that need them
-    from combrl.planners import Plan, PlanFollower
+    from combrl.planners import Plan
+    from combrl.planners.robot import PlanFollower
     from combrl.rl.policy import CheckpointPolicy, Network
 
 __all__ = [
@@ -69,7 +70,7 @@ class RandomPolicy:
 
 
 def _scripted_factory(env: TaskVectorEnv, seed: int) -> PlanFollower:
-    from combrl.planners import PlanFollower, plan_instance
+    from combrl.planners.robot import PlanFollower, plan_instance
 
     instances = [inst for inst in env.instances if inst is not None]
     if len(instances) != env.num_envs:

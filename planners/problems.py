@@ -12,8 +12,6 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from combrl.envs.rules import COOLDOWN_STEPS
-
 __all__ = [
     "PlanInterrupted",
     "ColourProblem",
@@ -165,7 +163,8 @@ class ColourProblem:
     """[N + 1, N + 1] travel times in steps between the start and the zones."""
     colours: np.ndarray
     """[N] initial colours in {0, 1, 2}."""
-    cooldown: float = float(COOLDOWN_STEPS)
+    cooldown: float
+    """Steps a zone ignores the robot after its colour changed (ColourMatch's ``envs.rules.COOLDOWN_STEPS``)."""
     name: str = ""
 
     def __post_init__(self):
@@ -173,6 +172,8 @@ class ColourProblem:
         object.__setattr__(self, "colours", _vector(self.colours, self.n - 1, "colours", np.int64))
         if np.any((self.colours < 0) | (self.colours > 2)):
             raise PlanError("colours must be in {0, 1, 2}")
+        if not (np.isfinite(self.cooldown) and self.cooldown >= 0):
+            raise PlanError(f"cooldown must be a finite number of steps >= 0, got {self.cooldown!r}")
 
     @property
     def n(self) -> int:

@@ -110,12 +110,12 @@ def make_env(
     reward = "task" if evaluation else "shaped"
     if controller == "plan-following":
         from combrl.envs.variants import GoalVectorEnv
-        from combrl.planners import zone_order
+        from combrl.planners.robot import zone_order
 
         return GoalVectorEnv(task, num_envs, reward=reward, planner=zone_order, **kwargs)
     if controller in ("ordered", "ordered-exact"):
         from combrl.envs.variants import OrderedVectorEnv
-        from combrl.planners import ortools_zone_order, zone_order
+        from combrl.planners.robot import ortools_zone_order, zone_order
 
         if controller == "ordered" and envs.task_spec(task).has_colours:
             raise ConfigError(

@@ -11,7 +11,7 @@ from combrl.evaluation import BestKnownStore
 from combrl.evaluation.runner import evaluate
 from combrl.evaluation.store import StoreError
 from combrl.planners import read_tsplib
-from combrl.planners.optimise import decode_actions
+from combrl.planners.robot.optimise import decode_actions
 from combrl.rl import PPOConfig
 from combrl.rl.config import ConfigError
 

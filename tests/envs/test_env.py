@@ -10,7 +10,7 @@ from combrl import envs
 from combrl.envs import TaskEnv, TaskVectorEnv, make_instance
 from combrl.envs.rules import nearest_wanted_zone
 from combrl.envs.variants import variant_id
-from combrl.planners import steer  # importing planners registers the plan-guided ids
+from combrl.planners.robot import steer  # importing planners.robot registers the plan-guided ids
 
 VARIANT_IDS = [variant_id(task, variant) for task in envs.TASKS for variant in ("Ordered", "Goal")]
 

@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode
 from combrl import envs
 from combrl.envs import TaskVectorEnv, make_instance
 from combrl.envs.variants import GoalEnv, GoalVectorEnv, OrderedEnv, OrderedVectorEnv, variant_id
-from combrl.planners import steer, zone_order  # importing planners registers the plan-guided ids
+from combrl.planners.robot import steer, zone_order  # importing planners.robot registers the plan-guided ids
 
 VARIANT_IDS = [variant_id(task, variant) for task in envs.TASKS for variant in ("Ordered", "Goal")]
 
@@ -65,7 +65,7 @@ def test_make_and_make_vec_build_the_variants(env_id):
 
 
 def test_ordered_feature_is_the_remaining_plan_of_the_default_planner():
-    from combrl.planners.tasks import plan_instance
+    from combrl.planners.robot.tasks import plan_instance
 
     inst = make_instance("PointTSP", 1_000_000)
     plan = list(plan_instance(inst).zone_order)

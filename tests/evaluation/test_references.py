@@ -18,9 +18,9 @@ from combrl.evaluation import (
     format_summary,
     replay,
 )
-from combrl.planners import OptimiserOptions, replay_actions
-from combrl.planners.optimise import decode_actions, encode_actions
-from combrl.planners.robustness import check_robust
+from combrl.planners.robot import OptimiserOptions, replay_actions
+from combrl.planners.robot.optimise import decode_actions, encode_actions
+from combrl.planners.robot.robustness import check_robust
 
 SEEDS = (1_000_000, 1_000_001)
 

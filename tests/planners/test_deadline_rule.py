@@ -16,7 +16,7 @@ from combrl.envs import Instance, rules
 from combrl.planners import DeadlineTSPProblem
 from combrl.planners._ortools import deadline_prefix
 from combrl.planners.exact import solve_deadline
-from combrl.planners.turn_search import score_orders
+from combrl.planners.robot.turn_search import score_orders
 
 PARK = np.array([0.0, 2.5])
 """Where the robot waits between entries: more than a zone radius from every zone."""

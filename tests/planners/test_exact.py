@@ -7,15 +7,7 @@ import pytest
 
 from combrl import envs
 from combrl.envs import rules
-from combrl.planners import (
-    ColourProblem,
-    DeadlineTSPProblem,
-    PlanError,
-    SolverOptions,
-    TSPProblem,
-    TSPTWProblem,
-    solve,
-)
+from combrl.planners import ColourProblem, DeadlineTSPProblem, PlanError, SolverOptions, TSPProblem, TSPTWProblem, solve
 from combrl.planners.exact import fewest_colour_changes, solve_tsptw_labels
 
 
@@ -192,7 +184,7 @@ def test_exact_is_fast_on_the_task_sizes():
     import time
 
     inst = envs.make_instance("PointTSP", 1_000_003)
-    from combrl.planners.tasks import problem_for
+    from combrl.planners.robot.tasks import problem_for
 
     problem = problem_for(inst)
     solve(problem)  # builds the cached index tables

@@ -175,7 +175,7 @@ def test_eval_map_problems_keep_their_results():
 
 
 def _problem_for(task: str, seed: int):
-    from combrl.planners import problem_for
+    from combrl.planners.robot import problem_for
 
     return problem_for(envs.make_instance(task, seed))
 

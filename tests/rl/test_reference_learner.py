@@ -306,7 +306,8 @@ def test_the_diayn_bonus_is_zero_on_an_episodes_final_step(tmp_path):
 
 # ------------------------------------------------------------------------------ the TSP-solver
 def test_the_tsp_solvers_order_is_or_tools_closed_tour_from_the_start():
-    from combrl.planners import SolverOptions, TSPProblem, ortools_zone_order, solve
+    from combrl.planners import SolverOptions, TSPProblem, solve
+    from combrl.planners.robot import ortools_zone_order
     from combrl.rl.training import make_env
 
     ratios = []

@@ -5,9 +5,9 @@ import pytest
 
 from combrl import envs
 from combrl.planners import PlanError
-from combrl.planners.controller import ControllerParams, run_plans
-from combrl.planners.tasks import candidate_plans, plan_instance, straight_line_bound
-from combrl.planners.travel import LowerBoundModel, max_distance_from_rest, steps_from_rest
+from combrl.planners.robot.controller import ControllerParams, run_plans
+from combrl.planners.robot.tasks import candidate_plans, plan_instance, straight_line_bound
+from combrl.planners.robot.travel import LowerBoundModel, max_distance_from_rest, steps_from_rest
 
 
 @pytest.mark.slow

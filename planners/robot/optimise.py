@@ -43,8 +43,8 @@ from tqdm import tqdm
 
 from combrl.envs import HORIZON, Instance, TaskVectorEnv
 
+from ..problems import Plan
 from .controller import ControllerParams, PlanFollower, bang_bang
-from .problems import Plan
 
 __all__ = [
     "OptimisedEpisode",

@@ -7,8 +7,8 @@ from scipy.optimize import brentq
 
 from combrl import envs
 from combrl.envs.world import MAX_SPEED
-from combrl.planners.tasks import straight_line_bound
-from combrl.planners.travel import (
+from combrl.planners.robot.tasks import straight_line_bound
+from combrl.planners.robot.travel import (
     ACCEL,
     DECAY,
     ENV_DT,

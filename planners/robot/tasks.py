@@ -10,9 +10,9 @@ import numpy as np
 from combrl.envs import HORIZON, Instance
 from combrl.envs.rules import COOLDOWN_STEPS, bonus_bound, counted_entries, hamming_distance
 
+from ..problems import ColourProblem, DeadlineTSPProblem, Plan, SolverOptions, TSPProblem
+from ..solve import solve
 from .bound import inertial_bound
-from .problems import ColourProblem, DeadlineTSPProblem, Plan, SolverOptions, TSPProblem
-from .solve import solve
 from .travel import CalibratedModel, LowerBoundModel, TravelModel, TurnAwareModel
 from .turn_search import turn_search_order
 

@@ -2,7 +2,7 @@
 
 ``envs.variants`` holds the envs and takes the planner as an argument, so that ``envs`` imports
 nothing above it; this module, one layer up, registers the ids ``combrl/<Task>-Ordered-v0`` and
-``combrl/<Task>-Goal-v0`` with :func:`zone_order` as the default planner. ``import planners`` runs it.
+``combrl/<Task>-Goal-v0`` with :func:`zone_order` as the default planner. ``import combrl.planners.robot`` runs it.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import numpy as np
 from combrl.envs import HORIZON, TASKS, Instance
 from combrl.envs.variants import VARIANTS, variant_id
 
-from .problems import SolverOptions, TSPProblem
-from .solve import solve
+from ..problems import SolverOptions, TSPProblem
+from ..solve import solve
 from .tasks import plan_instance
 
 __all__ = ["ortools_zone_order", "register_guided_envs", "zone_order"]

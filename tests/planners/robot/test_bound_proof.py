@@ -14,10 +14,10 @@ import pytest
 
 from combrl import envs
 from combrl.envs.world import MAX_SPEED, SUBSTEPS, load_model_xml
-from combrl.planners import replay_actions
-from combrl.planners.optimise import drive_plans
-from combrl.planners.tasks import plan_instance, upper_bound
-from combrl.planners.travel import COM_OFFSET, ENV_DT, SPEED, max_distance_from_rest
+from combrl.planners.robot import replay_actions
+from combrl.planners.robot.optimise import drive_plans
+from combrl.planners.robot.tasks import plan_instance, upper_bound
+from combrl.planners.robot.travel import COM_OFFSET, ENV_DT, SPEED, max_distance_from_rest
 
 
 def _origin_displacements(controls: np.ndarray, yaw0: float, run_up: int = 0) -> np.ndarray:

@@ -22,7 +22,7 @@ from combrl.envs.play import EpisodeRecord, play_episodes
 from combrl.envs.rules import COOLDOWN_STEPS, TaskState, nearest_wanted_zone
 from combrl.envs.world import MAX_YAW_RATE
 
-from .problems import ColourProblem, Plan, SolverOptions
+from ..problems import ColourProblem, Plan, SolverOptions
 
 if TYPE_CHECKING:  # for annotations: at run time .travel is imported where a colour model is first needed
     from .travel import TravelModel
@@ -152,7 +152,7 @@ class PlanFollower:
         self.last_entered = np.full(env.num_envs, -1)
         self.rows = np.arange(env.num_envs)
         if self.colours:
-            from .exact import solve_colour
+            from ..exact import solve_colour
             from .travel import CalibratedModel
 
             self.replan: Replanner = replan or (lambda problem: solve_colour(problem, SolverOptions()))

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from combrl import envs
-from combrl.planners.calibrate import HUBER_SCALE_STEPS, fit_calibrated_model, fit_leg_table
-from combrl.planners.travel import CalibratedModel
+from combrl.planners.robot.calibrate import HUBER_SCALE_STEPS, fit_calibrated_model, fit_leg_table
+from combrl.planners.robot.travel import CalibratedModel
 
 TRUTH = (13.7, 34.8, 13.5, 7.2)  # offset, per_metre, per_radian, start_offset
 

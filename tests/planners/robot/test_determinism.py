@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 
 from combrl import envs
-from combrl.planners import replay_actions
-from combrl.planners.controller import ControllerParams, bang_bang, steer
-from combrl.planners.optimise import drive_plans
-from combrl.planners.robustness import PERTURBATIONS, check_robust
-from combrl.planners.tasks import plan_instance
+from combrl.planners.robot import replay_actions
+from combrl.planners.robot.controller import ControllerParams, bang_bang, steer
+from combrl.planners.robot.optimise import drive_plans
+from combrl.planners.robot.robustness import PERTURBATIONS, check_robust
+from combrl.planners.robot.tasks import plan_instance
 
 # Computed once (MuJoCo 4.0.1, numpy 2.4) and committed: eval map 1000000, the default plan.
 GOLDEN = {
@@ -44,8 +44,8 @@ _DIGESTS = """
 import hashlib, json, sys
 import numpy as np
 from combrl import envs
-from combrl.planners.optimise import drive_plans
-from combrl.planners.tasks import plan_instance
+from combrl.planners.robot.optimise import drive_plans
+from combrl.planners.robot.tasks import plan_instance
 out = {}
 for task in envs.TASKS:
     insts = [envs.make_instance(task, s) for s in (1000000, 1000001, 1000002)]
@@ -104,14 +104,14 @@ def test_scripted_episodes_are_robust_and_the_check_replays_like_the_env(task):
 def test_the_check_finds_episodes_that_hang_on_the_last_bit(monkeypatch):
     """A mutation back to the partial yaw commands of before (clip(40 x error)): the check
     sees their returns change under the perturbations (measured: 77 of 100 PointTSP maps)."""
-    import combrl.planners.controller
-    import combrl.planners.optimise
+    import combrl.planners.robot.controller
+    import combrl.planners.robot.optimise
 
     def partial(command):
         return np.clip(command, -1.0, 1.0)
 
-    monkeypatch.setattr(combrl.planners.controller, "bang_bang", partial)
-    monkeypatch.setattr(combrl.planners.optimise, "bang_bang", partial)
+    monkeypatch.setattr(combrl.planners.robot.controller, "bang_bang", partial)
+    monkeypatch.setattr(combrl.planners.robot.optimise, "bang_bang", partial)
     insts = [envs.make_instance("PointTSP", s) for s in (1_000_000, 1_000_001, 1_000_002)]
     driven = drive_plans(insts, [plan_instance(i) for i in insts], ControllerParams(turn_gain=40.0))
     assert any(((0 < abs(a[:, 1])) & (abs(a[:, 1]) < 1)).any() for _, _, a in driven)  # partial commands were stepped

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from combrl import envs
-from combrl.planners import OptimiserOptions, optimise_episodes, plan_instance, replay_actions, upper_bound
-from combrl.planners.trajectory import RefineOptions, RobotModel, refine_episode, refine_episodes
+from combrl.planners.robot import OptimiserOptions, optimise_episodes, plan_instance, replay_actions, upper_bound
+from combrl.planners.robot.trajectory import RefineOptions, RobotModel, refine_episode, refine_episodes
 
 
 @pytest.fixture(scope="module")

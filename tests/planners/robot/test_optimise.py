@@ -6,7 +6,7 @@ import pytest
 
 from combrl import envs
 from combrl.envs import TaskVectorEnv
-from combrl.planners import (
+from combrl.planners.robot import (
     OptimiserOptions,
     candidate_plans,
     optimise_episodes,
@@ -15,7 +15,7 @@ from combrl.planners import (
     run_plans,
     upper_bound,
 )
-from combrl.planners.optimise import decode_actions, encode_actions
+from combrl.planners.robot.optimise import decode_actions, encode_actions
 
 SMALL = OptimiserOptions(budget=8_000, samples=8)
 
@@ -160,7 +160,7 @@ def test_a_replay_must_hold_the_whole_episode_and_nothing_after(pointtsp, optimi
 
 
 def test_a_search_whose_episode_does_not_replay_raises(pointtsp, monkeypatch):
-    import combrl.planners.optimise as optimise
+    import combrl.planners.robot.optimise as optimise
 
     instances, plans = pointtsp
     real = optimise.replay_actions

@@ -13,9 +13,9 @@ from combrl import envs
 from combrl.envs import rules
 from combrl.envs.world import SUBSTEPS, load_model_xml
 from combrl.evaluation.references import shipped_references
-from combrl.planners import bound
-from combrl.planners.optimise import decode_actions
-from combrl.planners.tasks import straight_line_bound
+from combrl.planners.robot import bound
+from combrl.planners.robot.optimise import decode_actions
+from combrl.planners.robot.tasks import straight_line_bound
 
 
 def _com_trajectories(trials: int, steps: int, seed: int = 0):
