@@ -310,7 +310,9 @@ def evaluate(
     factory, default_method = policy_factory(policy, task)
     identity = policy_identity(policy)
     if high_level != "learned":
-        if not isinstance(factory, _HierarchyFactory) or factory.controller != "zone-goals":
+        from combrl.rl.hierarchy import ZoneGoals, hierarchy_class
+
+        if not isinstance(factory, _HierarchyFactory) or hierarchy_class(factory.controller) is not ZoneGoals:
             raise PolicyError(f"--high-level {high_level}: a rule stands in for a Zone-goals agent's high level only")
         factory.high_level = high_level
         default_method, identity = f"{default_method}[{high_level}]", f"{identity}[{high_level}]"

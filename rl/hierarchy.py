@@ -1,7 +1,8 @@
 """Hierarchical agents (SPEC §9): a high-level policy decides a skill or a goal, a low-level
 policy acts on it, and both learn by PPO from the same rollout.
 
-One agent, five ways of deciding (``controller``):
+One agent, five ways of deciding (``controller``), each a subclass of :class:`Hierarchy`
+(:class:`FixedSkills`, :class:`Diayn`, :class:`Options`, :class:`XYGoals`, :class:`ZoneGoals`):
 
 ========== ========================== ============================== ==========================
 method     the high level decides      when                           the low level's reward
@@ -41,7 +42,7 @@ from __future__ import annotations
 import copy
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch
@@ -59,23 +60,24 @@ if TYPE_CHECKING:
 
 __all__ = [
     "HIGH_LEVEL_RULES",
+    "Diayn",
     "Discriminator",
+    "FixedSkills",
     "HierarchicalPolicy",
     "HierarchicalTrainer",
     "Hierarchy",
     "HighLevelNetwork",
+    "Options",
+    "XYGoals",
+    "ZoneGoals",
     "build_levels",
     "decision_gae",
     "diayn_bonus",
+    "hierarchy_class",
     "hierarchy_from_checkpoint",
     "load_hierarchy",
     "termination_probability",
 ]
-
-FIXED_LENGTH = ("fixed-skills", "diayn", "xy-goals")
-"""Methods whose segments last ``skill_length`` steps (or until the episode ends)."""
-SKILLS = ("fixed-skills", "diayn", "options")
-"""Methods whose high level picks one of ``skills`` discrete skills."""
 
 HIGH_SCALARS = [
     "high_policy_loss",
@@ -87,11 +89,6 @@ HIGH_SCALARS = [
     "segment_length",
 ]
 DIAYN_SCALARS = ["discriminator_loss", "discriminator_accuracy"]
-
-
-def _check_controller(controller: str) -> None:
-    if controller not in HRL_CONTROLLERS:
-        raise ConfigError(f"unknown hierarchical agent {controller!r}; choose one of {', '.join(HRL_CONTROLLERS)}")
 
 
 # ------------------------------------------------------------------------------------ networks
@@ -222,12 +219,10 @@ def build_levels(
     """(high level, low level, DIAYN's discriminator or None) of ``controller`` for task
     observations of these sizes; the low level sees the task observation + the skill (one-hot)
     or the goal (x/3, y/3), and options' low level outputs a third action dimension."""
-    _check_controller(controller)
-    decision = "skill" if controller in SKILLS else "xy" if controller == "xy-goals" else "zone"
-    high = HighLevelNetwork(decision, agent_dim, zone_dim, config.width, config.skills)
-    context = config.skills if controller in SKILLS else 2
-    low = config.build_network(agent_dim + context, zone_dim, action_dim=3 if controller == "options" else 2)
-    disc = Discriminator(agent_dim, zone_dim, config.width, config.skills) if controller == "diayn" else None
+    method = hierarchy_class(controller)
+    high = HighLevelNetwork(method.decision, agent_dim, zone_dim, config.width, config.skills)
+    low = config.build_network(agent_dim + method.context_dim(config), zone_dim, action_dim=method.low_action_dim)
+    disc = Discriminator(agent_dim, zone_dim, config.width, config.skills) if method.discriminator else None
     if config.init == "reference":  # every model of the reference is initialised so (low: by build_network)
         reference_init(high)
         if disc is not None:
@@ -239,15 +234,31 @@ def build_levels(
 class Hierarchy:
     """The two levels acting in B envs: when each env decides, what its low level is told.
 
-    The per-env state ([B] tensors: the skill or goal, the segment's clock, whether an option is
-    active) is what a checkpoint keeps to resume exactly.
+    One subclass per method (:func:`hierarchy_class` finds it by name) says what the high level
+    decides, what the low level is told, when a segment ends and what the low level is rewarded;
+    this class holds what they share. The per-env state ([B] tensors: the skill or goal, the
+    segment's clock, whether a segment is running) is what a checkpoint keeps to resume exactly.
     """
 
-    def __init__(
-        self, controller: str, high: HighLevelNetwork, low: nn.Module, config: PPOConfig, num_envs: int
-    ) -> None:
-        _check_controller(controller)
-        self.controller, self.high, self.low, self.config = controller, high, low, config
+    controller: ClassVar[str]
+    """The method's name (:data:`HRL_CONTROLLERS`)."""
+    decision: ClassVar[str]
+    """What the high level decides: ``skill``, ``xy`` or ``zone`` (:class:`HighLevelNetwork`)."""
+    low_action_dim: ClassVar[int] = 2
+    """The low level's action width (the robot's two, plus any the method reads itself)."""
+    discriminator: ClassVar[bool] = False
+    """The method trains a discriminator q(z | s′) (DIAYN)."""
+    fixed_length: ClassVar[bool] = False
+    """Segments last ``skill_length`` steps (or until the episode ends)."""
+    _by_controller: ClassVar[dict[str, type[Hierarchy]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "controller" in cls.__dict__:
+            Hierarchy._by_controller[cls.controller] = cls
+
+    def __init__(self, high: HighLevelNetwork, low: nn.Module, config: PPOConfig, num_envs: int) -> None:
+        self.high, self.low, self.config = high, low, config
         device = next(low.parameters()).device
         self.device = device
         self.skill = torch.zeros(num_envs, dtype=torch.long, device=device)
@@ -257,18 +268,16 @@ class Hierarchy:
         self.active = torch.zeros(num_envs, dtype=torch.bool, device=device)
         """A segment (skill, option or goal) is running: set by a decision, cleared by its end."""
         self.high_level = "learned"
-        """Zone-goals at evaluation: who decides (:data:`HIGH_LEVEL_RULES`)."""
+        """Who decides at evaluation: the learned level, or a rule (:data:`HIGH_LEVEL_RULES`,
+        Zone-goals only)."""
+
+    @classmethod
+    def context_dim(cls, config: PPOConfig) -> int:
+        """Width of what the low level is told besides the task observation."""
+        return 2
 
     def check_env(self, env: TaskVectorEnv) -> None:
-        """Refuse an env this agent cannot act in, naming the one it needs."""
-        from combrl.envs.variants import GoalVectorEnv
-
-        if self.controller == "zone-goals" and not isinstance(env, GoalVectorEnv):
-            raise ConfigError(
-                f"a zone-goals agent sets goal zones, and {type(env).__name__} has none: act in "
-                "combrl.envs.variants.GoalVectorEnv(task, n, auto_goals=False) (combrl.rl.training.make_env(task, n, "
-                "'zone-goals') builds it)"
-            )
+        """Refuse an env this agent cannot act in, naming the one it needs (every env serves here)."""
 
     def due(self) -> torch.Tensor:
         """[B] bool: the envs that decide before this step: those with no segment running. (At
@@ -297,27 +306,15 @@ class Hierarchy:
         logp = _log_prob(dist, action)
         self.clock[rows] = 0
         self.active[rows] = True
-        obs = None
-        if self.controller in SKILLS:
-            self.skill[rows] = action[:, 0].long()
-        elif self.controller == "xy-goals":
-            self.goal[rows] = action
-        else:
-            goals = np.full(env.num_envs, -1, dtype=np.int64)
-            chosen = rows.cpu().numpy()
-            goals[chosen] = action[:, 0].long().cpu().numpy()
-            where = np.zeros(env.num_envs, dtype=bool)
-            where[chosen] = True
-            obs = env.set_goals(goals, where)  # type: ignore[attr-defined]
-        return action, logp, value, obs
+        return action, logp, value, self._take(rows, action, env)
+
+    def _take(self, rows: torch.Tensor, action: torch.Tensor, env: TaskVectorEnv) -> dict | None:
+        """Put the decisions ``action`` of ``rows`` in force; the env's new observation, if it changed."""
+        raise NotImplementedError
 
     def context(self, obs: dict[str, np.ndarray]) -> torch.Tensor:
         """[B, k]: what the low level is told: the skill (one-hot) or the goal (x/3, y/3)."""
-        if self.controller in SKILLS:
-            return F.one_hot(self.skill, self.config.skills).float()
-        if self.controller == "xy-goals":
-            return self.goal
-        return torch.from_numpy(np.ascontiguousarray(obs["goal"])).to(self.device)
+        raise NotImplementedError
 
     def advance(
         self, action: torch.Tensor, done: torch.Tensor, env: TaskVectorEnv, generator: torch.Generator
@@ -325,19 +322,23 @@ class Hierarchy:
         """After a step of ``env`` with low-level ``action`` [B, A] and episode ends ``done`` [B]:
         the segments that ended with it ([B] bool); their envs decide before the next step."""
         self.clock += 1
-        if self.controller in FIXED_LENGTH:
-            ended = self.clock >= self.config.skill_length
-        elif self.controller == "options":
-            p = termination_probability(action[:, 2])
-            ended = torch.rand(p.shape, generator=generator, device=p.device) < p
-        else:  # zone-goals: the env cleared the goals reached (and those of episodes it reset)
-            ended = torch.from_numpy(env.needs_goal).to(self.device)  # type: ignore[attr-defined]
-        ended = ended | done
+        ended = self._segment_ends(action, env, generator) | done
         lengths = self.clock[ended]
         self.clock[ended] = 0
         self.active[ended] = False
         self.last_lengths = lengths
         return ended
+
+    def _segment_ends(self, action: torch.Tensor, env: TaskVectorEnv, generator: torch.Generator) -> torch.Tensor:
+        """[B] bool: the segments this method ends after the step (episode ends aside)."""
+        raise NotImplementedError
+
+    def low_reward(
+        self, reward: torch.Tensor, agent: torch.Tensor, next_agent: torch.Tensor, ended: torch.Tensor
+    ) -> torch.Tensor:
+        """[B] the low level's reward for a step from ``agent`` to ``next_agent`` (task
+        observations) with env reward ``reward``; ``ended``: the segments that ended with it."""
+        return reward
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {"skill": self.skill, "goal": self.goal, "clock": self.clock, "active": self.active}
@@ -345,6 +346,121 @@ class Hierarchy:
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         for name, value in state.items():
             getattr(self, name).copy_(value)
+
+
+class _Skills(Hierarchy):
+    """The high level picks one of ``skills`` discrete skills; the low level is told it one-hot."""
+
+    decision = "skill"
+    fixed_length = True
+
+    @classmethod
+    def context_dim(cls, config: PPOConfig) -> int:
+        return config.skills
+
+    def _take(self, rows: torch.Tensor, action: torch.Tensor, env: TaskVectorEnv) -> dict | None:
+        self.skill[rows] = action[:, 0].long()
+        return None
+
+    def context(self, obs: dict[str, np.ndarray]) -> torch.Tensor:
+        return F.one_hot(self.skill, self.config.skills).float()
+
+    def _segment_ends(self, action: torch.Tensor, env: TaskVectorEnv, generator: torch.Generator) -> torch.Tensor:
+        return self.clock >= self.config.skill_length  # every skill_length steps
+
+
+class FixedSkills(_Skills):
+    """Fixed skills: a skill every ``skill_length`` steps, the task reward for both levels."""
+
+    controller = "fixed-skills"
+
+
+class Diayn(_Skills):
+    """DIAYN: fixed skills whose low level also earns α(log q(z | s′) − log p(z)) from a
+    discriminator (the trainer adds it: :func:`diayn_bonus`)."""
+
+    controller = "diayn"
+    discriminator = True
+
+
+class Options(_Skills):
+    """Options: a skill runs until the low level's third action a₂ ends it, with probability
+    sigmoid(4·a₂ − 3) after each step."""
+
+    controller = "options"
+    low_action_dim = 3
+    fixed_length = False
+
+    def _segment_ends(self, action: torch.Tensor, env: TaskVectorEnv, generator: torch.Generator) -> torch.Tensor:
+        p = termination_probability(action[:, 2])
+        return torch.rand(p.shape, generator=generator, device=p.device) < p
+
+
+class XYGoals(Hierarchy):
+    """xy-goals: a goal (x/3, y/3) every ``skill_length`` steps; the low level earns the decrease
+    of its distance to the goal, 0 on the segment's last step."""
+
+    controller = "xy-goals"
+    decision = "xy"
+    fixed_length = True
+
+    def _take(self, rows: torch.Tensor, action: torch.Tensor, env: TaskVectorEnv) -> dict | None:
+        self.goal[rows] = action
+        return None
+
+    def context(self, obs: dict[str, np.ndarray]) -> torch.Tensor:
+        return self.goal
+
+    def _segment_ends(self, action: torch.Tensor, env: TaskVectorEnv, generator: torch.Generator) -> torch.Tensor:
+        return self.clock >= self.config.skill_length
+
+    def low_reward(
+        self, reward: torch.Tensor, agent: torch.Tensor, next_agent: torch.Tensor, ended: torch.Tensor
+    ) -> torch.Tensor:
+        before = (agent[:, 1:3] - self.goal).norm(dim=-1)  # both in the x/3, y/3 frame
+        after = (next_agent[:, 1:3] - self.goal).norm(dim=-1)
+        progress = 3.0 * (before - after)  # in world units
+        return torch.where(ended, torch.zeros_like(progress), progress)
+
+
+class ZoneGoals(Hierarchy):
+    """Zone-goals: a goal zone among the valid ones (masked softmax), at reset and whenever the
+    goal is reached; the goal env's shaped reward. At evaluation a rule may decide instead."""
+
+    controller = "zone-goals"
+    decision = "zone"
+
+    def check_env(self, env: TaskVectorEnv) -> None:
+        from combrl.envs.variants import GoalVectorEnv
+
+        if not isinstance(env, GoalVectorEnv):
+            raise ConfigError(
+                f"a zone-goals agent sets goal zones, and {type(env).__name__} has none: act in "
+                "combrl.envs.variants.GoalVectorEnv(task, n, auto_goals=False) (combrl.rl.training.make_env(task, n, "
+                "'zone-goals') builds it)"
+            )
+
+    def _take(self, rows: torch.Tensor, action: torch.Tensor, env: TaskVectorEnv) -> dict | None:
+        goals = np.full(env.num_envs, -1, dtype=np.int64)
+        chosen = rows.cpu().numpy()
+        goals[chosen] = action[:, 0].long().cpu().numpy()
+        where = np.zeros(env.num_envs, dtype=bool)
+        where[chosen] = True
+        return env.set_goals(goals, where)  # type: ignore[attr-defined]
+
+    def context(self, obs: dict[str, np.ndarray]) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(obs["goal"])).to(self.device)
+
+    def _segment_ends(self, action: torch.Tensor, env: TaskVectorEnv, generator: torch.Generator) -> torch.Tensor:
+        # The env cleared the goals reached (and those of the episodes it reset).
+        return torch.from_numpy(env.needs_goal).to(self.device)  # type: ignore[attr-defined]
+
+
+def hierarchy_class(controller: str) -> type[Hierarchy]:
+    """The :class:`Hierarchy` subclass of the method ``controller``."""
+    if controller not in Hierarchy._by_controller:
+        raise ConfigError(f"unknown hierarchical agent {controller!r}; choose one of {', '.join(HRL_CONTROLLERS)}")
+    return Hierarchy._by_controller[controller]
 
 
 # ------------------------------------------------------------------------------------ learning
@@ -395,17 +511,17 @@ class HierarchicalTrainer(Trainer, controllers=HRL_CONTROLLERS):
     the flat trainer's loop, logs, checkpoints and exact resume, with two levels."""
 
     def _build(self, n_zones: int) -> None:
-        config, dev, controller = self.config, self.device, self.controller
-        _check_controller(controller)
-        if controller in FIXED_LENGTH and config.skill_length > config.time_limit:
+        config, dev = self.config, self.device
+        method = hierarchy_class(self.controller)
+        if method.fixed_length and config.skill_length > config.time_limit:
             raise ConfigError(
                 f"skill_length ({config.skill_length}) is longer than the episode (time_limit = "
                 f"{config.time_limit}): no second decision would be made; lower --skill-length"
             )
         self.agent_dim = int(self.obs["agent"].shape[1])  # the task's; the low level adds its context
-        high, low, disc = build_levels(controller, config, self.agent_dim, self.zone_dim)
+        high, low, disc = build_levels(self.controller, config, self.agent_dim, self.zone_dim)
         self.high, self.model, self.discriminator = high.to(dev), low.to(dev), None
-        self.hierarchy = Hierarchy(controller, self.high, self.model, config, config.num_envs)
+        self.hierarchy = method(self.high, self.model, config, config.num_envs)
         self.hierarchy.check_env(self.env)
 
         def adam(module: nn.Module) -> torch.optim.Adam:
@@ -416,7 +532,6 @@ class HierarchicalTrainer(Trainer, controllers=HRL_CONTROLLERS):
             self.discriminator = disc.to(dev)
             self.discriminator_optimizer = adam(self.discriminator)
         t, b, n, d = config.rollout_length, config.num_envs, n_zones, self.zone_dim
-        context = config.skills if controller in SKILLS else 2
 
         def zeros(*shape: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
             return torch.zeros(*shape, dtype=dtype, device=dev)
@@ -424,8 +539,8 @@ class HierarchicalTrainer(Trainer, controllers=HRL_CONTROLLERS):
         self.buf = {
             "agent": zeros(t, b, self.agent_dim),
             "zones": zeros(t, b, n, d),
-            "context": zeros(t, b, context),
-            "actions": zeros(t, b, 3 if controller == "options" else 2),
+            "context": zeros(t, b, method.context_dim(config)),
+            "actions": zeros(t, b, method.low_action_dim),
             "logp": zeros(t, b),
             "values": zeros(t, b),
             "rewards": zeros(t, b),  # the low level's
@@ -439,13 +554,13 @@ class HierarchicalTrainer(Trainer, controllers=HRL_CONTROLLERS):
             "high_values": zeros(t, b),
             "high_final_values": zeros(t, b),
         }
-        if controller == "zone-goals":
+        if method.decision == "zone":
             self.buf["goal_mask"] = zeros(t, b, n, dtype=torch.bool)
-        if controller == "diayn":  # s′ of every step, for q(z | s′)
+        if method.discriminator:  # s′ of every step, for q(z | s′)
             self.buf["next_agent"] = zeros(t, b, self.agent_dim)
             self.buf["next_zones"] = zeros(t, b, n, d)
         self.high_last_values = zeros(b)
-        self.scalars = SCALARS + HIGH_SCALARS + (DIAYN_SCALARS if controller == "diayn" else [])
+        self.scalars = SCALARS + HIGH_SCALARS + (DIAYN_SCALARS if method.discriminator else [])
 
     # ---------------------------------------------------------------- collection
     def _task_tensors(self, obs: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
@@ -509,16 +624,10 @@ class HierarchicalTrainer(Trainer, controllers=HRL_CONTROLLERS):
                         buf["next_values"][t, cut] = low(torch.cat([fa, context[cut]], dim=-1), fz).value
                         h_mask = None if final_mask is None else final_mask[cut]  # the final observation's goals
                         buf["high_final_values"][t, cut] = self.high(fa, fz, h_mask)[1]
-                if self.controller == "xy-goals":  # progress toward the goal, in world units
-                    goal = hierarchy.goal
-                    before = (agent[:, 1:3] - goal).norm(dim=-1)
-                    after = (final_agent[:, 1:3] - goal).norm(dim=-1)
-                    buf["rewards"][t] = 3.0 * (before - after)
-                if self.controller == "diayn":
+                if self.discriminator is not None:
                     buf["next_agent"][t], buf["next_zones"][t] = final_agent, final_zones
                 ended = hierarchy.advance(action, done, self.env, gen)
-                if self.controller == "xy-goals":
-                    buf["rewards"][t] = torch.where(ended, torch.zeros_like(buf["rewards"][t]), buf["rewards"][t])
+                buf["rewards"][t] = hierarchy.low_reward(buf["rewards"][t], agent, final_agent, ended)
                 lengths.append(hierarchy.last_lengths)
                 self._tally_episodes(task_reward, done_np, info, finished)
                 self.obs = obs
@@ -709,9 +818,10 @@ class HierarchicalPolicy:
     ) -> None:
         if high_level not in HIGH_LEVEL_RULES:
             raise ConfigError(f"unknown high level {high_level!r}; choose one of {', '.join(HIGH_LEVEL_RULES)}")
-        if high_level != "learned" and controller != "zone-goals":
+        method = hierarchy_class(controller)
+        if high_level != "learned" and method is not ZoneGoals:
             raise ConfigError(f"a rule can stand in for a Zone-goals agent's high level only, not {controller}'s")
-        self.hierarchy = Hierarchy(controller, high.eval(), low.eval(), config, env.num_envs)
+        self.hierarchy = method(high.eval(), low.eval(), config, env.num_envs)
         self.hierarchy.high_level = high_level
         self.hierarchy.check_env(env)
         self.device = self.hierarchy.device

@@ -19,12 +19,12 @@ from combrl.rl import ConfigError, preset
 from combrl.rl.checkpoint import CheckpointError
 from combrl.rl.hierarchy import (
     HierarchicalTrainer,
-    Hierarchy,
     HighLevelNetwork,
     _sample,
     build_levels,
     decision_gae,
     diayn_bonus,
+    hierarchy_class,
     load_hierarchy,
     termination_probability,
 )
@@ -267,7 +267,7 @@ def test_options_terminate_at_the_rate_sigmoid_4a2_minus_3_and_at_every_episode_
     config = preset("options", "PointTSP", **TINY)
     high, low, _ = build_levels("options", config, 8, 3)
     b = 20_000
-    hierarchy = Hierarchy("options", high, low, config, b)
+    hierarchy = hierarchy_class("options")(high, low, config, b)
     gen = torch.Generator().manual_seed(0)
     for a2 in (-1.0, 0.5, 1.2):
         action = torch.zeros(b, 3)
@@ -406,7 +406,7 @@ def test_a_zone_goals_agent_on_an_env_without_goals_is_refused():
     high, low, _ = build_levels("zone-goals", config, 8, 3)
     env = envs.TaskVectorEnv("PointTSP", 2)
     with pytest.raises(ConfigError, match="GoalVectorEnv"):
-        Hierarchy("zone-goals", high, low, config, 2).check_env(env)
+        hierarchy_class("zone-goals")(high, low, config, 2).check_env(env)
     env.close()
 
 
@@ -416,6 +416,17 @@ def test_the_cli_offers_every_controller():
     hints = typing.get_type_hints(cli._train_command("ppo-0.99", "PointTSP"))
     (literal,) = [a for a in typing.get_args(hints["controller"]) if a is not type(None)]
     assert set(typing.get_args(literal)) == set(rl.CONTROLLERS)
+
+
+def test_each_hierarchical_method_is_a_class_of_its_own():
+    from combrl.rl.hierarchy import Hierarchy
+
+    classes = [hierarchy_class(controller) for controller in rl.HRL_CONTROLLERS]
+    assert len(set(classes)) == len(classes)
+    for controller, method in zip(rl.HRL_CONTROLLERS, classes, strict=True):
+        assert issubclass(method, Hierarchy) and method.controller == controller
+    with pytest.raises(rl.ConfigError, match="unknown hierarchical agent 'flat'"):
+        hierarchy_class("flat")
 
 
 def test_parameter_counts_per_level_near_spec_8():
