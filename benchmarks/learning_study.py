@@ -63,7 +63,7 @@ one (its ``learner`` column is then ``custom``), to find which of them holds PPO
 
 def method_setup(method: str) -> tuple[str, str, dict[str, Any]]:
     """(preset, controller, configuration overrides) of a study method name."""
-    from combrl.evaluation.grid import parse_overrides
+    from combrl.cli import parse_overrides
 
     name, *items = method.split("+")
     if name not in METHODS:

@@ -324,7 +324,7 @@ class Grid:
     """Best-known SQLite file the driver records the evaluations in."""
 
     def run(self) -> int:
-        from combrl.evaluation.grid import GridSpec, parse_overrides, resume_grid, run_grid
+        from combrl.evaluation.grid import GridSpec, resume_grid, run_grid
 
         if self.resume is not None:
             result = resume_grid(self.resume, store=self.store, address=self.address, progress=print)
@@ -542,6 +542,47 @@ class _TrainSummary:
 
     def run(self) -> int:  # never parsed: `combrl train` builds the real command
         raise RuntimeError("combrl train was not parsed")
+
+
+def parse_overrides(items: Sequence[str]) -> tuple[tuple[str, Any], ...]:
+    """``["hidden=128", "network=small"]`` -> ``(("hidden", 128), ("network", "small"))``.
+
+    Each ``FIELD=VALUE`` is read as ``combrl train`` reads ``--field VALUE`` (the same tyro
+    parser over ``PPOConfig``'s fields, so both take the same values: ``None`` for an optional
+    field, one of the listed choices, a number); a bool field takes ``true`` or ``false``. The
+    values are checked together later, on top of each preset (``rl.preset``)."""
+    import typing
+
+    from combrl.rl.config import ConfigError, PPOConfig
+
+    fields = {f.name: f for f in dataclasses.fields(PPOConfig)}
+    types = typing.get_type_hints(PPOConfig)
+    argv: list[str] = []
+    given: list[str] = []
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in fields:
+            raise ConfigError(f"bad override {item!r}: use FIELD=VALUE with a PPOConfig field ({', '.join(fields)})")
+        flag = "--" + key.replace("_", "-")
+        if isinstance(fields[key].default, bool):  # tyro's bool flags take no value: --x / --no-x
+            if text.strip().lower() not in ("true", "false"):
+                raise ConfigError(f"bad override {item!r}: {key} takes true or false")
+            argv.append(flag if text.strip().lower() == "true" else f"--no-{flag[2:]}")
+        else:
+            argv += [flag, text]
+        given.append(key)
+    # The fields without PPOConfig's checks across fields: an override is checked with its preset.
+    unchecked = dataclasses.make_dataclass(
+        "PPOConfig", [(f.name, types[f.name], dataclasses.field(default=f.default)) for f in fields.values()]
+    )
+    printed = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(printed):
+            parsed = tyro.cli(tyro.conf.OmitArgPrefixes[unchecked], args=argv, default=unchecked())  # type: ignore[valid-type]
+    except SystemExit:
+        raise ConfigError(f"bad override in {' '.join(items)}: {_one_line(printed.getvalue())[1]}") from None
+    return tuple(sorted((key, getattr(parsed, key)) for key in set(given)))
 
 
 def _train_command(default_preset: str, default_task: str) -> type[Any]:

@@ -23,7 +23,6 @@ import re
 import shutil
 import socket
 import tempfile
-import types
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -41,7 +40,6 @@ __all__ = [
     "GridSpec",
     "TrialOutcome",
     "grid_runs",
-    "parse_overrides",
     "resume_grid",
     "run_grid",
     "trial_method",
@@ -103,50 +101,6 @@ class GridSpec:
             overrides=tuple(dict(data.pop("overrides", {})).items()),
             **data,
         )
-
-
-def parse_overrides(items: Sequence[str]) -> tuple[tuple[str, Any], ...]:
-    """``["hidden=128", "network=small"]`` -> ``(("hidden", 128), ("network", "small"))``: each a
-    ``PPOConfig`` field, its value read as JSON (numbers, true/false, null) or else as text."""
-    import typing
-
-    hints = typing.get_type_hints(rl.PPOConfig)
-    overrides: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep or key not in hints:
-            known = ", ".join(f.name for f in dataclasses.fields(rl.PPOConfig))
-            raise GridError(f"bad override {item!r}: use FIELD=VALUE with a PPOConfig field ({known})")
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        overrides[key] = _typed(item, key, value, hints[key])
-    return tuple(sorted(overrides.items()))
-
-
-def _typed(item: str, key: str, value: Any, hint: Any) -> Any:
-    """``value`` as the field's type (``int | None`` takes null), or a :class:`GridError`."""
-    import typing
-
-    options = typing.get_args(hint) if typing.get_origin(hint) in (typing.Union, types.UnionType) else (hint,)
-    if value is None and type(None) in options:
-        return None
-    if bool in options:
-        if isinstance(value, bool):
-            return value
-        raise GridError(f"bad override {item!r}: {key} takes true or false")
-    if int in options and isinstance(value, (int, float)) and not isinstance(value, bool) and float(value).is_integer():
-        return int(value)
-    if float in options and isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    if int in options or float in options:
-        raise GridError(f"bad override {item!r}: {key} takes {'an integer' if int in options else 'a number'}")
-    allowed = [a for option in options for a in typing.get_args(option)] if options else []
-    if allowed and value not in allowed:
-        raise GridError(f"bad override {item!r}: {key} is one of {', '.join(map(str, allowed))}")
-    return value
 
 
 def trial_method(preset: str, overrides: Sequence[tuple[str, Any]] = ()) -> str:

@@ -379,3 +379,27 @@ def test_refine_refuses_colourmatch_and_a_margin_outside_the_zone(tmp_path, caps
     assert "cooldowns" in capsys.readouterr().err
     assert cli.main(["refine", "--margin", "0.25", *store]) == 2
     assert "margin" in capsys.readouterr().err
+
+
+def test_grid_set_reads_each_value_as_train_reads_its_flag():
+    """One parser: ``combrl grid --set FIELD=VALUE`` gives the value ``combrl train --field VALUE`` does."""
+    items = ["hidden=128", "network=small", "stagger_starts=false", "init=pytorch", "entropy_coef=1e-3"]
+    flags = [
+        "--hidden",
+        "128",
+        "--network",
+        "small",
+        "--no-stagger-starts",
+        "--init",
+        "pytorch",
+        "--entropy-coef",
+        "1e-3",
+    ]
+    train = cli._parse(["train", *flags]).config
+    assert cli.parse_overrides(items) == tuple(
+        sorted((k.split("=")[0], getattr(train, k.split("=")[0])) for k in items)
+    )
+    assert dict(cli.parse_overrides(["hidden=None"])) == {"hidden": None}  # as --hidden None
+    for bad in ("hidden=3.5", "network=big", "stagger_starts=maybe", "nope=1"):
+        with pytest.raises(ValueError, match="bad override"):
+            cli.parse_overrides([bad])

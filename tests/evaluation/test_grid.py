@@ -23,8 +23,9 @@ import pytest
 import torch
 
 from combrl import cli
+from combrl.cli import parse_overrides
 from combrl.evaluation import BestKnownStore
-from combrl.evaluation.grid import EXPERIMENT, GridError, GridSpec, parse_overrides, run_grid, trial_method
+from combrl.evaluation.grid import EXPERIMENT, GridError, GridSpec, run_grid, trial_method
 
 ray = pytest.importorskip("ray")
 
@@ -70,7 +71,7 @@ def _stored_seeds(store: Path) -> set[int]:
         (["--seeds", ""], "no seeds"),
         (["--cpus-per-run", "4096"], "more than this machine has"),
         (["--address", "127.0.0.1:9"], "no Ray head answers at 127.0.0.1:9"),
-        (["--set", "hidden=3.5"], "hidden takes an integer"),
+        (["--set", "hidden=3.5"], "bad override in hidden=3.5: Error parsing --hidden"),
         (["--set", "device=cuda"], "--set device is the grid's to choose"),
         (["--address", "ray://10.0.0.1:10001"], "Ray Client is not supported"),
         # A --storage Tune cannot write: refused before grid.json would claim the folder.
