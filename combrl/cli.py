@@ -579,7 +579,7 @@ def parse_overrides(items: Sequence[str]) -> tuple[tuple[str, Any], ...]:
     printed = io.StringIO()
     try:
         with contextlib.redirect_stderr(printed):
-            parsed = tyro.cli(tyro.conf.OmitArgPrefixes[unchecked], args=argv, default=unchecked())  # type: ignore[valid-type]
+            parsed = tyro.cli(unchecked, args=argv, default=unchecked())
     except SystemExit:
         raise ConfigError(f"bad override in {' '.join(items)}: {_one_line(printed.getvalue())[1]}") from None
     return tuple(sorted((key, getattr(parsed, key)) for key in set(given)))

@@ -411,16 +411,22 @@ def aggregate_metrics(pooled: dict[str, tuple[np.ndarray, str]], n_boot: int = 2
     }
 
 
+def _fraction_above(tau: float) -> Callable[[np.ndarray], float]:
+    """The statistic "fraction of runs above ``tau``" (what a profile's band is bootstrapped for)."""
+
+    def fraction(a: np.ndarray) -> float:
+        return float((a > tau).mean())
+
+    return fraction
+
+
 def performance_profiles(pooled: dict[str, tuple[np.ndarray, str]], n_boot: int = 200) -> dict[str, tuple]:
     """``result[method]``: (fraction above τ, low, high) at each of the profile's thresholds."""
     from .figures import PROFILE_THRESHOLDS
 
     profiles = {}
     for method, (x, _) in pooled.items():
-        bands = [
-            stats.bootstrap_ci(x, lambda a, tau=tau: float((a > tau).mean()), n_boot=n_boot, rng=0)
-            for tau in PROFILE_THRESHOLDS
-        ]
+        bands = [stats.bootstrap_ci(x, _fraction_above(tau), n_boot=n_boot, rng=0) for tau in PROFILE_THRESHOLDS]
         profiles[method] = (
             stats.performance_profile(x, PROFILE_THRESHOLDS),
             np.array([b.low for b in bands]),

@@ -14,27 +14,40 @@ Two invariants hold for every row:
 
 The two are independent: a bound may be recorded before any score exists, in which
 case the row's score fields are ``None``.
+
+This module holds those rules (and the episodes' keys and the exports); the file's format, the
+connection and the one write transaction are the SQLite layer's, :mod:`combrl.evaluation._sqlite`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import math
 import operator
 import os
-import random
 import sqlite3
-import time
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from datetime import UTC, datetime
 from pathlib import Path
-from types import TracebackType
-from typing import IO, Any, Literal
+from typing import IO, Any
 
 import numpy as np
+
+from ._sqlite import (
+    APPLICATION_ID,
+    BEST_KNOWN_COLUMNS,
+    EPISODE_COLUMNS,
+    REFERENCES_SCHEMA,
+    SCHEMA_VERSION,
+    StoreError,
+    has_table,
+    open_store,
+    rollback,
+    translate_errors,
+    write_transaction,
+)
 
 __all__ = [
     "APPLICATION_ID",
@@ -49,89 +62,11 @@ __all__ = [
 
 DEFAULT_STORE_PATH = Path("results/best_known.sqlite")
 
-# PRAGMA application_id marks a file as ours; the value spells "CRLB" (combrl best)
-# in ASCII so it is recognisable in a hex dump of the header (offset 68).
-APPLICATION_ID = int.from_bytes(b"CRLB", "big")
-# PRAGMA user_version: bumped whenever the table layout changes. Version 2 added the
-# evaluation seed to the episodes' key (version-1 files are migrated when opened).
-SCHEMA_VERSION = 2
-
-# Long enough to ride out another process's transaction on a busy machine; a
-# writer holds the lock for milliseconds, so hitting this means something is stuck.
-BUSY_TIMEOUT_S = 30.0
-
-_SQLITE_MAGIC = b"SQLite format 3\x00"
-
-_COLUMNS = (
-    "task",
-    "instance_seed",
-    "best_return",
-    "method",
-    "version",
-    "plan",
-    "date",
-    "upper_bound",
-)
-
-# best_return and its provenance are nullable only so that a row can carry an upper
-# bound before any score for that instance exists.
-_SCHEMA = """
-CREATE TABLE best_known (
-    task          TEXT    NOT NULL,
-    instance_seed INTEGER NOT NULL,
-    best_return   REAL,
-    method        TEXT,
-    version       TEXT,
-    plan          TEXT,
-    date          TEXT,
-    upper_bound   REAL,
-    PRIMARY KEY (task, instance_seed)
-)
-"""
-
-# Every evaluation episode, one row each: the evaluation suite's raw data. A method's
-# training seeds are rows with different ``train_seed``; evaluations with another seed are
-# rows with a different ``eval_seed``; only re-running the same evaluation replaces rows.
-_EPISODE_COLUMNS = (
-    "method",
-    "train_seed",
-    "task",
-    "instance_seed",
-    "eval_seed",
-    "episode",
-    "policy_id",
-    "episode_return",
-    "return_099",
-    "length",
-    "success",
-    "entries",
-    "set_best",
-    "date",
-)
-_EPISODES_SCHEMA = """
-CREATE TABLE episodes (
-    method         TEXT    NOT NULL,
-    train_seed     INTEGER NOT NULL,
-    task           TEXT    NOT NULL,
-    instance_seed  INTEGER NOT NULL,
-    eval_seed      INTEGER NOT NULL,
-    episode        INTEGER NOT NULL,
-    policy_id      TEXT    NOT NULL,
-    episode_return REAL    NOT NULL,
-    return_099     REAL    NOT NULL,
-    length         INTEGER NOT NULL,
-    success        INTEGER NOT NULL,
-    entries        TEXT    NOT NULL,
-    set_best       INTEGER NOT NULL,
-    date           TEXT    NOT NULL,
-    PRIMARY KEY (method, train_seed, task, instance_seed, eval_seed, episode)
-)
-"""
 _EPISODE_KEY = ("method", "train_seed", "task", "instance_seed", "eval_seed", "episode")
 _EPISODE_POLICY_SQL = "SELECT policy_id FROM episodes WHERE " + " AND ".join(f"{c} = ?" for c in _EPISODE_KEY)
 _RECORD_EPISODE_SQL = f"""
-INSERT OR REPLACE INTO episodes ({", ".join(_EPISODE_COLUMNS)})
-VALUES ({", ".join("?" * len(_EPISODE_COLUMNS))})
+INSERT OR REPLACE INTO episodes ({", ".join(EPISODE_COLUMNS)})
+VALUES ({", ".join("?" * len(EPISODE_COLUMNS))})
 """
 
 
@@ -163,14 +98,6 @@ ON CONFLICT (task, instance_seed) DO UPDATE SET
 WHERE best_known.best_return IS NULL OR excluded.best_return > best_known.best_return
 """
 
-# The reference tables (evaluation.references) this store has loaded, by digest.
-_REFERENCES_SCHEMA = """
-CREATE TABLE IF NOT EXISTS loaded_references (
-    digest TEXT PRIMARY KEY,
-    date   TEXT NOT NULL
-)
-"""
-
 # Touches upper_bound only, so it never disturbs the score or its provenance.
 _BOUND_SQL = """
 INSERT INTO best_known (task, instance_seed, upper_bound)
@@ -179,10 +106,6 @@ ON CONFLICT (task, instance_seed) DO UPDATE SET
     upper_bound = excluded.upper_bound
 WHERE best_known.upper_bound IS NULL OR excluded.upper_bound < best_known.upper_bound
 """
-
-
-class StoreError(RuntimeError):
-    """The store file is not ours, is damaged, or the store cannot be used."""
 
 
 @dataclass(frozen=True)
@@ -267,7 +190,7 @@ class BestKnownStore:
                 f"the best-known store {self.path} {state}: run 'combrl solve' or 'combrl evaluate' "
                 "to fill one, or pass the path of an existing store"
             )
-        self._connection = _open(self.path)
+        self._connection = open_store(self.path)
 
     # ----------------------------------------------------------------- lifecycle
 
@@ -344,8 +267,8 @@ class BestKnownStore:
         if not rows:
             return 0
         conn = self._conn
-        with _translate_errors(self.path):
-            with _write_transaction(conn):
+        with translate_errors(self.path):
+            with write_transaction(conn):
                 for row in rows:
                     _refuse_above_bound(conn, row)
                 improved = sum(conn.execute(_OFFER_SQL, row).rowcount for row in rows)
@@ -372,19 +295,19 @@ class BestKnownStore:
                     raise ValueError(f"reference {i}: its return {rows[-1][2]} exceeds its own upper bound {bound}")
         digest = _check_text(digest, "digest")
         conn = self._conn
-        with _translate_errors(self.path):
+        with translate_errors(self.path):
             # Loaded already (every later use): a read, no write lock taken.
             if (
-                _has_table(conn, "loaded_references")
+                has_table(conn, "loaded_references")
                 and conn.execute("SELECT 1 FROM loaded_references WHERE digest = ?", (digest,)).fetchone()
             ):
                 return 0
-            with _write_transaction(conn):
+            with write_transaction(conn):
                 # A table of its own, made on first use: files written before it existed
                 # stay valid stores (the layout check covers the two score tables only).
-                conn.execute(_REFERENCES_SCHEMA)
+                conn.execute(REFERENCES_SCHEMA)
                 if conn.execute("SELECT 1 FROM loaded_references WHERE digest = ?", (digest,)).fetchone():
-                    _rollback(conn)
+                    rollback(conn)
                     return 0
                 improved = sum(conn.execute(_OFFER_SQL, row).rowcount for row in rows)
                 for bound in bounds:
@@ -401,8 +324,8 @@ class BestKnownStore:
         """
         row = (_check_task(task), _check_seed(instance_seed), _check_finite(bound, "bound"))
         conn = self._conn
-        with _translate_errors(self.path):
-            with _write_transaction(conn):  # the check and the write see the same row
+        with translate_errors(self.path):
+            with write_transaction(conn):  # the check and the write see the same row
                 known = conn.execute(
                     "SELECT best_return FROM best_known WHERE task = ? AND instance_seed = ?", row[:2]
                 ).fetchone()
@@ -418,9 +341,9 @@ class BestKnownStore:
 
     def get(self, task: str, instance_seed: int) -> BestKnown | None:
         """The row for one instance, or None if nothing was ever recorded for it."""
-        with _translate_errors(self.path):
+        with translate_errors(self.path):
             row = self._conn.execute(
-                f"SELECT {', '.join(_COLUMNS)} FROM best_known WHERE task = ? AND instance_seed = ?",
+                f"SELECT {', '.join(BEST_KNOWN_COLUMNS)} FROM best_known WHERE task = ? AND instance_seed = ?",
                 (_check_task(task), _check_seed(instance_seed)),
             ).fetchone()
         return None if row is None else _to_record(row)
@@ -428,7 +351,7 @@ class BestKnownStore:
     def best_returns(self, task: str, seeds: Iterable[int]) -> np.ndarray:
         """Best returns for ``seeds`` in the given order as float64; nan where none is known."""
         seeds = [_check_seed(s) for s in seeds]
-        with _translate_errors(self.path):
+        with translate_errors(self.path):
             known = dict(
                 self._conn.execute(
                     "SELECT instance_seed, best_return FROM best_known WHERE task = ? AND best_return IS NOT NULL",
@@ -439,13 +362,13 @@ class BestKnownStore:
 
     def all(self, task: str | None = None) -> list[BestKnown]:
         """Every row (or those of one task), ordered by task, then instance seed."""
-        query = f"SELECT {', '.join(_COLUMNS)} FROM best_known"
+        query = f"SELECT {', '.join(BEST_KNOWN_COLUMNS)} FROM best_known"
         params: tuple[Any, ...] = ()
         if task is not None:
             query += " WHERE task = ?"
             params = (_check_task(task),)
         query += " ORDER BY task, instance_seed"
-        with _translate_errors(self.path):
+        with translate_errors(self.path):
             rows = self._conn.execute(query, params).fetchall()
         return [_to_record(row) for row in rows]
 
@@ -485,9 +408,9 @@ class BestKnownStore:
                 "two of the episodes have the same key (method, training seed, task, map, "
                 "evaluation seed, episode index); one would silently replace the other"
             )
-        with _translate_errors(self.path):
+        with translate_errors(self.path):
             conn = self._conn
-            with _write_transaction(conn):
+            with write_transaction(conn):
                 held = [conn.execute(_EPISODE_POLICY_SQL, key).fetchone() for key in keys]
                 for row, found in zip(rows, held, strict=True):
                     if found is not None and found[0] != row[6]:
@@ -502,7 +425,7 @@ class BestKnownStore:
 
     def episodes(self, method: str | None = None, task: str | None = None) -> list[EpisodeRow]:
         """Recorded episodes, optionally of one method and/or task, in key order."""
-        query = f"SELECT {', '.join(_EPISODE_COLUMNS)} FROM episodes"
+        query = f"SELECT {', '.join(EPISODE_COLUMNS)} FROM episodes"
         where, params = [], []
         if method is not None:
             where.append("method = ?")
@@ -513,11 +436,11 @@ class BestKnownStore:
         if where:
             query += " WHERE " + " AND ".join(where)
         query += " ORDER BY method, task, train_seed, instance_seed, eval_seed, episode"
-        with _translate_errors(self.path):
+        with translate_errors(self.path):
             rows = self._conn.execute(query, params).fetchall()
         out = []
         for row in rows:
-            value = dict(zip(_EPISODE_COLUMNS, row, strict=True))
+            value = dict(zip(EPISODE_COLUMNS, row, strict=True))
             value.update(
                 success=bool(value["success"]),
                 entries=tuple(json.loads(value["entries"])),
@@ -542,11 +465,11 @@ class BestKnownStore:
 
         def write(handle: IO[str]) -> None:
             writer = csv.writer(handle)
-            writer.writerow(_COLUMNS)
+            writer.writerow(BEST_KNOWN_COLUMNS)
             for rec in records:
                 row = rec.to_dict()
                 row["plan"] = None if rec.plan is None else json.dumps(rec.plan, allow_nan=False)
-                writer.writerow(["" if row[c] is None else row[c] for c in _COLUMNS])
+                writer.writerow(["" if row[c] is None else row[c] for c in BEST_KNOWN_COLUMNS])
 
         return atomic_write(path, write, newline="")
 
@@ -571,215 +494,6 @@ class BestKnownStore:
 
 
 # ------------------------------------------------------------- opening the file
-
-
-def _open(path: Path) -> sqlite3.Connection:
-    """Connect to ``path``, refusing foreign files before anything is written to them."""
-    if path.is_dir():
-        raise StoreError(f"{path} is a folder, not a best-known store file; pass a file path")
-    # A zero-byte file is an empty database to SQLite; anything else must start with
-    # the SQLite header, checked by hand so that a text file gets a clear message.
-    if path.exists() and path.stat().st_size > 0:
-        with open(path, "rb") as handle:
-            header = handle.read(len(_SQLITE_MAGIC))
-        if header != _SQLITE_MAGIC:
-            raise StoreError(
-                f"{path} is not an SQLite database (it does not start with the SQLite "
-                "header), so it is not a best-known store; it was left untouched. "
-                "Move it away or pass another path."
-            )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        # isolation_level=None: autocommit, so each statement is its own transaction
-        # and explicit BEGIN IMMEDIATE works without the module's implicit BEGINs.
-        conn = sqlite3.connect(path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
-    except sqlite3.Error as err:
-        raise StoreError(f"cannot open the best-known store {path}: {err}") from err
-    try:
-        with _translate_errors(path):
-            # Read-only checks first: nothing may be written until the file is known
-            # to be ours or blank. They run in one read transaction so that they all
-            # see the same snapshot: read one by one, another process could create
-            # the schema between them, and the file would look half-made and foreign.
-            conn.execute("BEGIN DEFERRED")
-            try:
-                blank = _needs_schema(conn, path)
-            finally:
-                _rollback(conn)
-            if blank:
-                _create_schema(conn, path)
-            _enable_wal(conn)
-    except BaseException:
-        conn.close()
-        raise
-    return conn
-
-
-def _needs_schema(conn: sqlite3.Connection, path: Path) -> bool:
-    """True for a blank database, False for a valid store; raises for anything else."""
-    app_id = conn.execute("PRAGMA application_id").fetchone()[0]
-    if app_id == APPLICATION_ID:
-        _check_schema(conn, path)
-        return False
-    has_objects = conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0] > 0
-    if app_id == 0 and not has_objects:
-        return True
-    what = f"application_id {app_id:#010x}" + (" and its own tables" if has_objects else "")
-    raise StoreError(
-        f"{path} is an SQLite database of another application ({what}; a best-known "
-        f"store has application_id {APPLICATION_ID:#010x}); it was left untouched. "
-        "Pass a different path for the store, or move that file away."
-    )
-
-
-def _check_schema(conn: sqlite3.Connection, path: Path) -> None:
-    """Raise StoreError unless a file marked as ours has the layout this code expects
-    (a version-1 file is first migrated, under the write lock)."""
-    version = conn.execute("PRAGMA user_version").fetchone()[0]
-    if version == 1 and _episode_columns(conn) == _EPISODE_COLUMNS_V1:
-        _migrate_from_v1(conn, path)
-        version = conn.execute("PRAGMA user_version").fetchone()[0]
-    if version > SCHEMA_VERSION:
-        raise StoreError(
-            f"{path} is a best-known store of schema version {version}, newer than the "
-            f"version {SCHEMA_VERSION} this code reads; upgrade combrl to use it."
-        )
-    if version != SCHEMA_VERSION:
-        raise StoreError(
-            f"{path} is marked as a best-known store but has schema version {version} "
-            f"(expected {SCHEMA_VERSION}); it is damaged. Restore it from an export or "
-            "delete it to start a new store."
-        )
-    for table, expected in (("best_known", _COLUMNS), ("episodes", _EPISODE_COLUMNS)):
-        columns = tuple(row[1] for row in conn.execute(f"PRAGMA table_info({table})"))
-        if columns != expected:
-            raise StoreError(
-                f"{path} is marked as a best-known store but its {table} table has "
-                f"columns {list(columns)} instead of {list(expected)}; it is damaged. "
-                "Restore it from an export or delete it to start a new store."
-            )
-
-
-_EPISODE_COLUMNS_V1 = tuple(c for c in _EPISODE_COLUMNS if c != "eval_seed")
-
-
-def _episode_columns(conn: sqlite3.Connection) -> tuple[str, ...]:
-    return tuple(row[1] for row in conn.execute("PRAGMA table_info(episodes)"))
-
-
-def _migrate_from_v1(conn: sqlite3.Connection, path: Path) -> None:
-    """Version 1 keyed episodes without the evaluation seed: rebuild the table with it (the
-    old rows were all recorded as seed 0 for lack of a better value; SQLite cannot change a
-    primary key in place). One transaction: a crash leaves the version-1 file as it was."""
-    in_transaction = conn.in_transaction
-    if in_transaction:  # the caller's read snapshot: the migration needs the write lock
-        _rollback(conn)
-    with _write_transaction(conn):
-        if conn.execute("PRAGMA user_version").fetchone()[0] == 1:  # nobody migrated it meanwhile
-            conn.execute(_EPISODES_SCHEMA.replace("CREATE TABLE episodes", "CREATE TABLE episodes_v2"))
-            old = ", ".join(_EPISODE_COLUMNS_V1)
-            conn.execute(f"INSERT INTO episodes_v2 ({old}, eval_seed) SELECT {old}, 0 FROM episodes")
-            conn.execute("DROP TABLE episodes")
-            conn.execute("ALTER TABLE episodes_v2 RENAME TO episodes")
-            conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
-    if in_transaction:
-        conn.execute("BEGIN DEFERRED")
-
-
-def _create_schema(conn: sqlite3.Connection, path: Path) -> None:
-    """Create the table and mark the file, unless another process got there first."""
-    with _write_transaction(conn):
-        # Re-check under the write lock: several processes may find the same blank
-        # file, and only the first one to get the lock may create the table.
-        if _needs_schema(conn, path):
-            conn.execute(_SCHEMA)
-            conn.execute(_EPISODES_SCHEMA)
-            # Both pragmas are part of this transaction, so a file is never left
-            # marked as ours without its table, or the reverse.
-            conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
-            conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
-
-
-def _enable_wal(conn: sqlite3.Connection) -> None:
-    """Switch the file to WAL mode: readers then never block writers, and vice versa.
-
-    The mode is stored in the file, so this is a no-op on every open but those just
-    after creation. Switching needs an exclusive lock, and SQLite reports BUSY at once
-    instead of calling the busy handler when others are reading (waiting there could
-    deadlock), so several processes opening a new store retry here with jitter.
-    """
-    deadline = time.monotonic() + BUSY_TIMEOUT_S
-    delay = 0.001
-    while True:
-        try:
-            conn.execute("PRAGMA journal_mode = WAL")
-            return
-        except sqlite3.OperationalError as err:
-            if not _is_busy(err) or time.monotonic() > deadline:
-                raise
-        time.sleep(delay * random.uniform(0.5, 1.5))
-        delay = min(2 * delay, 0.05)
-
-
-def _is_busy(err: sqlite3.Error) -> bool:
-    # Extended codes (SQLITE_BUSY_SNAPSHOT, ...) keep the primary code in the low byte.
-    return (getattr(err, "sqlite_errorcode", 0) or 0) & 0xFF == sqlite3.SQLITE_BUSY
-
-
-@contextlib.contextmanager
-def _write_transaction(conn: sqlite3.Connection) -> Iterator[None]:
-    """One write transaction: ``BEGIN IMMEDIATE`` (the write lock up front: a deferred
-    transaction that starts as a reader can fail with SQLITE_BUSY when it tries to upgrade),
-    ``COMMIT`` at the end, and a rollback on any error, Ctrl-C included. A body that has rolled
-    back itself (nothing to write after all) leaves nothing to commit."""
-    conn.execute("BEGIN IMMEDIATE")
-    try:
-        yield
-    except BaseException:
-        _rollback(conn)
-        raise
-    if conn.in_transaction:
-        conn.execute("COMMIT")
-
-
-def _rollback(conn: sqlite3.Connection) -> None:
-    """Roll back the open transaction, if any: after a read-only one, or after an error.
-
-    Guarded because SQLite rolls back by itself after some errors, and a ROLLBACK
-    with no transaction open would raise and hide the original error.
-    """
-    if conn.in_transaction:
-        conn.execute("ROLLBACK")
-
-
-class _translate_errors:
-    """Turn SQLite errors into StoreError naming the file, so callers see one type."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> Literal[False]:
-        # Never True: errors are translated (raised anew) or passed on, never swallowed.
-        if exc_type is None or not issubclass(exc_type, sqlite3.Error):
-            return False
-        code = (getattr(exc, "sqlite_errorcode", 0) or 0) & 0xFF
-        if code in (sqlite3.SQLITE_CORRUPT, sqlite3.SQLITE_NOTADB):
-            raise StoreError(
-                f"the best-known store {self.path} is damaged ({exc}); restore it from "
-                "an export or delete it to start a new store."
-            ) from exc
-        if code == sqlite3.SQLITE_BUSY:
-            raise StoreError(
-                f"the best-known store {self.path} is locked by another process ({exc}); "
-                f"writers wait up to {BUSY_TIMEOUT_S:g} s, so look for a process stuck "
-                "holding it, or retry."
-            ) from exc
-        raise StoreError(f"the best-known store {self.path} failed: {exc}") from exc
 
 
 # ------------------------------------------------------------------ validation
@@ -854,10 +568,6 @@ def _utc_iso(date: datetime | str | None) -> str:
     return date.astimezone(UTC).isoformat()
 
 
-def _has_table(conn: sqlite3.Connection, name: str) -> bool:
-    return conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)).fetchone() is not None
-
-
 def _record_row(record: Mapping[str, Any], name: str) -> tuple[Any, ...]:
     """One offer's row from a record mapping (the keyword arguments of ``offer``); errors name
     the record."""
@@ -893,12 +603,12 @@ def _offer_row(
 
 
 def _to_record(row: Sequence[Any]) -> BestKnown:
-    values = dict(zip(_COLUMNS, row, strict=True))
+    values = dict(zip(BEST_KNOWN_COLUMNS, row, strict=True))
     if values["plan"] is not None:
         values["plan"] = json.loads(values["plan"])
     return BestKnown(**values)
 
 
 # The dataclass and the table must list the same columns in the same order: rows are
-# built positionally from SELECTs over _COLUMNS.
-assert tuple(f.name for f in fields(BestKnown)) == _COLUMNS
+# built positionally from SELECTs over BEST_KNOWN_COLUMNS.
+assert tuple(f.name for f in fields(BestKnown)) == BEST_KNOWN_COLUMNS
