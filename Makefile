@@ -27,11 +27,12 @@ demo: $(STAMP)
 	$(BIN)/combrl demo
 	$(BIN)/combrl report --out results/report
 
-# Lint first (seconds), so that style slips fail fast; then the suite (slow tests excluded).
+# Lint first (seconds), so that style slips fail fast; then the suite (slow tests excluded), one
+# pytest-xdist worker per core.
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
 
 # ruff (lint and format check) and the type checker over the package. mypy cannot follow the
 # editable install's folder mapping, so it reads a tree of links laid out as the wheel is.
@@ -50,7 +51,7 @@ test-lowest:
 	$(LOWEST)/bin/pip install --quiet --upgrade pip
 	$(LOWEST)/bin/pip install --quiet torch==2.13.0
 	$(LOWEST)/bin/pip install --quiet -e '.[all,test]' -c constraints-lowest.txt
-	$(LOWEST)/bin/python -m pytest -q -p no:cacheprovider
+	$(LOWEST)/bin/python -m pytest -q -n auto -p no:cacheprovider
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
