@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -51,11 +51,15 @@ def play_episodes(
     gamma: float = 0.99,
     record_trajectories: bool = False,
     record_rewards: bool = False,
+    recorded_rows: Sequence[int] | None = None,
     progress: str | None = None,
 ) -> list[EpisodeRecord]:
     """Step ``env`` (just reset, its observation ``obs``) until every sub-env's episode ended.
 
-    ``progress``: a label for a bar of env steps (and episodes ended), shown on a terminal only."""
+    ``record_trajectories`` / ``record_rewards``: keep each episode's positions / rewards, of the
+    rows ``recorded_rows`` only (default: every row; the others' records hold None). Recording
+    reads the env and changes nothing in it. ``progress``: a label for a bar of env steps (and
+    episodes ended), shown on a terminal only."""
     b = env.num_envs
     returns = np.zeros(b)
     discounted = np.zeros(b)
@@ -69,8 +73,12 @@ def play_episodes(
         if inst is None:
             raise RuntimeError("play_episodes needs an env that was just reset: reset it first")
         seeds.append(inst.seed)
-    paths = [[env.world.robot_xy(env.physics_state)[i].copy()] for i in range(b)] if record_trajectories else None
-    rewards_seen: list[list[float]] | None = [[] for _ in range(b)] if record_rewards else None
+    rows = np.arange(b) if recorded_rows is None else np.unique(np.asarray(recorded_rows, dtype=np.int64))
+    if len(rows) and not 0 <= rows[0] <= rows[-1] < b:
+        raise ValueError(f"recorded_rows must be rows of the batch of {b}, got {list(recorded_rows or [])}")
+    start = env.world.robot_xy(env.physics_state)
+    paths = {int(i): [start[i].copy()] for i in rows} if record_trajectories else None
+    rewards_seen: dict[int, list[float]] | None = {int(i): [] for i in rows} if record_rewards else None
     observe = getattr(policy, "observe", None)
     shown = progress is not None and sys.stderr.isatty()
     bar = tqdm(total=HORIZON, desc=progress, unit="step", leave=False, disable=not shown)
@@ -87,11 +95,11 @@ def play_episodes(
             entries[i].append(int(steps[i]))
         if paths is not None:
             xy = env.world.robot_xy(env.physics_state)
-            for i in np.flatnonzero(live):
-                paths[i].append(xy[i].copy())
+            for i in rows[live[rows]]:
+                paths[int(i)].append(xy[i].copy())
         if rewards_seen is not None:
-            for i in np.flatnonzero(live):
-                rewards_seen[i].append(float(reward[i]))
+            for i in rows[live[rows]]:
+                rewards_seen[int(i)].append(float(reward[i]))
         ended = live & (terminated | truncated)
         success[ended] = info["is_success"][ended]
         if observe is not None:
@@ -111,8 +119,8 @@ def play_episodes(
             steps=int(steps[i]),
             success=bool(success[i]),
             entries=tuple(entries[i]),
-            trajectory=np.array(paths[i]) if paths is not None else None,
-            rewards=np.array(rewards_seen[i]) if rewards_seen is not None else None,
+            trajectory=np.array(paths[i]) if paths is not None and i in paths else None,
+            rewards=np.array(rewards_seen[i]) if rewards_seen is not None and i in rewards_seen else None,
         )
         for i in range(b)
     ]

@@ -24,6 +24,7 @@ __all__ = [
     "BEST_KNOWN_COLUMNS",
     "BUSY_TIMEOUT_S",
     "EPISODE_COLUMNS",
+    "EXAMPLES_SCHEMA",
     "REFERENCES_SCHEMA",
     "SCHEMA_VERSION",
     "StoreError",
@@ -118,6 +119,25 @@ REFERENCES_SCHEMA = """
 CREATE TABLE IF NOT EXISTS loaded_references (
     digest TEXT PRIMARY KEY,
     date   TEXT NOT NULL
+)
+"""
+
+
+# The example episodes of an evaluation (a few per method and task: those on its first map), with
+# what the report draws from them: the robot's path ([T + 1, 2] float32 x, y) and each step's
+# reward ([T] float64), each zlib-compressed. Created on the first write (a store without it has no
+# examples yet): the layout of the two tables above, and the schema version, stay as they were.
+EXAMPLES_SCHEMA = """
+CREATE TABLE IF NOT EXISTS example_episodes (
+    method         TEXT    NOT NULL,
+    train_seed     INTEGER NOT NULL,
+    task           TEXT    NOT NULL,
+    instance_seed  INTEGER NOT NULL,
+    eval_seed      INTEGER NOT NULL,
+    episode        INTEGER NOT NULL,
+    path           BLOB    NOT NULL,
+    rewards        BLOB    NOT NULL,
+    PRIMARY KEY (method, train_seed, task, instance_seed, eval_seed, episode)
 )
 """
 

@@ -261,7 +261,7 @@ def _trial(config: dict[str, Any]) -> None:
     evaluation = dataclasses.replace(
         evaluation, episodes=tuple(dataclasses.replace(r, policy_id=policy_id) for r in evaluation.episodes)
     )
-    atomic_write(run / EVALUATION_FILE, json.dumps([dataclasses.asdict(r) for r in evaluation.episodes]) + "\n")
+    atomic_write(run / EVALUATION_FILE, json.dumps([_episode_json(r) for r in evaluation.episodes]) + "\n")
     metrics = {"frames": result.frames, "eval_return_mean": float(evaluation.returns.mean()), "evaluated": 1}
     report(metrics, (*_CHECKPOINT_FILES, EVALUATION_FILE))
 
@@ -312,7 +312,23 @@ def _read_evaluation(checkpoint: Any) -> list[EpisodeRow] | None:
         if not path.exists():
             return None
         rows = json.loads(path.read_text())
-    return [EpisodeRow(**(row | {"entries": tuple(row["entries"])})) for row in rows]
+    return [_episode_from_json(row) for row in rows]
+
+
+def _episode_json(row: EpisodeRow) -> dict[str, Any]:
+    """An episode as JSON (an example's path and rewards as lists), for the driver to read back."""
+    value = dataclasses.asdict(row)
+    for name in ("path", "rewards"):
+        if value[name] is not None:
+            value[name] = value[name].tolist()
+    return value
+
+
+def _episode_from_json(value: dict[str, Any]) -> EpisodeRow:
+    import numpy as np
+
+    arrays = {name: None if value.get(name) is None else np.asarray(value[name]) for name in ("path", "rewards")}
+    return EpisodeRow(**(value | {"entries": tuple(value["entries"])} | arrays))
 
 
 def _record(store: BestKnownStore, rows: list[EpisodeRow]) -> EvaluationResult:

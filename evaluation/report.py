@@ -318,45 +318,35 @@ def _visit_times(table: ScoreTable, n_zones: int) -> np.ndarray:
     return out
 
 
-def _example_trajectories(task: str, methods: list[str]) -> tuple[envs.Instance, dict[str, np.ndarray]]:
-    """Re-drive the first evaluation map with each built-in method, recording the paths."""
-    from combrl.envs.play import play_episodes
+def _example_map(examples: list[EpisodeRow]) -> int | None:
+    """The map to draw examples on: the one with examples of the most methods (the lowest seed of those)."""
+    methods: defaultdict[int, set[str]] = defaultdict(set)
+    for row in examples:
+        methods[row.instance_seed].add(row.method)
+    return min(methods, key=lambda seed: (-len(methods[seed]), seed)) if methods else None
 
-    from .runner import policy_factory
 
-    inst = envs.make_instance(task, envs.EVALUATION_SEEDS[0])
+def _example_trajectories(examples: list[EpisodeRow], seed: int) -> dict[str, np.ndarray]:
+    """Each method's first example episode on map ``seed`` (its lowest training seed, evaluation
+    seed and episode), as recorded when it was evaluated."""
     paths: dict[str, np.ndarray] = {}
-    for method in methods:
-        if method not in ("scripted", "random"):
-            continue
-        factory, _ = policy_factory(method, task)
-        env = envs.TaskVectorEnv(task, 1)
-        obs, _ = env.reset(seed=0, options={"instances": [inst]})
-        record = play_episodes(env, factory(env, 0), obs, record_trajectories=True)[0]
-        env.close()
-        assert record.trajectory is not None  # play_episodes(record_trajectories=True) records it
-        paths[method] = record.trajectory
-    return inst, paths
+    for row in examples:  # in key order: a method's first example comes first
+        if row.instance_seed == seed and row.path is not None and row.method not in paths:
+            paths[row.method] = row.path
+    return paths
 
 
-def _return_variance(task: str, rollouts: int = 20) -> dict[float, np.ndarray]:
-    """Variance of the truncated return over ``rollouts`` random-policy rollouts from one start."""
-    from combrl.envs.play import play_episodes
-
-    from .runner import RandomPolicy
-
-    inst = envs.make_instance(task, envs.EVALUATION_SEEDS[0])
-    env = envs.TaskVectorEnv(task, rollouts)
-    obs, _ = env.reset(seed=0, options={"instances": [inst] * rollouts})
-    records = play_episodes(env, RandomPolicy(0), obs, record_rewards=True)
-    env.close()
-    recorded = [r.rewards for r in records if r.rewards is not None]
-    assert len(recorded) == len(records)  # play_episodes(record_rewards=True) records them all
-    horizon = max(len(r) for r in recorded)
-    rewards = np.zeros((rollouts, horizon))
+def _return_variance(examples: list[EpisodeRow], seed: int) -> tuple[dict[float, np.ndarray], int] | None:
+    """Variance of the truncated return vs the horizon over the random policy's recorded episodes
+    from map ``seed``'s start (and how many), or None with fewer than two."""
+    on_map = [r for r in examples if (r.method, r.instance_seed) == ("random", seed)]
+    recorded = [r.rewards for r in on_map if r.rewards is not None]
+    if len(recorded) < 2:
+        return None
+    rewards = np.zeros((len(recorded), max(len(r) for r in recorded)))
     for k, r in enumerate(recorded):
-        rewards[k, : len(r)] = r
-    return stats.return_variance_vs_horizon(rewards, VARIANCE_GAMMAS)
+        rewards[k, : len(r)] = r  # an episode that ended early earns nothing after its end
+    return stats.return_variance_vs_horizon(rewards, VARIANCE_GAMMAS), len(recorded)
 
 
 COMPARE = ("paper", "studies", "none")
@@ -479,6 +469,8 @@ def write_report(
 ) -> Path:
     """Write ``out/index.md`` with the tables (also as CSV and JSON) and the figures.
 
+    The report reads the store and runs nothing: the example trajectories and the random policy's
+    return variance come from the example episodes recorded with each evaluation.
     ``runs``: a folder of training runs, for learning curves. ``progress`` shows a bar of the
     tasks whose figures are drawn, on a terminal. ``compare``: reference rows shown beside the
     store's methods (:data:`COMPARE`; ``()`` or ``("none",)``: none). They are never stored, so
@@ -568,22 +560,32 @@ def _write_report(
                 coverage_notes([r for r in rows if r["task"] == task]),
             )
         )
-        inst, paths = _example_trajectories(task, [t.method for t in task_tables])
+        examples = store.examples(task)
+        seed = _example_map(examples)
+        if seed is None:
+            continue
+        paths = _example_trajectories(examples, seed)
         if paths:
             made.append(
                 (
-                    f"{task}: trajectories on map {inst.seed}",
-                    figures.plot_trajectories(inst, paths, fig_dir / f"{task.lower()}_trajectories.png"),
+                    f"{task}: trajectories on map {seed} (each method's first example episode, recorded when it was "
+                    "evaluated)",
+                    figures.plot_trajectories(
+                        envs.make_instance(task, seed), paths, fig_dir / f"{task.lower()}_trajectories.png"
+                    ),
                     [],
                 )
             )
-        made.append(
-            (
-                f"{task}: variance of the return vs horizon (20 random-policy rollouts, one start)",
-                figures.plot_return_variance(_return_variance(task), fig_dir / f"{task.lower()}_return_variance.png"),
-                [],
+        variance = _return_variance(examples, seed)
+        if variance is not None:
+            made.append(
+                (
+                    f"{task}: variance of the return vs horizon ({variance[1]} random-policy episodes from the "
+                    f"start of map {seed})",
+                    figures.plot_return_variance(variance[0], fig_dir / f"{task.lower()}_return_variance.png"),
+                    [],
+                )
             )
-        )
     curves_by_task, skipped_runs = _learning_curves(Path(runs)) if runs is not None else ({}, [])
     eval_curves, _ = _learning_curves(Path(runs), "eval_return_mean") if runs is not None else ({}, [])
     for task, curves in eval_curves.items():  # first: the return on the evaluation maps

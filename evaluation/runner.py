@@ -321,8 +321,17 @@ def evaluate(
     batch = [inst for inst in instances for _ in range(episodes)]  # [I * E], instance-major
     env = policy_env(factory, task, len(batch))
     obs, _ = env.reset(seed=seed, options={"instances": batch})
+    # The episodes on the first map are the evaluation's examples: their paths and rewards are
+    # recorded with them, so that a report draws them without playing anything again.
     records = play_episodes(
-        env, factory(env, seed), obs, gamma=EVAL_GAMMA, progress=f"{method} on {task}" if progress else None
+        env,
+        factory(env, seed),
+        obs,
+        gamma=EVAL_GAMMA,
+        record_trajectories=True,
+        record_rewards=True,
+        recorded_rows=range(episodes),
+        progress=f"{method} on {task}" if progress else None,
     )
     env.close()
 
@@ -343,6 +352,8 @@ def evaluate(
             length=rec.steps,
             success=rec.success,
             entries=rec.entries,
+            path=rec.trajectory,
+            rewards=rec.rewards,
         )
         for k, (rec, map_seed) in enumerate(zip(records, map_seeds, strict=True))
     )

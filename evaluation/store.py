@@ -27,8 +27,9 @@ import math
 import operator
 import os
 import sqlite3
+import zlib
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
@@ -39,6 +40,7 @@ from ._sqlite import (
     APPLICATION_ID,
     BEST_KNOWN_COLUMNS,
     EPISODE_COLUMNS,
+    EXAMPLES_SCHEMA,
     REFERENCES_SCHEMA,
     SCHEMA_VERSION,
     StoreError,
@@ -64,6 +66,7 @@ DEFAULT_STORE_PATH = Path("results/best_known.sqlite")
 
 _EPISODE_KEY = ("method", "train_seed", "task", "instance_seed", "eval_seed", "episode")
 _EPISODE_POLICY_SQL = "SELECT policy_id FROM episodes WHERE " + " AND ".join(f"{c} = ?" for c in _EPISODE_KEY)
+_RECORD_EXAMPLE_SQL = "INSERT OR REPLACE INTO example_episodes VALUES (?, ?, ?, ?, ?, ?, ?, ?)"
 _RECORD_EPISODE_SQL = f"""
 INSERT OR REPLACE INTO episodes ({", ".join(EPISODE_COLUMNS)})
 VALUES ({", ".join("?" * len(EPISODE_COLUMNS))})
@@ -157,6 +160,10 @@ class EpisodeRow:
     date: str | None = None
     eval_seed: int = 0
     """The seed of the evaluation that played it (envs and policy)."""
+    path: np.ndarray | None = field(default=None, compare=False, repr=False)
+    """An example episode's robot path, [length + 1, 2] (x, y) in metres; None for the others."""
+    rewards: np.ndarray | None = field(default=None, compare=False, repr=False)
+    """An example episode's reward at each step, [length]; None for the others."""
 
 
 @dataclass(frozen=True)
@@ -380,6 +387,7 @@ class BestKnownStore:
         adds rows, and only the same evaluation run again (the same ``policy_id``) replaces its
         own rows; rows of another policy under the same key are a ``StoreError``, nothing
         written. Returns how many rows were added and replaced."""
+        episodes = list(episodes)
         rows = []
         for ep in episodes:
             if not (math.isfinite(ep.episode_return) and math.isfinite(ep.return_099)):
@@ -403,6 +411,15 @@ class BestKnownStore:
                 )
             )
         keys = [row[:6] for row in rows]
+        examples = [
+            (
+                *key,
+                _pack(ep.path, np.float32, (ep.length + 1, 2), "path"),
+                _pack(ep.rewards, np.float64, (ep.length,), "rewards"),
+            )
+            for key, ep in zip(keys, episodes, strict=True)
+            if ep.path is not None or ep.rewards is not None
+        ]
         if len(set(keys)) != len(keys):
             raise ValueError(
                 "two of the episodes have the same key (method, training seed, task, map, "
@@ -421,6 +438,9 @@ class BestKnownStore:
                         )
                 replaced = sum(found is not None for found in held)
                 conn.executemany(_RECORD_EPISODE_SQL, rows)
+                if examples:
+                    conn.execute(EXAMPLES_SCHEMA)
+                    conn.executemany(_RECORD_EXAMPLE_SQL, examples)
         return Recorded(added=len(rows) - replaced, replaced=replaced)
 
     def episodes(self, method: str | None = None, task: str | None = None) -> list[EpisodeRow]:
@@ -447,6 +467,33 @@ class BestKnownStore:
                 set_best=bool(value["set_best"]),
             )
             out.append(EpisodeRow(**value))
+        return out
+
+    def examples(self, task: str, method: str | None = None) -> list[EpisodeRow]:
+        """The example episodes of ``task`` (of one method, or all), in key order, each with its
+        ``path`` and ``rewards``: what the report draws, read instead of played again."""
+        query = (
+            f"SELECT {', '.join('e.' + c for c in EPISODE_COLUMNS)}, x.path, x.rewards FROM episodes e "
+            "JOIN example_episodes x USING (method, train_seed, task, instance_seed, eval_seed, episode) "
+            "WHERE e.task = ?" + (" AND e.method = ?" if method is not None else "")
+        )
+        params = [_check_task(task)] + ([method] if method is not None else [])
+        with translate_errors(self.path):
+            if not has_table(self._conn, "example_episodes"):
+                return []
+            rows = self._conn.execute(query + " ORDER BY method, train_seed, instance_seed, eval_seed, episode", params)
+            out = []
+            for row in rows.fetchall():
+                value = dict(zip(EPISODE_COLUMNS, row[: len(EPISODE_COLUMNS)], strict=True))
+                length = int(value["length"])
+                value.update(
+                    success=bool(value["success"]),
+                    entries=tuple(json.loads(value["entries"])),
+                    set_best=bool(value["set_best"]),
+                    path=_unpack(row[-2], np.float32, (length + 1, 2)),
+                    rewards=_unpack(row[-1], np.float64, (length,)),
+                )
+                out.append(EpisodeRow(**value))
         return out
 
     # ------------------------------------------------------------------- exports
@@ -494,6 +541,24 @@ class BestKnownStore:
 
 
 # ------------------------------------------------------------- opening the file
+
+
+# ------------------------------------------------------------------ example episodes
+
+
+def _pack(values: np.ndarray | None, dtype: type, shape: tuple[int, ...], name: str) -> bytes:
+    """An example's array as its compressed bytes, after checking it fits the episode."""
+    array = np.zeros(0, dtype) if values is None else np.asarray(values, dtype=dtype)
+    if values is not None and array.shape != shape:
+        raise ValueError(f"an example episode's {name} has shape {array.shape}, not {shape} (its length)")
+    if not np.isfinite(array).all():
+        raise ValueError(f"an example episode's {name} must be finite")
+    return zlib.compress(np.ascontiguousarray(array).tobytes())
+
+
+def _unpack(blob: bytes, dtype: type, shape: tuple[int, ...]) -> np.ndarray | None:
+    array = np.frombuffer(zlib.decompress(blob), dtype=dtype)
+    return array.reshape(shape) if array.size else None
 
 
 # ------------------------------------------------------------------ validation

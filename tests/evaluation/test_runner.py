@@ -6,7 +6,8 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from combrl import cli
+from combrl import cli, envs
+from combrl.evaluation import runner
 from combrl.evaluation.report import ReportError, collect_scores, summarise, write_report
 from combrl.evaluation.runner import PolicyError, evaluate
 from combrl.evaluation.store import BestKnownStore
@@ -63,7 +64,7 @@ def test_bad_policies_and_empty_store(tmp_path):
             write_report(store, tmp_path / "report")
 
 
-def test_report_writes_tables_and_figures(tmp_path):
+def test_report_writes_tables_and_figures(tmp_path, monkeypatch):
     store_path = tmp_path / "s.sqlite"
     assert (
         cli.main(["solve", "--task", "colourmatch", "--instances", "1000000-1000002", "--store", str(store_path)]) == 0
@@ -94,8 +95,19 @@ def test_report_writes_tables_and_figures(tmp_path):
     (tmp_path / "runs" / "ppo" / "progress.csv").write_text(
         "frames,episode_return_mean,eval_return_mean\n100,1.0,\n200,2.0,5.0\n300,3.0,\n400,4.0,7.5\n"
     )
+
+    # The report reads the store and runs nothing: no env is built and no policy loaded.
+    def refuse(*args, **kwargs):
+        raise AssertionError("the report ran an env or a policy")
+
+    monkeypatch.setattr(envs.TaskVectorEnv, "__init__", refuse)
+    monkeypatch.setattr(runner, "policy_factory", refuse)
     assert cli.main(["report", "--store", str(store_path), "--out", str(out), "--runs", str(tmp_path / "runs")]) == 0
     index = (out / "index.md").read_text()
+    # The examples recorded by the evaluations: both methods' paths on the first map, and the
+    # random policy's two episodes there for the variance of the return.
+    assert "ColourMatch: trajectories on map 1000000 (each method's first example episode" in index
+    assert "variance of the return vs horizon (2 random-policy episodes from the start of map 1000000)" in index
     assert "episodes set a new best-known score" in index and "| scripted | ColourMatch |" in index
     rows = json.loads((out / "results.json").read_text())
     scripted = next(r for r in rows if r["method"] == "scripted")

@@ -1,4 +1,5 @@
 import csv
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -493,3 +494,28 @@ def test_processes_racing_to_create_the_same_store_all_succeed(tmp_path):
     assert _run_processes(_opener, [(tmp_path, 8)] * N_WORKERS) == [0] * N_WORKERS
     with BestKnownStore(tmp_path / "7.sqlite") as s:
         assert s.best_returns("PointTSP", range(20)).tolist() == [float(x) for x in range(20)]
+
+
+def test_example_episodes_keep_their_path_and_rewards_with_the_episode(tmp_path):
+    from combrl.evaluation.store import EpisodeRow
+
+    rng = np.random.default_rng(0)
+    path, rewards = rng.normal(size=(7, 2)), rng.normal(size=6)
+
+    def row(episode, **kw):
+        return EpisodeRow("m", 0, "PointTSP", 5, episode, "pid", 1.0, 0.9, 6, False, (2, 4), **kw)
+
+    with BestKnownStore(tmp_path / "s.sqlite") as store:
+        assert store.examples("PointTSP") == []  # no example recorded yet: no table either
+        store.record_episodes([row(0, path=path, rewards=rewards), row(1)])
+        (example,) = store.examples("PointTSP")
+        assert dataclasses.replace(example, date=None) == row(0)
+        np.testing.assert_array_equal(example.path, path.astype(np.float32))  # positions: float32
+        np.testing.assert_array_equal(example.rewards, rewards)  # rewards: exact
+        assert len(store.episodes()) == 2 and store.examples("TimedTSP") == [] and store.examples("PointTSP", "x") == []
+        # An example that does not fit its episode is refused, and nothing of the call is written.
+        with pytest.raises(ValueError, match="path has shape"):
+            store.record_episodes([row(2), row(3, path=path[:-1])])
+        assert len(store.episodes()) == 2
+    with sqlite3.connect(tmp_path / "s.sqlite") as conn:  # the schema version did not move
+        assert conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
