@@ -354,6 +354,7 @@ def test_commands_other_than_train_parse_without_importing_torch():
     assert result.returncode == 0, result.stderr
 
 
+@pytest.mark.slow  # ~25 s of trajectory optimisation; the retiming itself is tested in tests/planners/robot
 def test_refine_retimes_a_scripted_best_and_replay_plays_it(tmp_path, capsys):
     """solve (the scripted episode: its plan, no actions) -> refine (drives the plan again, then
     retimes it: faster, method trajopt) -> replay."""
