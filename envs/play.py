@@ -43,23 +43,32 @@ class EpisodeRecord:
     """[steps] rewards, when recorded."""
 
 
+def _rows(record: bool | Sequence[int], b: int) -> np.ndarray:
+    """The rows ``record`` asks for (True: all of the batch of ``b``), checked."""
+    if isinstance(record, bool):
+        return np.arange(b) if record else np.zeros(0, dtype=np.int64)
+    rows = np.unique(np.asarray(record, dtype=np.int64))
+    if len(rows) and not 0 <= rows[0] <= rows[-1] < b:
+        raise ValueError(f"rows to record must be rows of the batch of {b}, got {list(record)}")
+    return rows
+
+
 def play_episodes(
     env: TaskVectorEnv,
     policy: Policy,
     obs: dict,
     *,
     gamma: float = 0.99,
-    record_trajectories: bool = False,
-    record_rewards: bool = False,
-    recorded_rows: Sequence[int] | None = None,
+    record_trajectories: bool | Sequence[int] = False,
+    record_rewards: bool | Sequence[int] = False,
     progress: str | None = None,
 ) -> list[EpisodeRecord]:
     """Step ``env`` (just reset, its observation ``obs``) until every sub-env's episode ended.
 
-    ``record_trajectories`` / ``record_rewards``: keep each episode's positions / rewards, of the
-    rows ``recorded_rows`` only (default: every row; the others' records hold None). Recording
-    reads the env and changes nothing in it. ``progress``: a label for a bar of env steps (and
-    episodes ended), shown on a terminal only."""
+    ``record_trajectories`` / ``record_rewards``: keep the positions / rewards of every episode
+    (True) or of the rows listed (the others' records hold None). Recording reads the env and
+    changes nothing in it. ``progress``: a label for a bar of env steps (and episodes ended),
+    shown on a terminal only."""
     b = env.num_envs
     returns = np.zeros(b)
     discounted = np.zeros(b)
@@ -73,12 +82,12 @@ def play_episodes(
         if inst is None:
             raise RuntimeError("play_episodes needs an env that was just reset: reset it first")
         seeds.append(inst.seed)
-    rows = np.arange(b) if recorded_rows is None else np.unique(np.asarray(recorded_rows, dtype=np.int64))
-    if len(rows) and not 0 <= rows[0] <= rows[-1] < b:
-        raise ValueError(f"recorded_rows must be rows of the batch of {b}, got {list(recorded_rows or [])}")
+    path_rows, reward_rows = _rows(record_trajectories, b), _rows(record_rewards, b)
     start = env.world.robot_xy(env.physics_state)
-    paths = {int(i): [start[i].copy()] for i in rows} if record_trajectories else None
-    rewards_seen: dict[int, list[float]] | None = {int(i): [] for i in rows} if record_rewards else None
+    paths = {int(i): [start[i].copy()] for i in path_rows}
+    # [B, H]: each step's reward, of every row (one write per step); the rows asked for are kept.
+    rewards_seen = np.zeros((b, HORIZON)) if len(reward_rows) else None
+    kept = set(reward_rows.tolist())
     observe = getattr(policy, "observe", None)
     shown = progress is not None and sys.stderr.isatty()
     bar = tqdm(total=HORIZON, desc=progress, unit="step", leave=False, disable=not shown)
@@ -93,13 +102,12 @@ def play_episodes(
         steps[live] += 1
         for i in np.flatnonzero(live & (info["entered"] >= 0)):
             entries[i].append(int(steps[i]))
-        if paths is not None:
+        if paths:
             xy = env.world.robot_xy(env.physics_state)
-            for i in rows[live[rows]]:
+            for i in path_rows[live[path_rows]]:
                 paths[int(i)].append(xy[i].copy())
         if rewards_seen is not None:
-            for i in rows[live[rows]]:
-                rewards_seen[int(i)].append(float(reward[i]))
+            rewards_seen[live, steps[live] - 1] = reward[live]
         ended = live & (terminated | truncated)
         success[ended] = info["is_success"][ended]
         if observe is not None:
@@ -119,8 +127,8 @@ def play_episodes(
             steps=int(steps[i]),
             success=bool(success[i]),
             entries=tuple(entries[i]),
-            trajectory=np.array(paths[i]) if paths is not None and i in paths else None,
-            rewards=np.array(rewards_seen[i]) if rewards_seen is not None and i in rewards_seen else None,
+            trajectory=np.array(paths[i]) if i in paths else None,
+            rewards=rewards_seen[i, : steps[i]].copy() if rewards_seen is not None and i in kept else None,
         )
         for i in range(b)
     ]

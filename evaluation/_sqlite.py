@@ -24,7 +24,7 @@ __all__ = [
     "BEST_KNOWN_COLUMNS",
     "BUSY_TIMEOUT_S",
     "EPISODE_COLUMNS",
-    "EXAMPLES_SCHEMA",
+    "TRACES_SCHEMA",
     "REFERENCES_SCHEMA",
     "SCHEMA_VERSION",
     "StoreError",
@@ -123,12 +123,13 @@ CREATE TABLE IF NOT EXISTS loaded_references (
 """
 
 
-# The example episodes of an evaluation (a few per method and task: those on its first map), with
-# what the report draws from them: the robot's path ([T + 1, 2] float32 x, y) and each step's
-# reward ([T] float64), each zlib-compressed. Created on the first write (a store without it has no
-# examples yet): the layout of the two tables above, and the schema version, stay as they were.
-EXAMPLES_SCHEMA = """
-CREATE TABLE IF NOT EXISTS example_episodes (
+# What an evaluation records of its episodes beyond their scores, for the report to draw without
+# playing anything again: each step's reward ([T] float64; every episode) and the robot's path
+# ([T + 1, 2] float32 x, y; the episodes on the evaluation's first map, empty for the others), each
+# zlib-compressed. Created on the first write (a store without it has no traces yet): the layout
+# of the two tables above, and the schema version, stay as they were.
+TRACES_SCHEMA = """
+CREATE TABLE IF NOT EXISTS episode_traces (
     method         TEXT    NOT NULL,
     train_seed     INTEGER NOT NULL,
     task           TEXT    NOT NULL,

@@ -318,35 +318,46 @@ def _visit_times(table: ScoreTable, n_zones: int) -> np.ndarray:
     return out
 
 
-def _example_map(examples: list[EpisodeRow]) -> int | None:
-    """The map to draw examples on: the one with examples of the most methods (the lowest seed of those)."""
+def _path_map(traces: list[EpisodeRow]) -> int | None:
+    """The map to draw paths on: the one with recorded paths of the most methods (the lowest seed of those)."""
     methods: defaultdict[int, set[str]] = defaultdict(set)
-    for row in examples:
-        methods[row.instance_seed].add(row.method)
+    for row in traces:
+        if row.path is not None:
+            methods[row.instance_seed].add(row.method)
     return min(methods, key=lambda seed: (-len(methods[seed]), seed)) if methods else None
 
 
-def _example_trajectories(examples: list[EpisodeRow], seed: int) -> dict[str, np.ndarray]:
-    """Each method's first example episode on map ``seed`` (its lowest training seed, evaluation
+def _trajectories(traces: list[EpisodeRow], seed: int) -> dict[str, np.ndarray]:
+    """Each method's first recorded path on map ``seed`` (its lowest training seed, evaluation
     seed and episode), as recorded when it was evaluated."""
     paths: dict[str, np.ndarray] = {}
-    for row in examples:  # in key order: a method's first example comes first
+    for row in traces:  # in key order: a method's first path comes first
         if row.instance_seed == seed and row.path is not None and row.method not in paths:
             paths[row.method] = row.path
     return paths
 
 
-def _return_variance(examples: list[EpisodeRow], seed: int) -> tuple[dict[float, np.ndarray], int] | None:
-    """Variance of the truncated return vs the horizon over the random policy's recorded episodes
-    from map ``seed``'s start (and how many), or None with fewer than two."""
-    on_map = [r for r in examples if (r.method, r.instance_seed) == ("random", seed)]
-    recorded = [r.rewards for r in on_map if r.rewards is not None]
-    if len(recorded) < 2:
+def _return_variance(traces: list[EpisodeRow]) -> tuple[dict[float, np.ndarray], int, int] | None:
+    """Variance of the truncated return vs the horizon under the random policy, from its recorded
+    rewards: over the episodes from each map's start, averaged over the maps with two or more (an
+    estimate of the variance from one start, as the paper draws it, on every map it played). With
+    the maps and episodes it used; None if no map has two random-policy episodes."""
+    by_map: defaultdict[tuple[int, int, int], list[np.ndarray]] = defaultdict(list)
+    for row in traces:
+        if row.method == "random" and row.rewards is not None:
+            by_map[(row.instance_seed, row.train_seed, row.eval_seed)].append(row.rewards)
+    groups = [rewards for rewards in by_map.values() if len(rewards) >= 2]
+    if not groups:
         return None
-    rewards = np.zeros((len(recorded), max(len(r) for r in recorded)))
-    for k, r in enumerate(recorded):
-        rewards[k, : len(r)] = r  # an episode that ended early earns nothing after its end
-    return stats.return_variance_vs_horizon(rewards, VARIANCE_GAMMAS), len(recorded)
+    horizon = max(len(r) for rewards in groups for r in rewards)
+    per_map = []
+    for rewards in groups:
+        padded = np.zeros((len(rewards), horizon))
+        for k, r in enumerate(rewards):
+            padded[k, : len(r)] = r  # an episode that ended early earns nothing after its end
+        per_map.append(stats.return_variance_vs_horizon(padded, VARIANCE_GAMMAS))
+    mean = {gamma: np.mean([v[gamma] for v in per_map], axis=0) for gamma in VARIANCE_GAMMAS}
+    return mean, len(groups), sum(len(rewards) for rewards in groups)
 
 
 COMPARE = ("paper", "studies", "none")
@@ -469,8 +480,8 @@ def write_report(
 ) -> Path:
     """Write ``out/index.md`` with the tables (also as CSV and JSON) and the figures.
 
-    The report reads the store and runs nothing: the example trajectories and the random policy's
-    return variance come from the example episodes recorded with each evaluation.
+    The report reads the store and runs nothing: the trajectories and the random policy's return
+    variance come from what each evaluation recorded of its episodes (``BestKnownStore.traces``).
     ``runs``: a folder of training runs, for learning curves. ``progress`` shows a bar of the
     tasks whose figures are drawn, on a terminal. ``compare``: reference rows shown beside the
     store's methods (:data:`COMPARE`; ``()`` or ``("none",)``: none). They are never stored, so
@@ -560,29 +571,29 @@ def _write_report(
                 coverage_notes([r for r in rows if r["task"] == task]),
             )
         )
-        examples = store.examples(task)
-        seed = _example_map(examples)
-        if seed is None:
-            continue
-        paths = _example_trajectories(examples, seed)
-        if paths:
+        traces = store.traces(task)
+        seed = _path_map(traces)
+        if seed is not None:
             made.append(
                 (
-                    f"{task}: trajectories on map {seed} (each method's first example episode, recorded when it was "
+                    f"{task}: trajectories on map {seed} (each method's first episode there, recorded when it was "
                     "evaluated)",
                     figures.plot_trajectories(
-                        envs.make_instance(task, seed), paths, fig_dir / f"{task.lower()}_trajectories.png"
+                        envs.make_instance(task, seed),
+                        _trajectories(traces, seed),
+                        fig_dir / f"{task.lower()}_trajectories.png",
                     ),
                     [],
                 )
             )
-        variance = _return_variance(examples, seed)
+        variance = _return_variance(traces)
         if variance is not None:
+            curves, maps, episodes = variance
             made.append(
                 (
-                    f"{task}: variance of the return vs horizon ({variance[1]} random-policy episodes from the "
-                    f"start of map {seed})",
-                    figures.plot_return_variance(variance[0], fig_dir / f"{task.lower()}_return_variance.png"),
+                    f"{task}: variance of the return vs horizon (the random policy: over the episodes from each "
+                    f"map's start, averaged over {maps} maps; {episodes} episodes)",
+                    figures.plot_return_variance(curves, fig_dir / f"{task.lower()}_return_variance.png"),
                     [],
                 )
             )

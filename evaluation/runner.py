@@ -321,16 +321,15 @@ def evaluate(
     batch = [inst for inst in instances for _ in range(episodes)]  # [I * E], instance-major
     env = policy_env(factory, task, len(batch))
     obs, _ = env.reset(seed=seed, options={"instances": batch})
-    # The episodes on the first map are the evaluation's examples: their paths and rewards are
-    # recorded with them, so that a report draws them without playing anything again.
+    # Every episode's rewards, and the robot's path in the episodes on the first map, are recorded
+    # with them, so that a report draws its figures without playing anything again.
     records = play_episodes(
         env,
         factory(env, seed),
         obs,
         gamma=EVAL_GAMMA,
-        record_trajectories=True,
+        record_trajectories=range(episodes),
         record_rewards=True,
-        recorded_rows=range(episodes),
         progress=f"{method} on {task}" if progress else None,
     )
     env.close()

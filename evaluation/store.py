@@ -40,9 +40,9 @@ from ._sqlite import (
     APPLICATION_ID,
     BEST_KNOWN_COLUMNS,
     EPISODE_COLUMNS,
-    EXAMPLES_SCHEMA,
     REFERENCES_SCHEMA,
     SCHEMA_VERSION,
+    TRACES_SCHEMA,
     StoreError,
     has_table,
     open_store,
@@ -66,7 +66,7 @@ DEFAULT_STORE_PATH = Path("results/best_known.sqlite")
 
 _EPISODE_KEY = ("method", "train_seed", "task", "instance_seed", "eval_seed", "episode")
 _EPISODE_POLICY_SQL = "SELECT policy_id FROM episodes WHERE " + " AND ".join(f"{c} = ?" for c in _EPISODE_KEY)
-_RECORD_EXAMPLE_SQL = "INSERT OR REPLACE INTO example_episodes VALUES (?, ?, ?, ?, ?, ?, ?, ?)"
+_RECORD_TRACE_SQL = "INSERT OR REPLACE INTO episode_traces VALUES (?, ?, ?, ?, ?, ?, ?, ?)"
 _RECORD_EPISODE_SQL = f"""
 INSERT OR REPLACE INTO episodes ({", ".join(EPISODE_COLUMNS)})
 VALUES ({", ".join("?" * len(EPISODE_COLUMNS))})
@@ -161,9 +161,10 @@ class EpisodeRow:
     eval_seed: int = 0
     """The seed of the evaluation that played it (envs and policy)."""
     path: np.ndarray | None = field(default=None, compare=False, repr=False)
-    """An example episode's robot path, [length + 1, 2] (x, y) in metres; None for the others."""
+    """The robot's path, [length + 1, 2] (x, y) in metres, where the evaluation recorded it (the
+    episodes on its first map); None otherwise."""
     rewards: np.ndarray | None = field(default=None, compare=False, repr=False)
-    """An example episode's reward at each step, [length]; None for the others."""
+    """The reward at each step, [length], where the evaluation recorded it; None otherwise."""
 
 
 @dataclass(frozen=True)
@@ -411,7 +412,7 @@ class BestKnownStore:
                 )
             )
         keys = [row[:6] for row in rows]
-        examples = [
+        traces = [
             (
                 *key,
                 _pack(ep.path, np.float32, (ep.length + 1, 2), "path"),
@@ -438,9 +439,9 @@ class BestKnownStore:
                         )
                 replaced = sum(found is not None for found in held)
                 conn.executemany(_RECORD_EPISODE_SQL, rows)
-                if examples:
-                    conn.execute(EXAMPLES_SCHEMA)
-                    conn.executemany(_RECORD_EXAMPLE_SQL, examples)
+                if traces:
+                    conn.execute(TRACES_SCHEMA)
+                    conn.executemany(_RECORD_TRACE_SQL, traces)
         return Recorded(added=len(rows) - replaced, replaced=replaced)
 
     def episodes(self, method: str | None = None, task: str | None = None) -> list[EpisodeRow]:
@@ -469,17 +470,18 @@ class BestKnownStore:
             out.append(EpisodeRow(**value))
         return out
 
-    def examples(self, task: str, method: str | None = None) -> list[EpisodeRow]:
-        """The example episodes of ``task`` (of one method, or all), in key order, each with its
-        ``path`` and ``rewards``: what the report draws, read instead of played again."""
+    def traces(self, task: str, method: str | None = None) -> list[EpisodeRow]:
+        """The episodes of ``task`` (of one method, or all) that were recorded with their traces, in
+        key order, each with its ``rewards`` and, where recorded, its ``path``: what the report
+        draws, read instead of played again."""
         query = (
             f"SELECT {', '.join('e.' + c for c in EPISODE_COLUMNS)}, x.path, x.rewards FROM episodes e "
-            "JOIN example_episodes x USING (method, train_seed, task, instance_seed, eval_seed, episode) "
+            "JOIN episode_traces x USING (method, train_seed, task, instance_seed, eval_seed, episode) "
             "WHERE e.task = ?" + (" AND e.method = ?" if method is not None else "")
         )
         params = [_check_task(task)] + ([method] if method is not None else [])
         with translate_errors(self.path):
-            if not has_table(self._conn, "example_episodes"):
+            if not has_table(self._conn, "episode_traces"):
                 return []
             rows = self._conn.execute(query + " ORDER BY method, train_seed, instance_seed, eval_seed, episode", params)
             out = []
@@ -543,16 +545,16 @@ class BestKnownStore:
 # ------------------------------------------------------------- opening the file
 
 
-# ------------------------------------------------------------------ example episodes
+# ------------------------------------------------------------------ episode traces
 
 
 def _pack(values: np.ndarray | None, dtype: type, shape: tuple[int, ...], name: str) -> bytes:
-    """An example's array as its compressed bytes, after checking it fits the episode."""
+    """A trace's array as its compressed bytes, after checking it fits the episode."""
     array = np.zeros(0, dtype) if values is None else np.asarray(values, dtype=dtype)
     if values is not None and array.shape != shape:
-        raise ValueError(f"an example episode's {name} has shape {array.shape}, not {shape} (its length)")
+        raise ValueError(f"an episode's {name} has shape {array.shape}, not {shape} (its length)")
     if not np.isfinite(array).all():
-        raise ValueError(f"an example episode's {name} must be finite")
+        raise ValueError(f"an episode's {name} must be finite")
     return zlib.compress(np.ascontiguousarray(array).tobytes())
 
 

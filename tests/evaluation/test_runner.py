@@ -104,10 +104,15 @@ def test_report_writes_tables_and_figures(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "policy_factory", refuse)
     assert cli.main(["report", "--store", str(store_path), "--out", str(out), "--runs", str(tmp_path / "runs")]) == 0
     index = (out / "index.md").read_text()
-    # The examples recorded by the evaluations: both methods' paths on the first map, and the
-    # random policy's two episodes there for the variance of the return.
-    assert "ColourMatch: trajectories on map 1000000 (each method's first example episode" in index
-    assert "variance of the return vs horizon (2 random-policy episodes from the start of map 1000000)" in index
+    # What the evaluations recorded: both methods' paths on the first map, and the random policy's
+    # rewards, two episodes from each of the three maps, for the variance of the return.
+    assert "ColourMatch: trajectories on map 1000000 (each method's first episode there" in index
+    assert "(the random policy: over the episodes from each map's start, averaged over 3 maps; 6 episodes)" in index
+    with BestKnownStore(store_path) as store:
+        traces = store.traces("ColourMatch")
+    assert len(traces) == 12 and all(t.rewards is not None and len(t.rewards) == t.length for t in traces)
+    assert sorted((t.method, t.episode) for t in traces if t.path is not None) == [
+        ("random", 0), ("random", 1), ("scripted", 0), ("scripted", 1)]  # fmt: skip
     assert "episodes set a new best-known score" in index and "| scripted | ColourMatch |" in index
     rows = json.loads((out / "results.json").read_text())
     scripted = next(r for r in rows if r["method"] == "scripted")

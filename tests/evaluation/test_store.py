@@ -496,7 +496,7 @@ def test_processes_racing_to_create_the_same_store_all_succeed(tmp_path):
         assert s.best_returns("PointTSP", range(20)).tolist() == [float(x) for x in range(20)]
 
 
-def test_example_episodes_keep_their_path_and_rewards_with_the_episode(tmp_path):
+def test_episode_traces_keep_their_path_and_rewards_with_the_episode(tmp_path):
     from combrl.evaluation.store import EpisodeRow
 
     rng = np.random.default_rng(0)
@@ -506,16 +506,19 @@ def test_example_episodes_keep_their_path_and_rewards_with_the_episode(tmp_path)
         return EpisodeRow("m", 0, "PointTSP", 5, episode, "pid", 1.0, 0.9, 6, False, (2, 4), **kw)
 
     with BestKnownStore(tmp_path / "s.sqlite") as store:
-        assert store.examples("PointTSP") == []  # no example recorded yet: no table either
+        assert store.traces("PointTSP") == []  # no trace recorded yet: no table either
         store.record_episodes([row(0, path=path, rewards=rewards), row(1)])
-        (example,) = store.examples("PointTSP")
-        assert dataclasses.replace(example, date=None) == row(0)
-        np.testing.assert_array_equal(example.path, path.astype(np.float32))  # positions: float32
-        np.testing.assert_array_equal(example.rewards, rewards)  # rewards: exact
-        assert len(store.episodes()) == 2 and store.examples("TimedTSP") == [] and store.examples("PointTSP", "x") == []
-        # An example that does not fit its episode is refused, and nothing of the call is written.
+        store.record_episodes([row(4, rewards=rewards)])  # rewards without a path
+        first, only_rewards = store.traces("PointTSP")
+        assert dataclasses.replace(first, date=None) == row(0)
+        np.testing.assert_array_equal(first.path, path.astype(np.float32))  # positions: float32
+        np.testing.assert_array_equal(first.rewards, rewards)  # rewards: exact
+        assert only_rewards.episode == 4 and only_rewards.path is None
+        np.testing.assert_array_equal(only_rewards.rewards, rewards)
+        assert len(store.episodes()) == 3 and store.traces("TimedTSP") == [] and store.traces("PointTSP", "x") == []
+        # A trace that does not fit its episode is refused, and nothing of the call is written.
         with pytest.raises(ValueError, match="path has shape"):
             store.record_episodes([row(2), row(3, path=path[:-1])])
-        assert len(store.episodes()) == 2
+        assert len(store.episodes()) == 3
     with sqlite3.connect(tmp_path / "s.sqlite") as conn:  # the schema version did not move
         assert conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
