@@ -409,7 +409,12 @@ def plot_learning_curves(
 # ----------------------------------------------------------------- return variance
 
 
-def plot_return_variance(variances: Mapping[float, np.ndarray], path: str | Path) -> Path:
+def plot_return_variance(
+    variances: Mapping[float, np.ndarray],
+    path: str | Path,
+    *,
+    over: str = "sample variance over rollouts",
+) -> Path:
     """Variance of the truncated discounted return vs the horizon, one line per gamma.
 
     Args:
@@ -417,6 +422,7 @@ def plot_return_variance(variances: Mapping[float, np.ndarray], path: str | Path
             rollouts of the return truncated at horizon ``h`` (as produced by
             :func:`evaluation.statistics.return_variance_vs_horizon`).
         path: where to write the PNG.
+        over: what the variance is taken over (the subtitle's first words).
 
     The y axis is logarithmic when every value is positive, because the variances of
     different gammas differ by orders of magnitude. Zeros (e.g. at h = 1 when the first
@@ -456,7 +462,7 @@ def plot_return_variance(variances: Mapping[float, np.ndarray], path: str | Path
             fig,
             ax,
             "Variance of the discounted return vs horizon",
-            f"sample variance over rollouts of the return truncated at h steps ({scale_note})",
+            f"{over} of the return truncated at h steps ({scale_note})",
         )
         _legend_outside(ax)
         return save_figure(fig, path, VECTOR_FORMATS)

@@ -593,7 +593,11 @@ def _write_report(
                 (
                     f"{task}: variance of the return vs horizon (the random policy: over the episodes from each "
                     f"map's start, averaged over {maps} maps; {episodes} episodes)",
-                    figures.plot_return_variance(curves, fig_dir / f"{task.lower()}_return_variance.png"),
+                    figures.plot_return_variance(
+                        curves,
+                        fig_dir / f"{task.lower()}_return_variance.png",
+                        over=f"random policy: variance over each map's episodes, mean over {maps} maps",
+                    ),
                     [],
                 )
             )
