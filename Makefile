@@ -59,6 +59,7 @@ test-slow: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/env_throughput.py --out benchmarks/results/env_throughput.json
 	$(BIN)/python benchmarks/planner_speed.py --out benchmarks/results/planners.json
+	$(BIN)/python benchmarks/scripted_scores.py --out benchmarks/results/scripted.json
 	$(BIN)/python benchmarks/tsptw_exact.py --out benchmarks/results/tsptw_exact.json
 	$(BIN)/python benchmarks/evaluation_speed.py --out benchmarks/results/evaluation.json
 	$(BIN)/python benchmarks/training.py --updates 2 --out benchmarks/results/training.json

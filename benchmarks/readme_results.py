@@ -34,6 +34,8 @@ VERDICT_START = "<!-- reference learner verdict: benchmarks/readme_results.py --
 VERDICT_END = "<!-- end of reference learner verdict -->"
 SIGMA_CAP = 1.001
 """The paper network's largest σ (its std head is sigmoid + 1e-3)."""
+SCRIPTED_START = "<!-- scripted controller table: benchmarks/readme_results.py -->"
+SCRIPTED_END = "<!-- end of scripted controller table -->"
 PLANNERS_START = "<!-- planner speed table: benchmarks/readme_results.py -->"
 PLANNERS_END = "<!-- end of planner speed table -->"
 TRAINING_START = "<!-- training speed table: benchmarks/readme_results.py -->"
@@ -221,6 +223,26 @@ _BACKENDS = {
 """How the planner benchmark's (task, backend) keys read in the docs."""
 
 
+def scripted_table() -> str:
+    """``benchmarks/results/scripted.json`` as a table: the scripted controller on the evaluation
+    maps against the certified bounds, beside the paper's best learned method."""
+    import json
+
+    report = json.loads((RESULTS / "scripted.json").read_text())
+    lines = [
+        "| task | mean return | mean certified upper bound | mean return / bound | success | "
+        "solve's wall time (s) | paper's best learned |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task, r in report["tasks"].items():
+        paper = max(paper_scores(task), key=lambda score: score.mean_return)
+        lines.append(
+            f"| {task} | **{r['return_mean']:.2f}** | {r['bound_mean']:.2f} | {r['return_over_bound_mean']:.3f} | "
+            f"{r['success']:.2f} | {r['seconds']:.0f} | {paper.mean_return:.2f} ({paper.name}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def planners_table() -> str:
     """``benchmarks/results/planners.json`` as a table: each backend's runtime (ms) and gap."""
     import json
@@ -271,7 +293,8 @@ def with_sb3_table(page: str) -> str:
 
 
 def with_planners_table(page: str) -> str:
-    """``docs/planners.md`` with the planner benchmark's table from its JSON."""
+    """``docs/planners.md`` with the scripted controller's and the planner benchmark's tables."""
+    page = _between(page, SCRIPTED_START, SCRIPTED_END, scripted_table())
     return _between(page, PLANNERS_START, PLANNERS_END, planners_table())
 
 
