@@ -133,6 +133,14 @@ STUDY_TARGET_FRAMES = 10_000_000
 """Where benchmarks/reference_studies.sh takes flat PPO on PointTSP."""
 
 
+def _run_folder(task: str, row: dict[str, str]) -> Path:
+    """Where a study point's run (its logs and weights, the evidence) is kept."""
+    runs = RESULTS / "study_runs"
+    if row.get("learner") == "reference":
+        return runs / "reference" / task / row["method"] / f"seed{row['seed']}"
+    return runs / ("" if task == "PointTSP" else task) / row["method"]
+
+
 def headline_table() -> str:
     references = shipped_references()
     lines = [
@@ -151,7 +159,9 @@ def headline_table() -> str:
             learner = study.get("learner") or "earlier"
             ours = (
                 f"{float(study['eval_return_mean']):.2f} ({study['method']}, "
-                f"{int(study['frames']) / 1e6:.1f} M frames, {learner} learner)"
+                f"{int(study['frames']) / 1e6:.1f} M frames, {learner} learner"
+                + ("" if _run_folder(task, study).is_dir() else "; no run folder was kept: unverifiable")
+                + ")"
             )
         lines.append(
             f"| {task} | **{best:.2f}** | {bound:.2f} | {best / bound:.3f} | "
