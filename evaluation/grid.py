@@ -327,8 +327,10 @@ def _episode_json(row: EpisodeRow) -> dict[str, Any]:
 def _episode_from_json(value: dict[str, Any]) -> EpisodeRow:
     import numpy as np
 
-    arrays = {name: None if value.get(name) is None else np.asarray(value[name]) for name in ("path", "rewards")}
-    return EpisodeRow(**(value | {"entries": tuple(value["entries"])} | arrays))
+    fields: dict[str, Any] = dict(value, entries=tuple(value["entries"]))
+    for name in ("path", "rewards"):
+        fields[name] = None if value.get(name) is None else np.asarray(value[name])
+    return EpisodeRow(**fields)
 
 
 def _record(store: BestKnownStore, rows: list[EpisodeRow]) -> EvaluationResult:

@@ -588,13 +588,13 @@ def _write_report(
             )
         variance = _return_variance(traces)
         if variance is not None:
-            curves, maps, episodes = variance
+            by_gamma, maps, episodes = variance
             made.append(
                 (
                     f"{task}: variance of the return vs horizon (the random policy: over the episodes from each "
                     f"map's start, averaged over {maps} maps; {episodes} episodes)",
                     figures.plot_return_variance(
-                        curves,
+                        by_gamma,
                         fig_dir / f"{task.lower()}_return_variance.png",
                         over=f"random policy: variance over each map's episodes, mean over {maps} maps",
                     ),

@@ -550,7 +550,7 @@ class BestKnownStore:
 
 def _pack(values: np.ndarray | None, dtype: type, shape: tuple[int, ...], name: str) -> bytes:
     """A trace's array as its compressed bytes, after checking it fits the episode."""
-    array = np.zeros(0, dtype) if values is None else np.asarray(values, dtype=dtype)
+    array: np.ndarray = np.zeros(0, dtype) if values is None else np.asarray(values, dtype=dtype)
     if values is not None and array.shape != shape:
         raise ValueError(f"an episode's {name} has shape {array.shape}, not {shape} (its length)")
     if not np.isfinite(array).all():
@@ -559,7 +559,7 @@ def _pack(values: np.ndarray | None, dtype: type, shape: tuple[int, ...], name: 
 
 
 def _unpack(blob: bytes, dtype: type, shape: tuple[int, ...]) -> np.ndarray | None:
-    array = np.frombuffer(zlib.decompress(blob), dtype=dtype)
+    array: np.ndarray = np.frombuffer(zlib.decompress(blob), dtype=dtype)
     return array.reshape(shape) if array.size else None
 
 
