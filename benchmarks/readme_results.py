@@ -36,6 +36,10 @@ SIGMA_CAP = 1.001
 """The paper network's largest σ (its std head is sigmoid + 1e-3)."""
 SCRIPTED_START = "<!-- scripted controller table: benchmarks/readme_results.py -->"
 SCRIPTED_END = "<!-- end of scripted controller table -->"
+BOUNDS_START = "<!-- best-known against bounds table: benchmarks/readme_results.py -->"
+BOUNDS_END = "<!-- end of best-known against bounds table -->"
+BOUND_GOALS = {"PointTSP": 0.90, "TimedTSP": 0.85, "ColourMatch": 0.95}
+"""The mean best-known / certified bound each task's shipped references were asked to reach."""
 PLANNERS_START = "<!-- planner speed table: benchmarks/readme_results.py -->"
 PLANNERS_END = "<!-- end of planner speed table -->"
 TRAINING_START = "<!-- training speed table: benchmarks/readme_results.py -->"
@@ -253,6 +257,30 @@ def scripted_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def bounds_table() -> str:
+    """The shipped best-known scores against their certified bounds, per task (means over the 100
+    evaluation maps), beside the scripted controller's return (``scripted.json``) and the goal."""
+    import json
+
+    scripted = json.loads((RESULTS / "scripted.json").read_text())["tasks"]
+    references = shipped_references()
+    lines = [
+        "| task | scripted return | best-known return | certified bound | best-known / bound | "
+        "worst map / bound | goal |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task in envs.TASKS:
+        rows = [r for r in references if r["task"] == task]
+        ratios = np.array([r["best_return"] / r["upper_bound"] for r in rows])
+        goal = BOUND_GOALS[task]
+        lines.append(
+            f"| {task} | {scripted[task]['return_mean']:.3f} | **{np.mean([r['best_return'] for r in rows]):.3f}** | "
+            f"{np.mean([r['upper_bound'] for r in rows]):.3f} | **{ratios.mean():.3f}** | {ratios.min():.3f} | "
+            f"{goal:.2f} ({'met' if ratios.mean() >= goal else 'missed'}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def planners_table() -> str:
     """``benchmarks/results/planners.json`` as a table: each backend's runtime (ms) and gap."""
     import json
@@ -305,6 +333,7 @@ def with_sb3_table(page: str) -> str:
 def with_planners_table(page: str) -> str:
     """``docs/planners.md`` with the scripted controller's and the planner benchmark's tables."""
     page = _between(page, SCRIPTED_START, SCRIPTED_END, scripted_table())
+    page = _between(page, BOUNDS_START, BOUNDS_END, bounds_table())
     return _between(page, PLANNERS_START, PLANNERS_END, planners_table())
 
 
