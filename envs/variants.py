@@ -464,7 +464,7 @@ _PLANNER_DOC = """
     ``planner``: a callable ``planner(instance) -> zone indices`` in the order to enter them
     (ColourMatch: a sequence of zone entries, zones may repeat), run at every reset (plans are
     cached per instance). Required wherever plans are used; the registered ids (``import planners``)
-    default to ``planners.zone_order``, the exact solver under the calibrated travel model.
+    default to ``planners.robot.zone_order``, the exact solver under the calibrated travel model.
     Entering any zone removes it (its first occurrence) from the remaining plan. When the plan runs
     out while the task is unfinished, the nearest zone still worth entering becomes a plan of one."""
 

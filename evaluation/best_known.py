@@ -41,7 +41,7 @@ whether its scores come from ``combrl solve`` or ``combrl evaluate --policy scri
 own method (e.g. ``exact+turns``) is kept in each score's provenance."""
 
 OPTIMISED_METHOD = BASELINE_METHOD + "+mpc"
-"""The method name of an episode found by the trajectory optimiser (``planners.optimise``)
+"""The method name of an episode found by the trajectory optimiser (``planners.robot.optimise``)
 around the scripted controller; its provenance holds the episode's actions."""
 
 TSP_METHODS = ("exact", "ortools")
@@ -78,7 +78,7 @@ class TaskScores:
     """The store's best-known return per instance after this run (the shipped references and
     every earlier run included); None without a store."""
     straight_bounds: np.ndarray | None = None
-    """The straight-line bound (``planners.tasks.straight_line_bound``) that ``bounds`` tightens."""
+    """The straight-line bound (``planners.robot.tasks.straight_line_bound``) that ``bounds`` tightens."""
 
     @property
     def fraction_of_bound(self) -> np.ndarray:
@@ -94,7 +94,7 @@ def _open_store(store: BestKnownStore | str | Path | None) -> AbstractContextMan
 
 
 def _certified_bound(instance: envs.Instance, db: BestKnownStore | None) -> tuple[float, float]:
-    """The instance's certified upper bound (``planners.upper_bound``'s value), and the
+    """The instance's certified upper bound (``planners.robot.upper_bound``'s value), and the
     straight-line bound it tightens.
 
     Its inertial half takes ~3 s a map, so a bound the store already holds that is tighter than
@@ -126,7 +126,7 @@ def best_known(
     (default: the 100 evaluation maps). ``method``: the TSP backend, ``exact`` or ``ortools``.
     ``store``: a :class:`BestKnownStore`, a path (opened and closed here) or None (record
     nothing). ``progress`` shows a bar on a terminal. ``optimiser``: also search for better
-    episodes around the scripted one (``planners.optimise_episodes``, with this budget); each is
+    episodes around the scripted one (``planners.robot.optimise_episodes``, with this budget); each is
     re-played from its actions before it is offered, as method ``scripted+mpc`` with its actions
     in the provenance. Raises ``SoundnessError`` if a return ever exceeds its bound, before
     anything of that task is recorded.
@@ -276,5 +276,5 @@ def bound_ingredients() -> str:
     )
     return (
         f"upper bound: derived from the model's masses, damping and force limits except {measured} "
-        "(planners.travel; tests/planners/test_bound.py measures them)"
+        "(planners.robot.travel; tests/planners/robot/test_bound.py measures them)"
     )

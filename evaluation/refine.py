@@ -1,7 +1,7 @@
 """Raise best-known scores by retiming the store's best episodes (``combrl refine``).
 
 :func:`refine_best_known` takes each map's best-known episode from the store (its recorded
-actions), retimes it through the robot model of :mod:`planners.trajectory`, and offers every
+actions), retimes it through the robot model of :mod:`planners.robot.trajectory`, and offers every
 faster episode back to the store as method ``trajopt``. Each one has been re-played from its
 actions and checked against the map's certified bound first. The store only ever rises, so a run
 that finds less changes nothing, and two runs on one store lose nothing.

@@ -1,7 +1,7 @@
 """A certified bound that sees the robot's inertia: two consecutive legs cannot both be fast when
 the path turns between them.
 
-:class:`~planners.travel.LowerBoundModel` bounds each leg on its own (straight, at the top speed),
+:class:`~planners.robot.travel.LowerBoundModel` bounds each leg on its own (straight, at the top speed),
 so a tour that zig-zags costs no more than one that runs straight. This module adds what no
 trajectory can avoid at a turn, and optimises it exactly over zone orders. Every number it returns
 is a proof, by the chain below.

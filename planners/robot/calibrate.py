@@ -1,4 +1,4 @@
-"""Fit :class:`~planners.travel.CalibratedModel` to what the scripted controller really does.
+"""Fit :class:`~planners.robot.travel.CalibratedModel` to what the scripted controller really does.
 
 Drive plans on maps (training seeds, never the evaluation set), cut each successful episode into
 legs between zone entries, and regress leg steps on (1, metres beyond the rims, radians turned);

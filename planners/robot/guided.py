@@ -37,7 +37,7 @@ def ortools_zone_order(instance: Instance) -> list[int]:
 
 
 def zone_order(instance: Instance) -> list[int]:
-    """The zone order of :func:`planners.plan_instance` (exact solver, calibrated travel model):
+    """The zone order of :func:`planners.robot.plan_instance` (exact solver, calibrated travel model):
     the default planner of the plan-guided envs."""
     return list(plan_instance(instance).zone_order)
 

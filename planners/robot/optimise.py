@@ -1,7 +1,7 @@
 """Trajectory optimisation on the real env: predictive sampling around the scripted controller.
 
 Best-known scores are returns that really happened in the MuJoCo env. The scripted controller
-(:mod:`planners.controller`) drives a plan well but not perfectly; this module searches action
+(:mod:`planners.robot.controller`) drives a plan well but not perfectly; this module searches action
 sequences near it, in the env itself, for episodes that score more:
 
 1. The **incumbent** of each map starts as the scripted controller's episode, its actions rounded
@@ -151,7 +151,7 @@ def decode_actions(text: str) -> np.ndarray:
 
 def _as_float32(actions: np.ndarray) -> np.ndarray:
     """Actions clipped and rounded to float32 (returned as float64 for the env), the yaw command
-    to -1, 0 or +1 (:func:`planners.controller.bang_bang`: a searched episode must reproduce under
+    to -1, 0 or +1 (:func:`planners.robot.controller.bang_bang`: a searched episode must reproduce under
     any arithmetic, and partial yaw commands would make it hang on the last bit). The values that
     are stepped are exactly the values that are recorded."""
     clean = np.clip(actions, -1.0, 1.0)

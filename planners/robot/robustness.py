@@ -1,7 +1,7 @@
 """Does a recorded episode hang on the last bit? Its return under perturbations that change nothing.
 
 A best-known episode is a list of actions, and its return is a claim that anyone can check by
-re-playing them (:func:`planners.optimise.replay_actions`). That check is only worth something
+re-playing them (:func:`planners.robot.optimise.replay_actions`). That check is only worth something
 if the return does not depend on one machine's arithmetic: under Euler, partial yaw commands
 chatter and a 1e-12 difference of state grows to half a metre within 200 steps (SPEC section 1),
 so an episode that used them may re-play to its return on the machine that found it and to

@@ -147,7 +147,7 @@ def upper_bound(instance: Instance) -> tuple[float, Plan]:
     """A return that no trajectory on ``instance`` can beat, and the plan of
     :func:`straight_line_bound`.
 
-    The smaller of two proofs: :func:`straight_line_bound` and ``planners.bound.inertial_bound``
+    The smaller of two proofs: :func:`straight_line_bound` and ``planners.robot.bound.inertial_bound``
     (the robot's inertia at turns; about 3 s per map). Both are sound, so their minimum is.
     """
     straight, plan = straight_line_bound(instance)

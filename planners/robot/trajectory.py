@@ -1,6 +1,6 @@
 """Retiming a finished episode through a differentiable model of the robot: the same zones, sooner.
 
-The sampling optimiser (:mod:`planners.optimise`) searches near the scripted controller, and the
+The sampling optimiser (:mod:`planners.robot.optimise`) searches near the scripted controller, and the
 scripted controller slows down for every corner it cannot see past: best-known PointTSP episodes
 average about 1.1 m/s against a terminal speed of 1.5. This module takes a finished episode (the
 store's best, with its actions) and looks for a faster one along the same zone order:
@@ -30,7 +30,7 @@ store's best, with its actions) and looks for a faster one along the same zone o
    commands. This repeats for ``rounds`` runs.
 
 The best of those runs that ended (every zone entered, or a deadline missed) is re-played from its
-recorded actions in a fresh env (:func:`planners.optimise.replay_actions`) before it is returned;
+recorded actions in a fresh env (:func:`planners.robot.optimise.replay_actions`) before it is returned;
 the incumbent is returned unchanged where no run beats it. The model is only a guide: every return
 offered anywhere is one that really happened in the env. ColourMatch is out of scope: its episodes
 re-enter zones under cooldowns, which a retiming would have to respect.

@@ -49,10 +49,10 @@ implicitly (measured 0.99616034, this 0.99616034)."""
 # of its own (1.67x the from-rest envelope in one step, measured), while p moves only as the
 # thrust and the damping let it. Entry is decided at the origin; "o within r of a zone" gives
 # "p within r + COM_OFFSET", and between two entries p covers at least the distance of the zone
-# centres less 2r + 2·COM_OFFSET. What p can do is the relaxed model of planners.bound:
+# centres less 2r + 2·COM_OFFSET. What p can do is the relaxed model of planners.robot.bound:
 # ṽ_{n+1} = DECAY·ṽ_n + h·u_n over the 2 ms substeps (ṽ_n = (p_n - p_{n-1}) / h), |u_n| <= ACCEL,
 # |ṽ_n| <= SPEED. COM_OFFSET is exact (the MJCF's masses); ACCEL and SPEED are measured envelopes
-# with stated margins (tests/planners/test_bound.py measures them): the two ingredients of every
+# with stated margins (tests/planners/robot/test_bound.py measures them): the two ingredients of every
 # certified bound that are not derived.
 COM_OFFSET = 0.0193
 """m: the centre of mass sits 0.1 · m_arrow / (m_ball + m_arrow) = 0.1 · 0.001 / 0.0051888 =
@@ -67,7 +67,7 @@ to the thrust), and the centre of mass moves along a chord while the arrow turns
 ≤ 0.09 when the yaw rate chatters). These are estimates, not a proof; what the bound rests on is
 the measurement: the largest residual over random, bang-bang, sinusoidal and square-wave controls
 is 2.950 (first substep from rest included), and 3.01 is 2 % above it
-(``tests/planners/test_bound.py``)."""
+(``tests/planners/robot/test_bound.py``)."""
 SPEED = 1.515
 """m/s: an envelope of the centre of mass's speed, measured with a margin (at most 1.4995 m/s
 over the same controls; nominal 1.5). The relaxed model alone would allow h·ACCEL/(1 - a) =
@@ -89,7 +89,7 @@ class TravelModel(Protocol):
 @runtime_checkable
 class TurnAwareModel(Protocol):
     """A model that predicts the entry times of whole zone orders, turns included (what the local
-    search of ``planners.turn_search`` ranks orders by; :class:`CalibratedModel`)."""
+    search of ``planners.robot.turn_search`` ranks orders by; :class:`CalibratedModel`)."""
 
     def arrival_times(self, instance: Instance, orders: np.ndarray) -> np.ndarray: ...
 
@@ -177,13 +177,13 @@ class CalibratedModel:
     per_radian·turn``, where ``turn`` is the change of direction at the leg's start (the first
     leg turns from the robot's initial heading and starts from rest: ``start_offset`` more).
 
-    The defaults are ``planners.calibrate.fit_calibrated_model``, in its earlier plain
+    The defaults are ``planners.robot.calibrate.fit_calibrated_model``, in its earlier plain
     least-squares form, on the legs the default scripted controller drove on PointTSP training
     maps 1-60 (840 legs; residual s.d. 3.7 steps; without the turn term it was 14.7 for an earlier
     controller). They are kept as recorded: the fit (now robust) is an offline tool, and a refit
     is a deliberate change of these numbers. :meth:`matrix` is the turn-free part, which the
     exact programmes optimise; :meth:`arrival_times` adds the turns, which the local search in
-    ``planners.turn_search`` uses.
+    ``planners.robot.turn_search`` uses.
     """
 
     offset: float = 13.7

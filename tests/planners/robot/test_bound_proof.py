@@ -3,7 +3,7 @@
 An adversary optimises per-step controls from rest (and from full speed) to push the body origin
 as far as it can in 1-10 steps; the bound's reach (the centre of mass's envelope plus the
 origin's swing about it) must cover every result. Then hand-made instances with a zone 0.5 mm to
-1 m from the start: no episode, however driven, returns more than ``planners.upper_bound``.
+1 m from the start: no episode, however driven, returns more than ``planners.robot.upper_bound``.
 """
 
 import math

@@ -66,7 +66,7 @@ def test_controller_params_are_validated():
 @pytest.mark.parametrize("seed", [1_000_001, 1_000_097])
 def test_timed_maps_the_calibrated_orders_fail_have_a_candidate_that_enters_every_zone(seed):
     # Every calibrated-model order ends early on these two maps; the straight-line model at
-    # about the real pace (planners.tasks.DEADLINE_SCALES) finds orders that keep the deadlines.
+    # about the real pace (planners.robot.tasks.DEADLINE_SCALES) finds orders that keep the deadlines.
     inst = envs.make_instance("TimedTSP", seed)
     plans = candidate_plans(inst)
     results = run_plans([inst] * len(plans), plans)
