@@ -20,8 +20,11 @@ What each run keeps (``benchmarks/results/study_runs/reference/<task>/<method>/s
 * ``checkpoint.pt``: the full resume state, only while the run is unfinished: with ``--finish`` it is
   deleted once the run reaches its last point (``--until``), so a study resumes on any machine
   from what is committed and a finished run keeps no optimiser state;
-* every evaluated episode in ``benchmarks/results/study_store.sqlite`` (method ``<method>@<frames>``,
-  train seed = the run's seed), which ``combrl report --store`` reads.
+* every evaluated episode in ``benchmarks/results/study_store_<task>.sqlite`` (method
+  ``<method>@<frames>``, train seed = the run's seed), which ``combrl report --store`` reads; a
+  Zone-goals point's episodes under rule-based high levels (``<method>@<frames>[<rule>]``) in
+  ``study_store_<task>_high_level.sqlite``. Returns and zone entries only, no paths or per-step
+  rewards (``evaluate(traces=False)``), and one file per task and kind: each stays a few MB.
 
 The study goes breadth-first (every method and seed to the first frame count, then the next), and
 writes the CSVs after every point, so a stopped study loses at most the point in progress.
@@ -41,6 +44,7 @@ import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from ship_study_scores import study_store
 
 from combrl import envs
 from combrl.envs._io import atomic_write
@@ -53,7 +57,7 @@ from combrl.rl import PRESET_CONTROLLERS, PRESETS, Trainer, preset
 from combrl.rl.training import trainer_class
 
 RESULTS = Path("benchmarks/results")
-STORE = RESULTS / "study_store.sqlite"
+
 METHODS: dict[str, tuple[str, str]] = {name: (name, PRESET_CONTROLLERS.get(name, "flat")) for name in PRESETS}
 METHODS["plan-following"] = ("ppo-0.99", "plan-following")
 """name -> (preset, controller). A method may add ``+FIELD=VALUE`` overrides to a name, e.g.
@@ -108,8 +112,9 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=8, help="updates between evaluation-map curve points")
     parser.add_argument("--eval-maps", type=int, default=10)
     parser.add_argument("--runs", type=Path, default=RESULTS / "study_runs" / "reference")
-    parser.add_argument("--store", type=Path, default=STORE)
+    parser.add_argument("--stores", type=Path, default=None, help="folder of the study stores (default: the results')")
     args = parser.parse_args()
+    args.stores = RESULTS if args.stores is None else args.stores
     for method in args.methods:  # every name and override checked before anything trains
         method_setup(method)
     task = envs.canonical_task_name(args.task)
@@ -134,7 +139,7 @@ def main() -> None:
                 rows = [r for r in rows if not (_is(r, method, seed) and r["frames"] == row["frames"])]
                 rows.append(row)
                 print(row, flush=True)
-                _write(rows, out, task, args.store)
+                _write(rows, out, task, study_store(args.stores, task))
                 _update_docs()
 
 
@@ -183,11 +188,10 @@ def _point(task: str, method: str, seed: int, frames: int, args: argparse.Namesp
         config = trainer.config
     finally:
         trainer.close()
-    ablation = {}
-    with BestKnownStore(args.store) as store:
 
-        def evaluated(high_level: str = "learned") -> Any:
-            suffix = "" if high_level == "learned" else f"[{high_level}]"
+    def evaluated(high_level: str = "learned") -> Any:
+        learned = high_level == "learned"
+        with BestKnownStore(study_store(args.stores, task, high_level=not learned)) as store:
             return evaluate(
                 str(point),
                 task,
@@ -195,17 +199,19 @@ def _point(task: str, method: str, seed: int, frames: int, args: argparse.Namesp
                 episodes=args.episodes,
                 seed=0,
                 store=store,
-                method=f"{method}@{trainer.frames}{suffix}",
+                method=f"{method}@{trainer.frames}" + ("" if learned else f"[{high_level}]"),
                 train_seed=seed,
                 version=combrl_version(),
                 high_level=high_level,
+                traces=False,
             )
 
-        result = evaluated()
-        if controller == "zone-goals" and "+" not in method:
-            rules = ["uniform", "nearest"] + (["earliest-deadline"] if task == "TimedTSP" else [])
-            for rule in rules:
-                ablation[f"high_{rule.replace('-', '_')}"] = float(evaluated(rule).returns.mean())
+    result = evaluated()
+    ablation = {}
+    if controller == "zone-goals" and "+" not in method:
+        rules = ["uniform", "nearest"] + (["earliest-deadline"] if task == "TimedTSP" else [])
+        for rule in rules:
+            ablation[f"high_{rule.replace('-', '_')}"] = float(evaluated(rule).returns.mean())
     if last:
         (run / "checkpoint.pt").unlink()  # finished: the points and logs are the evidence
     return {

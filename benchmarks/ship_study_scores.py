@@ -1,5 +1,5 @@
 """Ship the studies' points with the package: every evaluation episode of the reference learner's
-study (``benchmarks/results/study_store.sqlite``) as ``evaluation/data/study_scores.json.gz``, so that
+study (``benchmarks/results/study_store_<task>*.sqlite``) as ``evaluation/data/study_scores.json.gz``, so that
 ``combrl report`` shows them beside a user's methods (``--compare studies``) with the same statistics.
 
 One entry per (task, method at frames, training seed): the study CSV's provenance (learner,
@@ -28,6 +28,13 @@ OUT = Path(__file__).resolve().parents[1] / "evaluation" / "data" / "study_score
 POINT = re.compile(r"^(?P<method>.+)@(?P<frames>\d+)(?:\[(?P<high>[\w-]+)\])?$")
 
 
+def study_store(folder: Path, task: str, high_level: bool = False) -> Path:
+    """The study store of ``task`` in ``folder``: the points' episodes, or (``high_level``) a
+    Zone-goals point's episodes under rule-based high levels. One file per task and kind keeps
+    each a few MB."""
+    return folder / f"study_store_{task}{'_high_level' if high_level else ''}.sqlite"
+
+
 def _provenance(task: str) -> dict[tuple[str, int, int], dict[str, str]]:
     """The study CSV's row of each reference-learner point, by (method, frames, seed)."""
     name = "learning_study" if task == "PointTSP" else f"learning_study_{task}"
@@ -39,42 +46,46 @@ def _provenance(task: str) -> dict[tuple[str, int, int], dict[str, str]]:
     return {(r["method"], int(r["frames"]), int(r["seed"])): r for r in rows}
 
 
-def study_points(store_path: Path = RESULTS / "study_store.sqlite") -> list[dict]:
-    """The points of the reference learner's studies, with their per-episode returns."""
+def study_points(folder: Path = RESULTS) -> list[dict]:
+    """The points of the reference learner's studies, with their per-episode returns: the study
+    stores in ``folder``, a task's points and then its high-level ablations."""
     points = []
-    with BestKnownStore(store_path) as store:
-        for task in envs.TASKS:
-            provenance = _provenance(task)
-            groups: defaultdict[tuple[str, int], list] = defaultdict(list)
-            for row in store.episodes(task=task):
-                groups[(row.method, row.train_seed)].append(row)
-            for (name, seed), rows in sorted(groups.items()):
-                match = POINT.match(name)
-                if match is None:
-                    continue
-                method, frames = match["method"], int(match["frames"])
-                row = provenance.get((method, frames, seed))
-                if row is None:
-                    continue  # only the reference learner's points, each with its CSV row
-                maps = sorted({r.instance_seed for r in rows})
-                episodes = sorted({(r.eval_seed, r.episode) for r in rows})
-                by_key = {(r.instance_seed, (r.eval_seed, r.episode)): r for r in rows}
-                points.append(
-                    {
-                        "task": task,
-                        "method": method,
-                        "high_level": match["high"] or "learned",
-                        "frames": frames,
-                        "seed": seed,
-                        "learner": row["learner"],
-                        "network": row["network"],
-                        "preset": row["preset"],
-                        "version": row["version"],
-                        "instance_seeds": maps,
-                        "returns": [[by_key[(i, e)].episode_return for e in episodes] for i in maps],
-                        "success": [[bool(by_key[(i, e)].success) for e in episodes] for i in maps],
-                    }
-                )
+    for task in envs.TASKS:
+        provenance = _provenance(task)
+        groups: defaultdict[tuple[str, int], list] = defaultdict(list)
+        for path in (study_store(folder, task), study_store(folder, task, high_level=True)):
+            if not path.is_file():
+                continue
+            with BestKnownStore(path, create=False) as store:
+                for row in store.episodes(task=task):
+                    groups[(row.method, row.train_seed)].append(row)
+        for (name, seed), rows in sorted(groups.items()):
+            match = POINT.match(name)
+            if match is None:
+                continue
+            method, frames = match["method"], int(match["frames"])
+            row = provenance.get((method, frames, seed))
+            if row is None:
+                continue  # only the reference learner's points, each with its CSV row
+            maps = sorted({r.instance_seed for r in rows})
+            episodes = sorted({(r.eval_seed, r.episode) for r in rows})
+            by_key = {(r.instance_seed, (r.eval_seed, r.episode)): r for r in rows}
+            points.append(
+                {
+                    "task": task,
+                    "method": method,
+                    "high_level": match["high"] or "learned",
+                    "frames": frames,
+                    "seed": seed,
+                    "learner": row["learner"],
+                    "network": row["network"],
+                    "preset": row["preset"],
+                    "version": row["version"],
+                    "instance_seeds": maps,
+                    "returns": [[by_key[(i, e)].episode_return for e in episodes] for i in maps],
+                    "success": [[bool(by_key[(i, e)].success) for e in episodes] for i in maps],
+                }
+            )
     return points
 
 

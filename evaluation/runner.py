@@ -280,6 +280,7 @@ def evaluate(
     version: str = "unknown",
     progress: bool = False,
     high_level: str = "learned",
+    traces: bool = True,
 ) -> EvaluationResult:
     """Evaluate ``policy`` on ``task``: ``episodes`` episodes on each instance seed.
 
@@ -288,6 +289,8 @@ def evaluate(
     ``progress`` shows a bar of episodes on a terminal. ``high_level``: a Zone-goals checkpoint's
     goals from its learned high level or from a rule with the same low level (``uniform``,
     ``nearest``, ``earliest-deadline``: an ablation, recorded as ``<method>[<rule>]``).
+    ``traces``: record each episode's rewards, and the robot's path on the first map, for a
+    report's figures (False: the returns and entries only, about a tenth of the bytes).
     """
     task = envs.canonical_task_name(task)
     if episodes < 1:
@@ -328,8 +331,8 @@ def evaluate(
         factory(env, seed),
         obs,
         gamma=EVAL_GAMMA,
-        record_trajectories=range(episodes),
-        record_rewards=True,
+        record_trajectories=range(episodes) if traces else False,
+        record_rewards=traces,
         progress=f"{method} on {task}" if progress else None,
     )
     env.close()

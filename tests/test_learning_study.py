@@ -35,7 +35,7 @@ def study(tmp_path, monkeypatch):
 
 
 def _run(module, tmp_path, *args):
-    argv = ["learning_study.py", "--runs", str(tmp_path / "runs"), "--store", str(tmp_path / "store.sqlite"), *args]
+    argv = ["learning_study.py", "--runs", str(tmp_path / "runs"), "--stores", str(tmp_path), *args]
     old, sys.argv = sys.argv, argv
     try:
         module.main()
@@ -63,10 +63,11 @@ def test_a_study_over_seeds_resumes_and_keeps_its_evidence(study, tmp_path):
     assert sorted(p.name for p in (run0 / "points").iterdir()) == ["256.pt", "512.pt"]
     assert not (run0 / "checkpoint.pt").exists() and not (run1 / "checkpoint.pt").exists()
     assert all(r["eval_return_mean"] != "" for r in _rows(run0 / "progress.csv"))
-    with BestKnownStore(tmp_path / "store.sqlite") as store:
+    with BestKnownStore(tmp_path / "study_store_TimedTSP.sqlite") as store:
         assert {(e.train_seed, e.method) for e in store.episodes(task="TimedTSP")} == {
             (0, "ppo-0.99@256"), (0, "ppo-0.99@512"), (1, "ppo-0.99@256"),
         }  # fmt: skip
+        assert store.traces("TimedTSP") == []  # returns and entries only: the stores stay small
     seeds = _rows(tmp_path / "learning_study_TimedTSP_seeds.csv")
     first = next(r for r in seeds if r["frames"] == "256")
     assert first["seeds"] == "0 1" and float(first["ci_low"]) <= float(first["eval_return_mean"]) <= float(
