@@ -9,12 +9,21 @@ STAMP  := $(VENV)/.installed
 
 # pyproject.toml declares ranges for users; the Makefile installs the exact versions of
 # constraints.txt, with every extra (Ray for the grid, python-tsp, Stable-Baselines3) and the test tools.
+# pip installs uv, and uv the rest: the same packages, in a third of pip's time. uv does not read
+# pip's configuration, so pip's find-links (where a machine keeps wheels, e.g. torch's CPU build)
+# are passed on. Bytecode is compiled at install, as pip does: where PYTHONDONTWRITEBYTECODE is
+# set, nothing else would cache it, and every process of the suite would compile torch again.
+ifdef PIP_FIND_LINKS
+export UV_FIND_LINKS ?= $(PIP_FIND_LINKS)
+endif
+UV_INSTALL = $(1)/bin/uv pip install --quiet --compile-bytecode --python $(1)/bin/python
+
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet uv -c constraints.txt
 	# torch first and pinned: the CPU wheel on this machine's disk, not a CUDA download.
-	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[all,test]' -c constraints.txt
+	$(call UV_INSTALL,$(VENV)) torch==2.13.0
+	$(call UV_INSTALL,$(VENV)) -e '.[all,test]' -c constraints.txt
 	@$(BIN)/python -c "import numpy; assert numpy.__version__.startswith('2.'), numpy.__version__"
 	touch $(STAMP)
 
@@ -48,9 +57,9 @@ lint: $(STAMP)
 LOWEST := .venv-lowest
 test-lowest:
 	$(PYTHON) -m venv $(LOWEST)
-	$(LOWEST)/bin/pip install --quiet --upgrade pip
-	$(LOWEST)/bin/pip install --quiet torch==2.13.0
-	$(LOWEST)/bin/pip install --quiet -e '.[all,test]' -c constraints-lowest.txt
+	$(LOWEST)/bin/pip install --quiet uv -c constraints.txt
+	$(call UV_INSTALL,$(LOWEST)) torch==2.13.0
+	$(call UV_INSTALL,$(LOWEST)) -e '.[all,test]' -c constraints-lowest.txt
 	$(LOWEST)/bin/python -m pytest -q -n auto -p no:cacheprovider
 
 test-slow: $(STAMP)
