@@ -225,10 +225,28 @@ class PaperActorCritic(PaperEncoder):
         self.critic_hidden = nn.Linear(hidden, hidden)
         self.critic_out = nn.Linear(hidden, 2 if value_distribution else 1)
         self.value_distribution = value_distribution
+        self._inference_product: tuple[tuple[int, ...], tuple[torch.Tensor, torch.Tensor]] | None = None
+
+    def _product_factors(self) -> tuple[torch.Tensor, ...]:
+        return (self.g.weight, self.g.bias, self.f_out.weight, self.f_out.bias, self.actor_hidden.weight,
+                self.actor_hidden.bias, self.critic_hidden.weight, self.critic_hidden.bias)  # fmt: skip
 
     def hidden_input(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(K, k) with concat(actor_hidden(w), critic_hidden(w)) = concat(x, pooled) Kᵀ + k for
-        w = g(concat(x, f_out(pooled))): the product of the three linear maps."""
+        w = g(concat(x, f_out(pooled))): the product of the three linear maps.
+
+        Without gradients (acting, evaluating) the product is kept until a factor changes (an
+        optimiser step or a load writes them in place, which bumps their version): with one
+        observation a step, forming it (a few h³ FLOPs) would cost more than the network."""
+        if torch.is_grad_enabled():
+            self._inference_product = None
+            return self._hidden_input()
+        key = tuple(x for t in self._product_factors() for x in (id(t), t.data_ptr(), t._version))
+        if self._inference_product is None or self._inference_product[0] != key:
+            self._inference_product = (key, self._hidden_input())
+        return self._inference_product[1]
+
+    def _hidden_input(self) -> tuple[torch.Tensor, torch.Tensor]:
         agent_dim = self.f_agent.in_features
         g_agent, g_pooled = self.g.weight[:, :agent_dim], self.g.weight[:, agent_dim:]
         both = torch.cat([self.actor_hidden.weight, self.critic_hidden.weight])  # [2h, h]

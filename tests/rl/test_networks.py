@@ -196,3 +196,30 @@ def test_device_cuda_without_a_gpu_is_a_clear_error_and_auto_falls_back(tmp_path
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--device cuda: this machine has no usable CUDA GPU" in err
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+def test_acting_without_gradients_reuses_the_product_until_a_weight_changes():
+    """The inference cache of the three-map product (PaperActorCritic.hidden_input) gives exactly
+    the outputs of recomputing it, and an optimiser step or a load of other weights refreshes it."""
+    torch.manual_seed(0)
+    net = PaperActorCritic(8, 7, hidden=32)
+    agent, zones = torch.randn(5, 8), torch.randn(5, 15, 7)
+
+    def fresh(weights) -> torch.Tensor:  # a network that never cached anything, with these weights
+        other = PaperActorCritic(8, 7, hidden=32)
+        other.load_state_dict(weights)
+        return other(agent, zones).mean.detach()
+
+    with torch.no_grad():
+        first = net(agent, zones).mean
+        assert torch.equal(first, net(agent, zones).mean) and torch.equal(first, fresh(net.state_dict()))
+    optimiser = torch.optim.Adam(net.parameters(), lr=0.1)
+    net(agent, zones).mean.sum().backward()
+    optimiser.step()
+    with torch.no_grad():
+        stepped = net(agent, zones).mean
+    assert not torch.equal(stepped, first) and torch.equal(stepped, fresh(net.state_dict()))
+    other = PaperActorCritic(8, 7, hidden=32)
+    net.load_state_dict(other.state_dict())
+    with torch.no_grad():
+        assert torch.equal(net(agent, zones).mean, other(agent, zones).mean)
