@@ -144,19 +144,17 @@ def main() -> None:
 
 
 def _update_docs() -> None:
-    """The README's results table, docs/studies.md's table of points and the package's study scores
-    are made from the results files: when this study writes the committed ones, it writes those
-    again too (tests fail when they differ), so each commit of study results carries its own docs."""
+    """The docs' generated blocks (the README's results table, docs/studies.md's tables, ...) and
+    the package's study scores are made from the results files: when this study writes the
+    committed ones, it writes those again too (tests fail when they differ), so each commit of
+    study results carries its own docs."""
     if RESULTS.resolve() != (Path(__file__).resolve().parent / "results"):
         return  # a study into another folder (a test's) leaves the repository's docs alone
     import readme_results
     import ship_study_scores
 
     ship_study_scores.write()  # the package's copy of the study points (combrl report --compare studies)
-    root = Path(__file__).resolve().parents[1]
-    for page, update in ((root / "README.md", readme_results.with_table),
-                         (root / "docs" / "studies.md", readme_results.with_studies_table)):  # fmt: skip
-        atomic_write(page, update(page.read_text()))
+    readme_results.write_pages()
 
 
 def _is(row: dict, method: str, seed: int) -> bool:

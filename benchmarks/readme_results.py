@@ -4,17 +4,18 @@ committed results files (never typed in).
 Per task: the shipped best-known scores and certified bounds (``evaluation/data/best_known.json.gz``,
 means over the 100 evaluation maps), the paper's best reported learned method
 (``evaluation/data/paper_scores.json``) and the best learned point of this toolkit's studies
-(``benchmarks/results/learning_study*.csv``). ``--write`` puts it into README.md between its markers;
-the test suite fails when the README's copy differs from what this prints.
+(``benchmarks/results/learning_study*.csv``). The other blocks (:data:`BLOCKS`) are the docs' tables
+of measured figures. ``--write`` puts each between its markers in its page; the test suite fails
+when a page's copy differs from what this makes.
 
-    python benchmarks/readme_results.py --write README.md --write-studies docs/studies.md \
-        --write-speed docs/speed.md --write-planners docs/planners.md --write-training docs/training.md
+    python benchmarks/readme_results.py --write
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -25,27 +26,11 @@ from combrl.evaluation.published import paper_scores
 from combrl.evaluation.references import shipped_references
 
 RESULTS = Path(__file__).resolve().parent / "results"
-START, END = "<!-- results table: benchmarks/readme_results.py -->", "<!-- end of results table -->"
-STUDY_START = "<!-- reference learner study table: benchmarks/readme_results.py -->"
-STUDY_END = "<!-- end of reference learner study table -->"
-SB3_START = "<!-- sb3 table: benchmarks/readme_results.py -->"
-SB3_END = "<!-- end of sb3 table -->"
-VERDICT_START = "<!-- reference learner verdict: benchmarks/readme_results.py -->"
-VERDICT_END = "<!-- end of reference learner verdict -->"
+ROOT = RESULTS.parents[1]
 SIGMA_CAP = 1.001
 """The paper network's largest σ (its std head is sigmoid + 1e-3)."""
-SCRIPTED_START = "<!-- scripted controller table: benchmarks/readme_results.py -->"
-SCRIPTED_END = "<!-- end of scripted controller table -->"
-BOUNDS_START = "<!-- best-known against bounds table: benchmarks/readme_results.py -->"
-BOUNDS_END = "<!-- end of best-known against bounds table -->"
 BOUND_GOALS = {"PointTSP": 0.90, "TimedTSP": 0.85, "ColourMatch": 0.95}
 """The mean best-known / certified bound each task's shipped references were asked to reach."""
-PLANNERS_START = "<!-- planner speed table: benchmarks/readme_results.py -->"
-PLANNERS_END = "<!-- end of planner speed table -->"
-TRAINING_START = "<!-- training speed table: benchmarks/readme_results.py -->"
-TRAINING_END = "<!-- end of training speed table -->"
-METHODS_START = "<!-- training speed per method table: benchmarks/readme_results.py -->"
-METHODS_END = "<!-- end of training speed per method table -->"
 
 
 def _csv(path: Path) -> list[dict[str, str]]:
@@ -306,6 +291,214 @@ def planners_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def evaluation_table() -> str:
+    """``benchmarks/results/evaluation.json`` as a table: each policy's evaluation against the env
+    stepped alone for as many steps, in the same run."""
+    import json
+
+    report = json.loads((RESULTS / "evaluation.json").read_text())
+    lines = ["| policy | env steps | wall time | env only | ratio |", "|---|---|---|---|---|"]
+    for r in report["results"]:
+        lines.append(
+            f"| {r['policy']} | {r['env_steps']:,} | {r['wall_s_median']:.1f} s | {r['env_only_s_median']:.1f} s | "
+            f"{r['ratio_to_env_only']:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def throughput_table() -> str:
+    """``benchmarks/results/env_throughput.json`` as a table: the batched env against MuJoCo
+    stepped alone and against Gymnasium's SyncVectorEnv, in the same run."""
+    import json
+
+    report = json.loads((RESULTS / "env_throughput.json").read_text())
+    lines = [
+        "| B | threads | raw MuJoCo | batched env | batched / raw | batched / SyncVectorEnv(16) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in report["results"]:
+        lines.append(
+            f"| {r['B']} | {r['threads']} | {r['raw_steps_per_s']:,.0f} | {r['batched_steps_per_s']:,.0f} | "
+            f"{r['batched_over_raw']:.2f} | {r['batched_over_sync16']:.1f} |"
+        )
+    return (
+        "\n".join(lines)
+        + f"\n\nSyncVectorEnv over 16 single envs: {report['sync16_steps_per_s']:,.0f} steps/s in the same run.\n"
+    )
+
+
+def tsptw_table() -> str:
+    """``benchmarks/results/tsptw_exact.json`` as a table: the exact TSPTW programme's median /
+    largest milliseconds per instance, by customers and window width."""
+    import json
+
+    report = json.loads((RESULTS / "tsptw_exact.json").read_text())
+    widths = sorted({r["width"] for r in report["results"]})
+    lines = [
+        "| customers | " + " | ".join(f"w = {w}" if i == 0 else str(w) for i, w in enumerate(widths)) + " |",
+        "|---" * (1 + len(widths)) + "|",
+    ]
+    for customers in sorted({r["customers"] for r in report["results"]}):
+        cells = {r["width"]: r for r in report["results"] if r["customers"] == customers}
+        row = [
+            f"{cells[w]['median_s'] * 1e3:.1f} / {cells[w]['max_s'] * 1e3:.1f}"
+            if w in cells and cells[w]["solved"]
+            else "—"
+            for w in widths
+        ]
+        lines.append(f"| {customers} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+EARLIER_FLAT = {
+    "ppo-0.99-paper": "paper, SPEC §8 as it is",
+    "ppo-0.99-paper-advnorm": "paper; + advantage normalisation",
+    "ppo-0.99-paper-freeheads": "paper; + the small network's heads: linear mean, free log std",
+    "ppo-0.99-paper-16x4000": "paper; + the reference's rollout: 16 envs × 4 000 steps per update",
+    "ppo-0.99-paper-noentropy": "paper; − the entropy bonus: coefficient 0",
+    "ppo-0.99-small": "small network, its day's settings: advantage normalisation, eps 1e-5, no value clipping",
+    "ppo-vd-1-small": "small network; PPO-VD γ 1",
+    "plan-following-small": "small network; goal-conditioned low level, the planner picks goals; no run folder was "
+    "kept: unverifiable",
+}
+"""The earlier learner's PointTSP runs, in the table's order, and what each changed."""
+
+
+def _earlier_sigma(method: str) -> str:
+    """The policy's σ at a run's last logged update (the geometric mean over the two action
+    dimensions, from the logged entropy, which the earlier learner summed over them)."""
+    log = [r for r in _csv(RESULTS / "study_runs" / method / "progress.csv") if r.get("entropy") not in (None, "")]
+    if not log:
+        return "not logged"
+    entropy = float(log[-1]["entropy"])
+    sigma = float(np.exp(entropy / 2 - 0.5 * np.log(2 * np.pi * np.e)))
+    if sigma >= 10:
+        return f"≈ {sigma:.0f} (no cap)"
+    return f"{sigma:.2f}" + (" (its cap, 1.001)" if sigma >= SIGMA_CAP - 0.002 else "")
+
+
+def _frames_columns(rows: list[dict[str, str]]) -> list[str]:
+    return sorted({r["frames"] for r in rows}, key=int)
+
+
+def _cell(row: dict[str, str] | None) -> str:
+    """A study point's mean return; ¹ marks one episode per map instead of the protocol's 5."""
+    if row is None:
+        return "—"
+    return f"{float(row['eval_return_mean']):.2f}" + ("¹" if row.get("episodes") == "1" else "")
+
+
+def earlier_flat_table() -> str:
+    """The earlier learner's PointTSP runs (``learning_study.csv``, learner ``earlier``), with the
+    policy's σ at each run's last logged update."""
+    rows = [r for r in _study_rows("PointTSP") if r["learner"] == "earlier"]
+    frames = _frames_columns(rows)
+    lines = [
+        "| run (network; what differs from the paper's learner) | "
+        + " | ".join(f"{int(f) / 1e6:.2f} M" for f in frames)
+        + " | policy std at the last update |",
+        "|---" * (2 + len(frames)) + "|",
+    ]
+    for method, what in EARLIER_FLAT.items():
+        points = {r["frames"]: r for r in rows if r["method"] == method}
+        if points:
+            cells = " | ".join(_cell(points.get(f)) for f in frames)
+            sigma = "" if method.startswith("plan-following") else _earlier_sigma(method)
+            lines.append(f"| {method} ({what}) | {cells} | {sigma} |")
+    return "\n".join(lines) + "\n"
+
+
+def earlier_hierarchy_table() -> str:
+    """The earlier learner's TimedTSP runs of every method but plan-following
+    (``learning_study_TimedTSP.csv``, learner ``earlier``)."""
+    rows = [r for r in _study_rows("TimedTSP") if r["learner"] == "earlier" and r["method"] != "plan-following-small"]
+    frames = _frames_columns(rows)
+    last = frames[-1]
+    lines = [
+        "| method | "
+        + " | ".join(f"{int(f) / 1e6:.2f} M" for f in frames)
+        + f" | episodes completed at {int(last) / 1e6:.2f} M |",
+        "|---" * (2 + len(frames)) + "|",
+    ]
+    for method in dict.fromkeys(r["method"] for r in rows):
+        points = {r["frames"]: r for r in rows if r["method"] == method}
+        cells = " | ".join(_cell(points.get(f)) for f in frames)
+        done = f"{float(points[last]['eval_success']) * 100:.1f} %" if last in points else "—"
+        lines.append(f"| {method} | {cells} | {done} |")
+    return "\n".join(lines) + "\n"
+
+
+def plan_following_table() -> str:
+    """The earlier learner's plan-following runs on each task against today's scripted controller
+    (``scripted.json``)."""
+    import json
+
+    scripted = json.loads((RESULTS / "scripted.json").read_text())["tasks"]
+    lines = [
+        "| task | 1 M | 2 M | 5 M | last | episodes completed there | scripted controller | learned / scripted |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for task in envs.TASKS:
+        rows = sorted(
+            (r for r in _study_rows(task) if r["method"] == "plan-following-small"), key=lambda r: int(r["frames"])
+        )
+        if not rows:
+            continue
+        first = [_cell(r) for r in rows[:3]]
+        last = rows[-1]
+        ratio = float(last["eval_return_mean"]) / scripted[task]["return_mean"]
+        lines.append(
+            f"| {task} | {' | '.join(first)} | {_cell(last)} ({int(last['frames']) / 1e6:.2f} M) | "
+            f"{float(last['eval_success']) * 100:.1f} % | {scripted[task]['return_mean']:.2f} | {ratio:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+BLOCKS: dict[str, list[tuple[str, Callable[[], str]]]] = {
+    "README.md": [("results table", headline_table), ("reference learner verdict", verdict)],
+    "docs/studies.md": [
+        ("reference learner study table", studies_table),
+        ("earlier flat PPO table", earlier_flat_table),
+        ("earlier hierarchical table", earlier_hierarchy_table),
+        ("plan-following table", plan_following_table),
+    ],
+    "docs/speed.md": [("env throughput table", throughput_table), ("sb3 table", sb3_table)],
+    "docs/planners.md": [
+        ("scripted controller table", scripted_table),
+        ("best-known against bounds table", bounds_table),
+        ("planner speed table", planners_table),
+        ("TSPTW table", tsptw_table),
+    ],
+    "docs/training.md": [
+        ("training speed table", training_table),
+        ("training speed per method table", training_methods_table),
+    ],
+    "docs/evaluation.md": [("evaluation speed table", evaluation_table)],
+}
+"""Every generated block: page (from the repository root) -> (block name, what writes it). A block
+lies between ``<!-- NAME: benchmarks/readme_results.py -->`` and ``<!-- end of NAME -->``."""
+
+
+def updated(page: str, text: str) -> str:
+    """``text`` of ``page`` (a key of :data:`BLOCKS`) with every generated block made again."""
+    for name, make in BLOCKS[page]:
+        text = _between(text, f"<!-- {name}: benchmarks/readme_results.py -->", f"<!-- end of {name} -->", make())
+    return text
+
+
+def write_pages(root: Path = ROOT, pages: Iterable[str] = BLOCKS) -> list[Path]:
+    """Write the generated blocks into ``pages`` under ``root``; returns the pages that changed."""
+    changed = []
+    for page in pages:
+        path = root / page
+        text = path.read_text()
+        new = updated(page, text)
+        if new != text:
+            atomic_write(path, new)
+            changed.append(path)
+    return changed
+
+
 def _between(text: str, start: str, end: str, table: str) -> str:
     head, found, rest = text.partition(start + "\n")
     _, found_end, tail = rest.partition(end)
@@ -314,58 +507,22 @@ def _between(text: str, start: str, end: str, table: str) -> str:
     return head + start + "\n" + table + end + tail
 
 
-def with_table(readme: str) -> str:
-    """``readme`` with the text between the markers replaced by today's table (and the reference
-    learner's verdict under it)."""
-    return _between(_between(readme, START, END, headline_table()), VERDICT_START, VERDICT_END, verdict())
-
-
-def with_studies_table(page: str) -> str:
-    """``docs/studies.md`` with its table of the reference learner's points brought up to date."""
-    return _between(page, STUDY_START, STUDY_END, studies_table())
-
-
-def with_sb3_table(page: str) -> str:
-    """``docs/speed.md`` with the SB3 benchmark's table from its JSON."""
-    return _between(page, SB3_START, SB3_END, sb3_table())
-
-
-def with_planners_table(page: str) -> str:
-    """``docs/planners.md`` with the scripted controller's and the planner benchmark's tables."""
-    page = _between(page, SCRIPTED_START, SCRIPTED_END, scripted_table())
-    page = _between(page, BOUNDS_START, BOUNDS_END, bounds_table())
-    return _between(page, PLANNERS_START, PLANNERS_END, planners_table())
-
-
-def with_training_tables(page: str) -> str:
-    """``docs/training.md`` with its two speed tables from the training benchmark's JSON."""
-    page = _between(page, TRAINING_START, TRAINING_END, training_table())
-    return _between(page, METHODS_START, METHODS_END, training_methods_table())
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--write", type=Path, help="put the table into this README")
-    parser.add_argument("--write-studies", type=Path, help="put the study table into this page (docs/studies.md)")
-    parser.add_argument("--write-speed", type=Path, help="put the SB3 benchmark's table into this page (docs/speed.md)")
-    parser.add_argument("--write-planners", type=Path, help="put the planner speed table into docs/planners.md")
-    parser.add_argument("--write-training", type=Path, help="put the training speed tables into docs/training.md")
+    parser.add_argument("--write", action="store_true", help="write every generated block into its page")
+    parser.add_argument("--check", action="store_true", help="exit 1 when a page's blocks are not the results'")
     args = parser.parse_args()
-    if all(
-        page is None
-        for page in (args.write, args.write_studies, args.write_speed, args.write_planners, args.write_training)
-    ):
+    if args.write:
+        for path in write_pages():
+            print(f"wrote {path.relative_to(ROOT)}")
+    elif args.check:
+        stale = [page for page in BLOCKS if updated(page, (ROOT / page).read_text()) != (ROOT / page).read_text()]
+        if stale:
+            raise SystemExit(
+                f"stale generated blocks in {', '.join(stale)}: run python benchmarks/readme_results.py --write"
+            )
+    else:
         print(headline_table() + "\n" + studies_table(), end="")
-    if args.write is not None:
-        atomic_write(args.write, with_table(args.write.read_text()))
-    if args.write_studies is not None:
-        atomic_write(args.write_studies, with_studies_table(args.write_studies.read_text()))
-    if args.write_speed is not None:
-        atomic_write(args.write_speed, with_sb3_table(args.write_speed.read_text()))
-    if args.write_planners is not None:
-        atomic_write(args.write_planners, with_planners_table(args.write_planners.read_text()))
-    if args.write_training is not None:
-        atomic_write(args.write_training, with_training_tables(args.write_training.read_text()))
 
 
 if __name__ == "__main__":

@@ -133,17 +133,8 @@ def test_the_readme_results_table_is_the_committed_results():
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    readme, studies = (ROOT / "README.md").read_text(), (ROOT / "docs" / "studies.md").read_text()
-    speed = (ROOT / "docs" / "speed.md").read_text()
-    fix = (
-        "run: python benchmarks/readme_results.py --write README.md --write-studies docs/studies.md "
-        "--write-speed docs/speed.md --write-planners docs/planners.md --write-training docs/training.md"
-    )
-    assert module.with_table(readme) == readme, fix
-    assert module.with_studies_table(studies) == studies, fix
-    assert module.with_sb3_table(speed) == speed, fix
-    training = (ROOT / "docs" / "training.md").read_text()
-    assert module.with_training_tables(training) == training, fix
-    planners = (ROOT / "docs" / "planners.md").read_text()
-    assert module.with_planners_table(planners) == planners, fix
+    for page in module.BLOCKS:
+        text = (ROOT / page).read_text()
+        assert module.updated(page, text) == text, f"{page}: run python benchmarks/readme_results.py --write"
+    readme = (ROOT / "README.md").read_text()
     assert len(readme.splitlines()) <= 150
