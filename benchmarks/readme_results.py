@@ -350,6 +350,69 @@ def tsptw_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def bound_speed_table() -> str:
+    """``benchmarks/results/bounds.json`` as a table: the straight-line and the inertial bound's
+    time per map and how much the inertial one lowers the bound, per task."""
+    import json
+
+    report = json.loads((RESULTS / "bounds.json").read_text())
+    lines = [
+        "| task | straight-line bound, ms a map | inertial bound, ms a map | inertial / straight-line time | "
+        "straight-line bound | inertial bound | lowered by |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task, r in report["tasks"].items():
+        lines.append(
+            f"| {task} | {r['straight_ms_median']:.1f} | {r['inertial_ms_median']:,.0f} | "
+            f"{r['inertial_over_straight_time']:.0f}× | {r['straight_bound_mean']:.2f} | "
+            f"{r['inertial_bound_mean']:.2f} | {r['tightening_mean']:.2f} |"
+        )
+    tables = f"The certificate tables are built once per process, in {report['certificate_tables_s']:.1f} s."
+    return "\n".join(lines) + "\n\n" + tables + "\n"
+
+
+def collection_shape_table() -> str:
+    """The collection shapes timed in one run (``learner_speed_old_vs_new.jsonl``, the rows
+    without a ``pair``, in the order they ran): collection and update time per update."""
+    import json
+
+    rows = [json.loads(line) for line in (RESULTS / "learner_speed_old_vs_new.jsonl").read_text().splitlines()]
+    lines = ["| task | learner, collection | envs | collection s | update s | frames/s |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        if r.get("pair") is None:
+            lines.append(
+                f"| {r['task']} | {r['label']} | {r['num_envs']} | {r['collect_s']:.1f} | {r['update_s']:.1f} | "
+                f"{r['frames_per_s']:,.0f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def learner_speed_table() -> str:
+    """The old learner against the new, timed alternately (``learner_speed_old_vs_new.jsonl``, the
+    rows with a ``pair``): new / old per pair and task, frames/s, collection and update time."""
+    import json
+
+    rows = [json.loads(line) for line in (RESULTS / "learner_speed_old_vs_new.jsonl").read_text().splitlines()]
+    rows = [r for r in rows if r.get("pair") is not None]
+    lines = [
+        "| task | pair | old frames/s | new frames/s | new / old frames/s | new / old collection time | "
+        "new / old update time |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task in envs.TASKS:
+        for pair in sorted({r["pair"] for r in rows if r["task"] == task}):
+            old, new = (
+                next(r for r in rows if (r["task"], r["pair"]) == (task, pair) and r["label"].startswith(label))
+                for label in ("old", "new")
+            )
+            lines.append(
+                f"| {task} | {pair} | {old['frames_per_s']:,.0f} | {new['frames_per_s']:,.0f} | "
+                f"{new['frames_per_s'] / old['frames_per_s']:.2f} | {new['collect_s'] / old['collect_s']:.2f} | "
+                f"{new['update_s'] / old['update_s']:.2f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 EARLIER_FLAT = {
     "ppo-0.99-paper": "paper, SPEC §8 as it is",
     "ppo-0.99-paper-advnorm": "paper; + advantage normalisation",
@@ -468,10 +531,13 @@ BLOCKS: dict[str, list[tuple[str, Callable[[], str]]]] = {
         ("best-known against bounds table", bounds_table),
         ("planner speed table", planners_table),
         ("TSPTW table", tsptw_table),
+        ("bound speed table", bound_speed_table),
     ],
     "docs/training.md": [
         ("training speed table", training_table),
         ("training speed per method table", training_methods_table),
+        ("collection shape table", collection_shape_table),
+        ("learner speed table", learner_speed_table),
     ],
     "docs/evaluation.md": [("evaluation speed table", evaluation_table)],
 }
