@@ -9,12 +9,15 @@ STAMP  := $(VENV)/.installed
 
 # pyproject.toml declares ranges for users; the Makefile installs the exact versions of
 # constraints.txt, with every extra (Ray for the grid, python-tsp, Stable-Baselines3) and the test tools.
-# pip installs uv, and uv the rest: the same packages, in a third of pip's time. uv does not read
-# pip's configuration, so pip's find-links (where a machine keeps wheels, e.g. torch's CPU build)
-# are passed on. Bytecode is compiled at install, as pip does: where PYTHONDONTWRITEBYTECODE is
-# set, nothing else would cache it, and every process of the suite would compile torch again.
+# pip installs uv, and uv the rest: the same packages, in about two thirds of pip's time. uv reads
+# no pip configuration: the find-links in PIP_FIND_LINKS (where a machine keeps wheels, e.g. torch's
+# CPU build) are passed on as UV_FIND_LINKS (comma-separated); pip.conf's other settings are not.
+# Bytecode is compiled at install, as pip does: where PYTHONDONTWRITEBYTECODE is set, nothing else
+# would cache it, and every process of the suite would compile torch again.
+comma := ,
+space := $(subst ,, )
 ifdef PIP_FIND_LINKS
-export UV_FIND_LINKS ?= $(PIP_FIND_LINKS)
+export UV_FIND_LINKS ?= $(subst $(space),$(comma),$(strip $(PIP_FIND_LINKS)))
 endif
 UV_INSTALL = $(1)/bin/uv pip install --quiet --compile-bytecode --python $(1)/bin/python
 

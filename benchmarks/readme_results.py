@@ -377,12 +377,19 @@ def collection_shape_table() -> str:
     import json
 
     rows = [json.loads(line) for line in (RESULTS / "learner_speed_old_vs_new.jsonl").read_text().splitlines()]
-    lines = ["| task | learner, collection | envs | collection s | update s | frames/s |", "|---|---|---|---|---|---|"]
+    lines = [
+        "| run | task | learner, collection | envs | collection s | update s | frames/s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    run, seen = 1, set()
     for r in rows:
         if r.get("pair") is None:
+            if (r["task"], r["label"]) in seen:  # a shape timed again: the next run began
+                run, seen = run + 1, set()
+            seen.add((r["task"], r["label"]))
             lines.append(
-                f"| {r['task']} | {r['label']} | {r['num_envs']} | {r['collect_s']:.1f} | {r['update_s']:.1f} | "
-                f"{r['frames_per_s']:,.0f} |"
+                f"| {run} | {r['task']} | {r['label']} | {r['num_envs']} | {r['collect_s']:.1f} | "
+                f"{r['update_s']:.1f} | {r['frames_per_s']:,.0f} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -507,7 +514,8 @@ def plan_following_table() -> str:
         )
         if not rows:
             continue
-        first = [_cell(r) for r in rows[:3]]
+        # Each column's point is the first update boundary at or past its frame count.
+        first = [_cell(next((r for r in rows if int(r["frames"]) >= f), None)) for f in (1e6, 2e6, 5e6)]
         last = rows[-1]
         ratio = float(last["eval_return_mean"]) / scripted[task]["return_mean"]
         lines.append(

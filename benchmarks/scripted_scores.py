@@ -1,7 +1,7 @@
 """The scripted controller's scores on the 100 evaluation maps per task (what ``combrl solve``
 records): mean return, mean certified upper bound, their ratio, success, and the wall time of the
 planning, bounds and driving, each task in one run. docs/planners.md's first table is written from
-the JSON by ``benchmarks/readme_results.py --write-planners docs/planners.md``.
+the JSON by ``benchmarks/readme_results.py --write``.
 
     python benchmarks/scripted_scores.py --out benchmarks/results/scripted.json
 """

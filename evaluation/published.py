@@ -5,7 +5,7 @@ They are reference rows, never runs: they are not in any store, so they set no b
 no "new best", and every table that shows them labels them with their provenance. The paper's rows
 hold a mean only (no per-episode data exists for them); a study point holds the return of each of
 its episodes on the evaluation maps (``data/study_scores.json.gz``, written by
-``benchmarks/ship_study_scores.py`` from the study's store), so it gets the same statistics as a
+``benchmarks/ship_study_scores.py`` from the study's stores), so it gets the same statistics as a
 user's method.
 """
 

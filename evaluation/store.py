@@ -67,6 +67,10 @@ DEFAULT_STORE_PATH = Path("results/best_known.sqlite")
 _EPISODE_KEY = ("method", "train_seed", "task", "instance_seed", "eval_seed", "episode")
 _EPISODE_POLICY_SQL = "SELECT policy_id FROM episodes WHERE " + " AND ".join(f"{c} = ?" for c in _EPISODE_KEY)
 _RECORD_TRACE_SQL = "INSERT OR REPLACE INTO episode_traces VALUES (?, ?, ?, ?, ?, ?, ?, ?)"
+_DROP_TRACE_SQL = (
+    "DELETE FROM episode_traces WHERE method = ? AND train_seed = ? AND task = ? AND instance_seed = ? "
+    "AND eval_seed = ? AND episode = ?"
+)
 _RECORD_EPISODE_SQL = f"""
 INSERT OR REPLACE INTO episodes ({", ".join(EPISODE_COLUMNS)})
 VALUES ({", ".join("?" * len(EPISODE_COLUMNS))})
@@ -439,6 +443,11 @@ class BestKnownStore:
                         )
                 replaced = sum(found is not None for found in held)
                 conn.executemany(_RECORD_EPISODE_SQL, rows)
+                # An episode recorded again without its traces must not keep the earlier
+                # recording's: they would be read as this one's.
+                untraced = [k for k, ep in zip(keys, episodes, strict=True) if ep.path is None and ep.rewards is None]
+                if untraced and replaced and has_table(conn, "episode_traces"):
+                    conn.executemany(_DROP_TRACE_SQL, untraced)
                 if traces:
                     conn.execute(TRACES_SCHEMA)
                     conn.executemany(_RECORD_TRACE_SQL, traces)

@@ -15,7 +15,7 @@ policy's mean and standard deviation and the critic's value (PPO-VD: its mean an
 
 from __future__ import annotations
 
-from typing import NamedTuple, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import torch
 from torch import nn
@@ -225,7 +225,7 @@ class PaperActorCritic(PaperEncoder):
         self.critic_hidden = nn.Linear(hidden, hidden)
         self.critic_out = nn.Linear(hidden, 2 if value_distribution else 1)
         self.value_distribution = value_distribution
-        self._inference_product: tuple[tuple[int, ...], tuple[torch.Tensor, torch.Tensor]] | None = None
+        self._inference_product: tuple[tuple[Any, ...], tuple[torch.Tensor, torch.Tensor]] | None = None
 
     def _product_factors(self) -> tuple[torch.Tensor, ...]:
         return (self.g.weight, self.g.bias, self.f_out.weight, self.f_out.bias, self.actor_hidden.weight,
@@ -235,16 +235,29 @@ class PaperActorCritic(PaperEncoder):
         """(K, k) with concat(actor_hidden(w), critic_hidden(w)) = concat(x, pooled) Kᵀ + k for
         w = g(concat(x, f_out(pooled))): the product of the three linear maps.
 
-        Without gradients (acting, evaluating) the product is kept until a factor changes (an
-        optimiser step or a load writes them in place, which bumps their version): with one
-        observation a step, forming it (a few h³ FLOPs) would cost more than the network."""
-        if torch.is_grad_enabled():
+        Without gradients (acting, evaluating) the product is kept until a factor changes: an
+        optimiser step, a ``load_state_dict`` or any in-place write to a parameter bumps its
+        version (a write through ``.data`` or a numpy view does not: call :meth:`forget_product`
+        after one). With one observation a step, forming the product (a few h³ FLOPs) would cost
+        more than the network. Under autocast or a torch.func transform it is formed every call."""
+        if torch.is_grad_enabled() or any(torch.is_autocast_enabled(d) for d in _AUTOCAST_DEVICES):
             self._inference_product = None
             return self._hidden_input()
-        key = tuple(x for t in self._product_factors() for x in (id(t), t.data_ptr(), t._version))
+        try:
+            key = tuple((id(t), t.data_ptr(), t._version, t.dtype, t.device) for t in self._product_factors())
+        except RuntimeError:  # tensors without storage (vmap, functional_call): nothing to key on
+            return self._hidden_input()
         if self._inference_product is None or self._inference_product[0] != key:
             self._inference_product = (key, self._hidden_input())
         return self._inference_product[1]
+
+    def forget_product(self) -> None:
+        """Drop the kept product (after writing weights in a way their versions do not see)."""
+        self._inference_product = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()
+        return {**state, "_inference_product": None}  # a copy or a pickle forms its own
 
     def _hidden_input(self) -> tuple[torch.Tensor, torch.Tensor]:
         agent_dim = self.f_agent.in_features
@@ -281,6 +294,8 @@ class PaperActorCritic(PaperEncoder):
 
 NETWORKS = ("paper", "small")
 HEADS = ("reference", "free")
+_AUTOCAST_DEVICES = ("cpu", "cuda")
+"""Where autocast may change the product's dtype (it is then formed on every call)."""
 _WIDTHS = {"paper": 185, "small": 64}
 
 

@@ -520,5 +520,9 @@ def test_episode_traces_keep_their_path_and_rewards_with_the_episode(tmp_path):
         with pytest.raises(ValueError, match="path has shape"):
             store.record_episodes([row(2), row(3, path=path[:-1])])
         assert len(store.episodes()) == 3
+        # The same episode recorded again without traces (evaluate(traces=False)) keeps none of
+        # the earlier recording's: they would not be this episode's.
+        store.record_episodes([dataclasses.replace(row(0), length=3)])
+        assert [t.episode for t in store.traces("PointTSP")] == [4]
     with sqlite3.connect(tmp_path / "s.sqlite") as conn:  # the schema version did not move
         assert conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION

@@ -1,6 +1,7 @@
 """The paper's network (SPEC §8) against a literal, layer-by-layer implementation of it, its heads,
 its size, and the reference's value clipping by hand."""
 
+import copy
 import dataclasses
 import math
 
@@ -223,3 +224,20 @@ def test_acting_without_gradients_reuses_the_product_until_a_weight_changes():
     net.load_state_dict(other.state_dict())
     with torch.no_grad():
         assert torch.equal(net(agent, zones).mean, other(agent, zones).mean)
+    # Acting runs under inference_mode (the trainer's collection, the policies): the same cache.
+    with torch.inference_mode():
+        acted = net(agent, zones).mean
+        net.g.weight.mul_(0.5)  # an in-place write there bumps the version too
+        halved = net(agent, zones).mean
+    assert torch.equal(acted, other(agent, zones).mean.detach()) and not torch.equal(halved, acted)
+    assert torch.equal(halved, fresh(net.state_dict()))
+    # A copy forms its own product; autocast (another dtype) and torch.func transforms skip the cache.
+    assert copy.deepcopy(net)._inference_product is None
+    net.forget_product()
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        assert net(agent, zones).mean.dtype == torch.bfloat16
+    with torch.no_grad():
+        assert net(agent, zones).mean.dtype == torch.float32
+        ensemble = {k: torch.stack([v, v]) for k, v in net.named_parameters()}  # two copies, vmapped over
+        both = torch.func.vmap(lambda params: torch.func.functional_call(net, params, (agent, zones)).mean)(ensemble)
+        assert torch.allclose(both, fresh(net.state_dict()).expand(2, -1, -1), atol=1e-6)
