@@ -87,9 +87,11 @@ def test_bad_input_is_one_line_before_any_trial_starts(tmp_path, capsys, args, m
     assert not out.exists() and not ray.is_initialized()  # nothing written, Ray never started
 
 
+@pytest.mark.slow  # Ray's start and a worker's imports: about 45 s, a sixth of the fast suite
 def test_the_grid_command_runs_one_trial_end_to_end(tmp_path):
-    """The fast suite's one real grid: the CLI starts Ray, trains one tiny trial, evaluates it and
-    records its episodes (the longer grids, resumes and kills are in make test-slow).
+    """The CLI starts Ray, trains one tiny trial, evaluates it and records its episodes. Every
+    test that starts Ray is in make test-slow (CI runs it); the fast suite checks the grid's
+    parts without Ray: bad input before any trial, a trial resumed from its Tune checkpoint.
 
     Ray's temp folder names a cluster that died without ``ray stop`` (what a killed ``ray start``
     leaves): the grid starts a Ray of its own instead of waiting on the dead address."""
