@@ -86,3 +86,18 @@ def test_a_study_over_seeds_resumes_and_keeps_its_evidence(study, tmp_path):
     # Run again: every point is there, nothing is trained or evaluated twice.
     _run(study, tmp_path, *common, "--seeds", "0", "1", "--frames", "256", "512", "--until", "1=256", "--finish")
     assert [r for r in _rows(tmp_path / "learning_study_TimedTSP.csv") if r["method"] == "ppo-0.99"] == rows
+
+
+@pytest.mark.slow  # a Zone-goals point is evaluated four times: its high level and three rules
+def test_a_zone_goals_point_keeps_its_rule_based_high_levels_in_a_store_of_their_own(study, tmp_path):
+    _run(study, tmp_path, "--task", "TimedTSP", "--methods", "zone-goals", "--episodes", "1", "--eval-every", "0",
+         "--seeds", "0", "--frames", "256")  # fmt: skip
+    with BestKnownStore(tmp_path / "study_store_TimedTSP.sqlite") as store:
+        assert {e.method for e in store.episodes()} == {"zone-goals@256"}
+    with BestKnownStore(tmp_path / "study_store_TimedTSP_high_level.sqlite") as store:
+        assert {e.method for e in store.episodes()} == {
+            "zone-goals@256[uniform]", "zone-goals@256[nearest]", "zone-goals@256[earliest-deadline]",
+        }  # fmt: skip
+        assert store.traces("TimedTSP") == []
+    (row,) = _rows(tmp_path / "learning_study_TimedTSP.csv")
+    assert all(row[k] != "" for k in ("high_uniform", "high_nearest", "high_earliest_deadline"))
