@@ -79,14 +79,12 @@ def method_setup(method: str) -> tuple[str, str, dict[str, Any]]:
         raise SystemExit(f"method {method!r}: {error}") from None
 
 
-SCRIPTED = {"PointTSP": 25.48, "TimedTSP": 23.38, "ColourMatch": 19.60}
-"""The scripted controller's mean return on the 100 evaluation maps (the best-known store's)."""
-PAPER = {
-    "PointTSP": {"ppo-0.99": 23.48, "ppo-1": 20.35, "ppo-vd-1": 23.36, "zone-goals": 24.24, "xy-goals": 6.44},
-    "TimedTSP": {"ppo-0.99": 14.15, "ppo-1": 8.37, "ppo-vd-1": 16.19, "zone-goals": 21.95, "xy-goals": 2.07},
-    "ColourMatch": {"ppo-0.99": 16.45, "ppo-1": 15.55, "ppo-vd-1": 16.33, "zone-goals": 18.95, "xy-goals": 0.64},
-}
-"""The paper's reported means (SPEC §7; 100 M frames on PointTSP, 150 M on the others)."""
+def scripted_score(task: str) -> float:
+    """The scripted controller's mean return on the 100 evaluation maps (``results/scripted.json``,
+    ``benchmarks/scripted_scores.py``): the plots' reference line."""
+    path = Path(__file__).resolve().parent / "results" / "scripted.json"
+    return float(json.loads(path.read_text())["tasks"][task]["return_mean"])
+
 
 FIELDS = [
     "method", "learner", "network", "preset", "seed", "frames", "eval_return_mean", "eval_success",
@@ -325,7 +323,8 @@ def _write(rows: list[dict[str, Any]], out: Path, task: str, store_path: Path) -
             (r["frames"], r["eval_return_mean"]) for r in rows if r["method"] == method and r["learner"] == "earlier"
         )
         ax.plot(*zip(*pts, strict=True), ls=":", marker=".", alpha=0.6, label=f"{method} (earlier learner, 1 seed)")
-    ax.axhline(SCRIPTED[task], ls="--", color="0.5", label=f"scripted controller ({SCRIPTED[task]:.2f})")
+    scripted = scripted_score(task)
+    ax.axhline(scripted, ls="--", color="0.5", label=f"scripted controller ({scripted:.2f})")
     ax.set_xlabel("frames")
     ax.set_ylabel("mean return, 100 evaluation maps")
     ax.set_title(f"{task} learning study")
