@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -38,6 +40,16 @@ def _csv(path: Path) -> list[dict[str, str]]:
         return []
     with path.open() as handle:
         return list(csv.DictReader(handle))
+
+
+def _json(name: str) -> Any:
+    """A results file (``benchmarks/results/NAME``) as its JSON."""
+    return json.loads((RESULTS / name).read_text())
+
+
+def _jsonl(name: str) -> list[dict[str, Any]]:
+    """A results file of one JSON row a line."""
+    return [json.loads(line) for line in (RESULTS / name).read_text().splitlines()]
 
 
 def _study_rows(task: str, suffix: str = "") -> list[dict[str, str]]:
@@ -162,9 +174,7 @@ def headline_table() -> str:
 def sb3_table() -> str:
     """``benchmarks/results/sb3_vecenv.json`` as a table: env steps/s of SB3VecEnv against
     DummyVecEnv at each count."""
-    import json
-
-    report = json.loads((RESULTS / "sb3_vecenv.json").read_text())
+    report = _json("sb3_vecenv.json")
     lines = ["| envs | SB3VecEnv | DummyVecEnv | ratio |", "|---|---|---|---|"]
     for row in report["rows"]:
         lines.append(
@@ -176,9 +186,7 @@ def sb3_table() -> str:
 
 def training_table() -> str:
     """``benchmarks/results/training.json`` as a table: end-to-end PPO per network and task."""
-    import json
-
-    report = json.loads((RESULTS / "training.json").read_text())
+    report = _json("training.json")
     lines = [
         "| network (width, parameters) | task | frames/s | collection s / update | update s / update | "
         "update only, frames/s | env alone, frames/s | collection / env alone |",
@@ -197,9 +205,7 @@ def training_table() -> str:
 def training_methods_table() -> str:
     """``benchmarks/results/training_hrl.json`` as a table: each preset's end-to-end frames/s
     and its ratio to flat PPO's in the same run."""
-    import json
-
-    report = json.loads((RESULTS / "training_hrl.json").read_text())
+    report = _json("training_hrl.json")
     tasks = list(envs.TASKS)
     lines = ["| preset | trains | width | envs × steps | " + " | ".join(tasks) + " |", "|---" * (4 + len(tasks)) + "|"]
     for method, by_task in report["results"].items():
@@ -225,9 +231,7 @@ _BACKENDS = {
 def scripted_table() -> str:
     """``benchmarks/results/scripted.json`` as a table: the scripted controller on the evaluation
     maps against the certified bounds, beside the paper's best learned method."""
-    import json
-
-    report = json.loads((RESULTS / "scripted.json").read_text())
+    report = _json("scripted.json")
     lines = [
         "| task | mean return | mean certified upper bound | mean return / bound | success | "
         "solve's wall time (s) | paper's best learned |",
@@ -245,9 +249,7 @@ def scripted_table() -> str:
 def bounds_table() -> str:
     """The shipped best-known scores against their certified bounds, per task (means over the 100
     evaluation maps), beside the scripted controller's return (``scripted.json``) and the goal."""
-    import json
-
-    scripted = json.loads((RESULTS / "scripted.json").read_text())["tasks"]
+    scripted = _json("scripted.json")["tasks"]
     references = shipped_references()
     lines = [
         "| task | scripted return | best-known return | certified bound | best-known / bound | "
@@ -268,9 +270,7 @@ def bounds_table() -> str:
 
 def planners_table() -> str:
     """``benchmarks/results/planners.json`` as a table: each backend's runtime (ms) and gap."""
-    import json
-
-    report = json.loads((RESULTS / "planners.json").read_text())
+    report = _json("planners.json")
 
     def ms(value: float) -> str:
         return f"{value:.0f}" if value >= 100 else f"{value:.1f}"
@@ -294,9 +294,7 @@ def planners_table() -> str:
 def evaluation_table() -> str:
     """``benchmarks/results/evaluation.json`` as a table: each policy's evaluation against the env
     stepped alone for as many steps, in the same run."""
-    import json
-
-    report = json.loads((RESULTS / "evaluation.json").read_text())
+    report = _json("evaluation.json")
     lines = ["| policy | env steps | wall time | env only | ratio |", "|---|---|---|---|---|"]
     for r in report["results"]:
         lines.append(
@@ -309,9 +307,7 @@ def evaluation_table() -> str:
 def throughput_table() -> str:
     """``benchmarks/results/env_throughput.json`` as a table: the batched env against MuJoCo
     stepped alone and against Gymnasium's SyncVectorEnv, in the same run."""
-    import json
-
-    report = json.loads((RESULTS / "env_throughput.json").read_text())
+    report = _json("env_throughput.json")
     lines = [
         "| B | threads | raw MuJoCo | batched env | batched / raw | batched / SyncVectorEnv(16) |",
         "|---|---|---|---|---|---|",
@@ -330,9 +326,7 @@ def throughput_table() -> str:
 def tsptw_table() -> str:
     """``benchmarks/results/tsptw_exact.json`` as a table: the exact TSPTW programme's median /
     largest milliseconds per instance, by customers and window width."""
-    import json
-
-    report = json.loads((RESULTS / "tsptw_exact.json").read_text())
+    report = _json("tsptw_exact.json")
     widths = sorted({r["width"] for r in report["results"]})
     lines = [
         "| customers | " + " | ".join(f"w = {w}" if i == 0 else str(w) for i, w in enumerate(widths)) + " |",
@@ -353,9 +347,7 @@ def tsptw_table() -> str:
 def bound_speed_table() -> str:
     """``benchmarks/results/bounds.json`` as a table: the straight-line and the inertial bound's
     time per map and how much the inertial one lowers the bound, per task."""
-    import json
-
-    report = json.loads((RESULTS / "bounds.json").read_text())
+    report = _json("bounds.json")
     lines = [
         "| task | straight-line bound, ms a map | inertial bound, ms a map | inertial / straight-line time | "
         "straight-line bound | inertial bound | lowered by |",
@@ -374,9 +366,7 @@ def bound_speed_table() -> str:
 def collection_shape_table() -> str:
     """The collection shapes timed in one run (``learner_speed_old_vs_new.jsonl``, the rows
     without a ``pair``, in the order they ran): collection and update time per update."""
-    import json
-
-    rows = [json.loads(line) for line in (RESULTS / "learner_speed_old_vs_new.jsonl").read_text().splitlines()]
+    rows = _jsonl("learner_speed_old_vs_new.jsonl")
     lines = [
         "| run | task | learner, collection | envs | collection s | update s | frames/s |",
         "|---|---|---|---|---|---|---|",
@@ -397,9 +387,7 @@ def collection_shape_table() -> str:
 def learner_speed_table() -> str:
     """The old learner against the new, timed alternately (``learner_speed_old_vs_new.jsonl``, the
     rows with a ``pair``): new / old per pair and task, frames/s, collection and update time."""
-    import json
-
-    rows = [json.loads(line) for line in (RESULTS / "learner_speed_old_vs_new.jsonl").read_text().splitlines()]
+    rows = _jsonl("learner_speed_old_vs_new.jsonl")
     rows = [r for r in rows if r.get("pair") is not None]
     lines = [
         "| task | pair | old frames/s | new frames/s | new / old frames/s | new / old collection time | "
@@ -501,9 +489,7 @@ def earlier_hierarchy_table() -> str:
 def plan_following_table() -> str:
     """The earlier learner's plan-following runs on each task against today's scripted controller
     (``scripted.json``)."""
-    import json
-
-    scripted = json.loads((RESULTS / "scripted.json").read_text())["tasks"]
+    scripted = _json("scripted.json")["tasks"]
     lines = [
         "| task | 1 M | 2 M | 5 M | last | episodes completed there | scripted controller | learned / scripted |",
         "|---|---|---|---|---|---|---|---|",
