@@ -94,6 +94,45 @@ def studies_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+ABLATIONS = {
+    "": "the reference's learner",
+    "+init=pytorch": "PyTorch's default initialisation",
+    "+entropy=sum": "entropy summed over the action's dimensions",
+    "+horizon_end=bootstrap": "bootstrapped from V(s_H) at the horizon",
+    "+stagger_starts=false": "256 envs start together: each batch sees one eighth of the horizon",
+    "+value_coef=0.25": "the critic at half the weight (the earlier ½ on (V − R)²)",
+}
+"""PointTSP flat PPO γ 0.99 (``ppo-0.99`` + the suffix): the reference's learner with one row put back
+as the earlier learner had it, and what that row is."""
+
+
+def ablation_table() -> str:
+    """The PointTSP ablation (learner ``custom``): each row of the earlier learner put back alone
+    into the reference's learner, seed 0, the mean return with its 90 % bootstrap interval over maps
+    at each point measured, and σ at the last point."""
+    rows = [r for r in _study_rows("PointTSP", "_seeds") if r["method"].startswith("ppo-0.99") and r["seeds"] == "0"]
+    frames = _frames_columns(rows)
+    lines = [
+        "| run | put back | " + " | ".join(f"{int(f) / 1e6:.2f} M" for f in frames) + " | policy σ at the last point |",
+        "|---" * (3 + len(frames)) + "|",
+    ]
+    for suffix, what in ABLATIONS.items():
+        method = f"ppo-0.99{suffix}"
+        points = {r["frames"]: r for r in rows if r["method"] == method}
+        cells = [
+            f"{float(p['eval_return_mean']):.2f} [{float(p['ci_low']):.2f}, {float(p['ci_high']):.2f}]"
+            if (p := points.get(f))
+            else "—"
+            for f in frames
+        ]
+        last = max(points, key=int) if points else None
+        sigma = _policy_std("PointTSP", method, "0", last) if last else None
+        lines.append(
+            f"| {method} | {what} | {' | '.join(cells)} | {'—' if sigma is None else f'{sigma:.2f}'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def verdict() -> str:
     """Whether flat PPO's plateau and σ at its cap are gone on the reference learner (issue 25),
     read off the committed points: flat PPO γ 0.99 on PointTSP, seed 0, against the earlier
@@ -515,6 +554,7 @@ BLOCKS: dict[str, list[tuple[str, Callable[[], str]]]] = {
     "README.md": [("results table", headline_table), ("reference learner verdict", verdict)],
     "docs/studies.md": [
         ("reference learner study table", studies_table),
+        ("ablation table", ablation_table),
         ("earlier flat PPO table", earlier_flat_table),
         ("earlier hierarchical table", earlier_hierarchy_table),
         ("plan-following table", plan_following_table),
