@@ -165,7 +165,29 @@ def verdict() -> str:
         "On the reference's learner, flat PPO γ 0.99 (paper preset, PointTSP, seed 0) returns "
         + "; ".join(steps)
         + f". σ at its cap is {'not ' if at_cap else ''}gone (the cap is {SIGMA_CAP}). The plateau {plateau}; "
-        + f"the study runs on to {STUDY_TARGET_FRAMES / 1e6:.0f} M frames.\n"
+        + f"the study runs on to {STUDY_TARGET_FRAMES / 1e6:.0f} M frames."
+        + _ablation_verdict()
+        + "\n"
+    )
+
+
+def _ablation_verdict() -> str:
+    """One sentence on the PointTSP ablation at the most frames any of its runs has reached."""
+    rows = [r for r in _study_rows("PointTSP", "_seeds") if r["seeds"] == "0"]
+    means = {(r["method"], r["frames"]): float(r["eval_return_mean"]) for r in rows}
+    put_back = [f"ppo-0.99{suffix}" for suffix in ABLATIONS if suffix]
+    reached = [frames for method, frames in means if method in put_back]
+    if not reached:
+        return ""
+    frames = max(reached, key=int)
+    measured = sorted((m for m in put_back if (m, frames) in means), key=lambda m: -means[m, frames])
+    base = means.get(("ppo-0.99", frames))
+    against = f" against {base:.2f} for the reference's learner" if base is not None else ""
+    return (
+        f" Each row of the earlier learner put back alone ({len(measured)} of {len(put_back)} measured at "
+        f"{int(frames) / 1e6:.2f} M frames, [Learning studies](docs/studies.md)): "
+        + ", ".join(f"{m.removeprefix('ppo-0.99')} {means[m, frames]:.2f}" for m in measured)
+        + f"{against}."
     )
 
 
