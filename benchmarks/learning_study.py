@@ -314,9 +314,11 @@ def _write(rows: list[dict[str, Any]], out: Path, task: str, store_path: Path) -
             (r["frames"], r["eval_return_mean"], r["ci_low"], r["ci_high"]) for r in table if r["method"] == method
         )
         x, y, lo, hi = map(np.array, zip(*pts, strict=True))
-        seeds = max(len(r["seeds"].split()) for r in table if r["method"] == method)
+        counts = sorted({len(r["seeds"].split()) for r in table if r["method"] == method})
+        seeds = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}–{counts[-1]}"
+        seeds += " seed" if seeds == "1" else " seeds"
         learner = next(r["learner"] for r in table if r["method"] == method)
-        (line,) = ax.plot(x, y, marker="o", label=f"{method} ({learner} learner, ≤{seeds} seeds, 90 % CI)")
+        (line,) = ax.plot(x, y, marker="o", label=f"{method} ({learner} learner, {seeds}, 90 % CI)")
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
     for method in dict.fromkeys(r["method"] for r in rows if r["learner"] == "earlier"):
         pts = sorted(
