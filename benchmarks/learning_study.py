@@ -212,7 +212,9 @@ def _point(task: str, method: str, seed: int, frames: int, args: argparse.Namesp
         (run / "checkpoint.pt").unlink()  # finished: the points and logs are the evidence
     return {
         "method": method,
-        "learner": config.learner,
+        # Any override makes another method than the paper's preset, even one of a coefficient
+        # that config.learner does not look at (it checks the learner's rules, not the preset's values).
+        "learner": "custom" if overrides else config.learner,
         "network": f"{config.network}-{config.width}",
         "preset": preset_name,
         "seed": seed,

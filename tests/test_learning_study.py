@@ -75,10 +75,11 @@ def test_a_study_over_seeds_resumes_and_keeps_its_evidence(study, tmp_path):
     )
     assert int(first["episodes"]) == 2 * 3 * 2  # seeds × maps × episodes
     assert (tmp_path / "learning_study_TimedTSP.png").stat().st_size > 0
-    # A method with one row of the earlier learner put back is another method, learner custom.
-    _run(study, tmp_path, "--task", "TimedTSP", "--methods", "ppo-0.99+entropy=sum", "--episodes", "1",
+    # A method with one row of the earlier learner put back is another method, learner custom: also
+    # when the row is a coefficient (the value loss's weight), which the learner's own rules allow.
+    _run(study, tmp_path, "--task", "TimedTSP", "--methods", "ppo-0.99+value_coef=0.25", "--episodes", "1",
          "--seeds", "0", "--frames", "256")  # fmt: skip
-    custom = [r for r in _rows(tmp_path / "learning_study_TimedTSP.csv") if r["method"] == "ppo-0.99+entropy=sum"]
+    custom = [r for r in _rows(tmp_path / "learning_study_TimedTSP.csv") if r["method"] == "ppo-0.99+value_coef=0.25"]
     assert [(r["learner"], r["frames"]) for r in custom] == [("custom", "256")]
     rows = [r for r in _rows(tmp_path / "learning_study_TimedTSP.csv") if r["method"] == "ppo-0.99"]
     with pytest.raises(SystemExit, match="bad override"):
