@@ -127,9 +127,7 @@ def ablation_table() -> str:
         ]
         last = max(points, key=int) if points else None
         sigma = _policy_std("PointTSP", method, "0", last) if last else None
-        lines.append(
-            f"| {method} | {what} | {' | '.join(cells)} | {'—' if sigma is None else f'{sigma:.2f}'} |"
-        )
+        lines.append(f"| {method} | {what} | {' | '.join(cells)} | {'—' if sigma is None else f'{sigma:.2f}'} |")
     return "\n".join(lines) + "\n"
 
 
