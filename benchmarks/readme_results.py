@@ -170,9 +170,11 @@ def verdict() -> str:
 
 
 def _ablation_verdict() -> str:
-    """One sentence on the PointTSP ablation at the most frames any of its runs has reached."""
-    rows = [r for r in _study_rows("PointTSP", "_seeds") if r["seeds"] == "0"]
-    means = {(r["method"], r["frames"]): float(r["eval_return_mean"]) for r in rows}
+    """One sentence on the PointTSP ablation at the most frames any of its runs has reached, and
+    whether one seed each can show a row's effect: the spread of the reference learner's own
+    training seeds at those frames, once more than one is measured."""
+    rows = [r for r in _study_rows("PointTSP") if r["learner"] != "earlier"]
+    means = {(r["method"], r["frames"]): float(r["eval_return_mean"]) for r in rows if r["seed"] == "0"}
     put_back = [f"ppo-0.99{suffix}" for suffix in ABLATIONS if suffix]
     reached = [frames for method, frames in means if method in put_back]
     if not reached:
@@ -181,11 +183,23 @@ def _ablation_verdict() -> str:
     measured = sorted((m for m in put_back if (m, frames) in means), key=lambda m: -means[m, frames])
     base = means.get(("ppo-0.99", frames))
     against = f" against {base:.2f} for the reference's learner" if base is not None else ""
+    seeds = [
+        float(r["eval_return_mean"])
+        for r in rows
+        if (r["method"], r["learner"], r["frames"]) == ("ppo-0.99", "reference", frames)
+    ]
+    spread = (
+        f" The reference learner's {len(seeds)} training seeds span {min(seeds):.2f}–{max(seeds):.2f} there."
+        if len(seeds) > 1
+        else " These are one training seed each (seed 0), and the reference learner's spread over seeds on"
+        " PointTSP is not measured yet: until it is, a difference here is not evidence of a row's effect."
+    )
     return (
         f" Each row of the earlier learner put back alone ({len(measured)} of {len(put_back)} measured at "
         f"{int(frames) / 1e6:.2f} M frames, [Learning studies](docs/studies.md)): "
         + ", ".join(f"{m.removeprefix('ppo-0.99')} {means[m, frames]:.2f}" for m in measured)
         + f"{against}."
+        + spread
     )
 
 
