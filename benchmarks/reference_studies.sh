@@ -15,6 +15,11 @@ study --task TimedTSP --methods ppo-0.99 zone-goals xy-goals --seeds 0 1 2 --fra
 #    earlier learner had it (value_coef 0.25 is the earlier 1/2 on (V - R)^2), to 2 M frames.
 study --methods ppo-0.99+init=pytorch ppo-0.99+entropy=sum ppo-0.99+horizon_end=bootstrap \
     ppo-0.99+stagger_starts=false ppo-0.99+value_coef=0.25 --frames 1000000 2000000 --finish
+# 3b. How far one PointTSP curve moves between training seeds (the ablation's runs are one seed each,
+#     and a changed row changes training's whole random course): the reference learner's seeds 1 and 2
+#     to 2 M frames; and the reference's own collection, 16 envs x 4 000 steps (whole episodes).
+study --methods ppo-0.99 --seeds 1 2 --frames 1000000 2000000 --finish
+study --methods ppo-0.99+num_envs=16 --frames 1000000 2000000 --finish
 # 4. TimedTSP seed 0 on to 5 M frames; seeds 1 and 2 end at 2 M.
 study --task TimedTSP --methods ppo-0.99 zone-goals xy-goals --seeds 0 1 2 \
     --frames 1000000 2000000 5000000 --until 1=2000000 2=2000000 --finish
