@@ -108,9 +108,12 @@ as the earlier learner had it, and what that row is."""
 
 def ablation_table() -> str:
     """The PointTSP ablation (learner ``custom``): each row of the earlier learner put back alone
-    into the reference's learner, seed 0, the mean return with its 90 % bootstrap interval over maps
+    into the reference's learner, seed 0 (the reference learner's own row: every seed measured, named when
+    more than seed 0), the mean return with its 90 % bootstrap interval over maps
     at each point measured, and σ at the last point."""
-    rows = [r for r in _study_rows("PointTSP", "_seeds") if r["method"].startswith("ppo-0.99") and r["seeds"] == "0"]
+    rows = [
+        r for r in _study_rows("PointTSP", "_seeds") if r["method"].startswith("ppo-0.99") and r["learner"] != "earlier"
+    ]
     frames = _frames_columns(rows)
     lines = [
         "| run | put back | " + " | ".join(f"{int(f) / 1e6:.2f} M" for f in frames) + " | policy σ at the last point |",
@@ -121,6 +124,7 @@ def ablation_table() -> str:
         points = {r["frames"]: r for r in rows if r["method"] == method}
         cells = [
             f"{float(p['eval_return_mean']):.2f} [{float(p['ci_low']):.2f}, {float(p['ci_high']):.2f}]"
+            + ("" if p["seeds"] == "0" else f" (seeds {p['seeds']})")
             if (p := points.get(f))
             else "—"
             for f in frames
