@@ -64,6 +64,11 @@ def _policy_std(task: str, method: str, seed: str, frames: str) -> float | None:
     return float(row["policy_std"]) if row else None
 
 
+def _mean_ci(row: dict[str, str]) -> str:
+    """A seeds-table row's mean return with its 90 % interval: ``mean [low, high]``."""
+    return f"{float(row['eval_return_mean']):.2f} [{float(row['ci_low']):.2f}, {float(row['ci_high']):.2f}]"
+
+
 def studies_table() -> str:
     """Every point of the studies on the reference's learner: the mean over the seeds measured with
     its 90 % bootstrap interval over seeds and maps (``learning_study*_seeds.csv``), the policy's σ
@@ -88,7 +93,7 @@ def studies_table() -> str:
             )
             lines.append(
                 f"| {task} | {row['method']} | {int(row['frames']) / 1e6:.2f} M | {row['seeds']} | "
-                f"{float(row['eval_return_mean']):.2f} [{float(row['ci_low']):.2f}, {float(row['ci_high']):.2f}] | "
+                f"{_mean_ci(row)} | "
                 f"{sigma} | {ablation if 'zone-goals' in row['method'] else '—'} |"
             )
     return "\n".join(lines) + "\n"
@@ -123,10 +128,7 @@ def ablation_table() -> str:
         method = f"ppo-0.99{suffix}"
         points = {r["frames"]: r for r in rows if r["method"] == method}
         cells = [
-            f"{float(p['eval_return_mean']):.2f} [{float(p['ci_low']):.2f}, {float(p['ci_high']):.2f}]"
-            + ("" if p["seeds"] == "0" else f" (seeds {p['seeds']})")
-            if (p := points.get(f))
-            else "—"
+            _mean_ci(p) + ("" if p["seeds"] == "0" else f" (seeds {p['seeds']})") if (p := points.get(f)) else "—"
             for f in frames
         ]
         last = max(points, key=int) if points else None
