@@ -110,6 +110,12 @@ ABLATIONS = {
 """PointTSP flat PPO γ 0.99 (``ppo-0.99`` + the suffix): the reference's learner with one row put back
 as the earlier learner had it, and what that row is."""
 
+REFERENCE_COLLECTION = {
+    "+num_envs=16": "nothing put back: the reference's own collection, 16 envs × 4 000 steps (whole episodes)"
+}
+"""The ablation table's last row: the reference's learner on the reference code's batch shape instead
+of 256 envs with staggered starts (both hold every phase of the horizon; SPEC §8)."""
+
 
 def ablation_table() -> str:
     """The PointTSP ablation (learner ``custom``): each row of the earlier learner put back alone
@@ -124,7 +130,7 @@ def ablation_table() -> str:
         "| run | put back | " + " | ".join(f"{int(f) / 1e6:.2f} M" for f in frames) + " | policy σ at the last point |",
         "|---" * (3 + len(frames)) + "|",
     ]
-    for suffix, what in ABLATIONS.items():
+    for suffix, what in (ABLATIONS | REFERENCE_COLLECTION).items():
         method = f"ppo-0.99{suffix}"
         points = {r["frames"]: r for r in rows if r["method"] == method}
         cells = [
@@ -194,11 +200,24 @@ def _ablation_verdict() -> str:
         for r in rows
         if (r["method"], r["learner"], r["frames"]) == ("ppo-0.99", "reference", frames)
     ]
+    low, high = (min(seeds), max(seeds)) if seeds else (0.0, 0.0)
+    outside = [m for m in measured if not low <= means[m, frames] <= high]
+    one_seed = " These are one training seed each (seed 0)"
     spread = (
-        f" The reference learner's {len(seeds)} training seeds span {min(seeds):.2f}–{max(seeds):.2f} there."
+        f"{one_seed}; the reference learner's {len(seeds)} training seeds span"
+        f" {low:.2f}–{high:.2f} there (so few seeds bound the spread from below, not above):"
+        f" {len(measured) - len(outside)} of {len(measured)} rows lie inside that span, where one seed cannot"
+        " tell a row's effect from a seed's"
+        + (
+            "; outside it: "
+            + ", ".join(f"{m.removeprefix('ppo-0.99')} ({means[m, frames]:.2f})" for m in outside)
+            + "."
+            if outside
+            else "."
+        )
         if len(seeds) > 1
-        else " These are one training seed each (seed 0), and the reference learner's spread over seeds on"
-        " PointTSP is not measured yet: until it is, a difference here is not evidence of a row's effect."
+        else f"{one_seed}, and the reference learner's spread over seeds on PointTSP is not measured yet:"
+        " until it is, a difference here is not evidence of a row's effect."
     )
     return (
         f" Each row of the earlier learner put back alone ({len(measured)} of {len(put_back)} measured at "
