@@ -121,7 +121,7 @@ def ablation_table() -> str:
     """The PointTSP ablation (learner ``custom``): each row of the earlier learner put back alone
     into the reference's learner, seed 0 (the reference learner's own row: every seed measured, named when
     more than seed 0), the mean return with its 90 % bootstrap interval over maps
-    at each point measured, and σ at the last point."""
+    at each point measured, and σ at the last point (the mean over its seeds)."""
     rows = [
         r for r in _study_rows("PointTSP", "_seeds") if r["method"].startswith("ppo-0.99") and r["learner"] != "earlier"
     ]
@@ -138,8 +138,14 @@ def ablation_table() -> str:
             for f in frames
         ]
         last = max(points, key=int) if points else None
-        sigma = _policy_std("PointTSP", method, "0", last) if last else None
-        lines.append(f"| {method} | {what} | {' | '.join(cells)} | {'—' if sigma is None else f'{sigma:.2f}'} |")
+        # Over the seeds the last point holds, as in the studies table.
+        sigmas = [
+            s
+            for seed in (points[last]["seeds"].split() if last else [])
+            if (s := _policy_std("PointTSP", method, seed, last)) is not None
+        ]
+        sigma = f"{np.mean(sigmas):.2f}" if sigmas else "—"
+        lines.append(f"| {method} | {what} | {' | '.join(cells)} | {sigma} |")
     return "\n".join(lines) + "\n"
 
 
