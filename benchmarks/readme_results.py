@@ -110,11 +110,15 @@ ABLATIONS = {
 """PointTSP flat PPO γ 0.99 (``ppo-0.99`` + the suffix): the reference's learner with one row put back
 as the earlier learner had it, and what that row is."""
 
-REFERENCE_COLLECTION = {
-    "+num_envs=16": "nothing put back: the reference's own collection, 16 envs × 4 000 steps (whole episodes)"
+ABLATION_EXTRAS = {
+    "+" + "+".join(suffix.removeprefix("+") for suffix in ABLATIONS if suffix): (
+        "all five together: the earlier learner's flat PPO, row for row"
+    ),
+    "+num_envs=16": "the reference's own collection: 16 envs × 4 000 steps (whole episodes), nothing put back",
 }
-"""The ablation table's last row: the reference's learner on the reference code's batch shape instead
-of 256 envs with staggered starts (both hold every phase of the horizon; SPEC §8)."""
+"""The ablation table's last rows: every row put back at once, and the reference's learner on the
+reference code's batch shape instead of 256 envs with staggered starts (both hold every phase of
+the horizon; SPEC §8)."""
 
 
 def ablation_table() -> str:
@@ -130,7 +134,7 @@ def ablation_table() -> str:
         "| run | put back | " + " | ".join(f"{int(f) / 1e6:.2f} M" for f in frames) + " | policy σ at the last point |",
         "|---" * (3 + len(frames)) + "|",
     ]
-    for suffix, what in (ABLATIONS | REFERENCE_COLLECTION).items():
+    for suffix, what in (ABLATIONS | ABLATION_EXTRAS).items():
         method = f"ppo-0.99{suffix}"
         points = {r["frames"]: r for r in rows if r["method"] == method}
         cells = [
@@ -225,12 +229,19 @@ def _ablation_verdict() -> str:
         else f"{one_seed}, and the reference learner's spread over seeds on PointTSP is not measured yet:"
         " until it is, a difference here is not evidence of a row's effect."
     )
+    seeds_rows = {(r["method"], r["frames"]): r for r in _study_rows("PointTSP", "_seeds")}
+    extras = "".join(
+        f" {what.split(':')[0].capitalize()}: {float(row['eval_return_mean']):.2f} (seeds {row['seeds']})."
+        for suffix, what in ABLATION_EXTRAS.items()
+        if (row := seeds_rows.get((f"ppo-0.99{suffix}", frames)))
+    )
     return (
         f" Each row of the earlier learner put back alone ({len(measured)} of {len(put_back)} measured at "
         f"{int(frames) / 1e6:.2f} M frames, [Learning studies](docs/studies.md)): "
         + ", ".join(f"{m.removeprefix('ppo-0.99')} {means[m, frames]:.2f}" for m in measured)
         + f"{against}."
         + spread
+        + extras
     )
 
 

@@ -20,6 +20,11 @@ study --methods ppo-0.99+init=pytorch ppo-0.99+entropy=sum ppo-0.99+horizon_end=
 #     to 2 M frames; and the reference's own collection, 16 envs x 4 000 steps (whole episodes).
 study --methods ppo-0.99 --seeds 1 2 --frames 1000000 2000000 --finish
 study --methods ppo-0.99+num_envs=16 --frames 1000000 2000000 --finish
+# 3c. No row alone moved the return outside the seeds' spread (0.53-2.16 at 2 M): all five put back
+#     together, the earlier learner but for its float path, seeds 0 and 1 to 2 M frames (the earlier
+#     learner's own seed 0 had 4.27 there): is the gap the rows together, or one seed's luck?
+study --methods ppo-0.99+init=pytorch+entropy=sum+horizon_end=bootstrap+stagger_starts=false+value_coef=0.25 \
+    --seeds 0 1 --frames 1000000 2000000 --finish
 # 4. TimedTSP seed 0 on to 5 M frames; seeds 1 and 2 end at 2 M.
 study --task TimedTSP --methods ppo-0.99 zone-goals xy-goals --seeds 0 1 2 \
     --frames 1000000 2000000 5000000 --until 1=2000000 2=2000000 --finish
