@@ -42,3 +42,20 @@ def random_stepper(env: Any, num_envs: int) -> Callable[[], object]:
     actions = np.random.default_rng(0).uniform(-1, 1, size=(64, num_envs, 2)).astype(np.float32)
     batches = itertools.cycle(actions)
     return lambda: env.step(next(batches))
+
+
+def cycle_share(values: list[float], period: int = 8) -> float:
+    """The share of the detrended series' variance explained by the update's phase mod ``period``:
+    near 1 when a per-update statistic cycles with the phase of the horizon (PointTSP's 2 000 steps
+    are 8 updates of 250 when every env resets together), about ``(period - 1) / (n - 1)`` by chance
+    for ``n`` updates."""
+    series = np.asarray(values, dtype=np.float64)
+    x = np.arange(len(series))
+    y = series - np.polyval(np.polyfit(x, series, 1), x)
+    total = float(np.sum((y - y.mean()) ** 2))
+    # A straight line leaves only rounding error, whose pattern means nothing.
+    if total <= 1e-20 * max(1.0, float(np.sum(series**2))):
+        return 0.0
+    phase = x % period
+    explained = sum(np.sum(phase == p) * (y[phase == p].mean() - y.mean()) ** 2 for p in np.unique(phase))
+    return float(explained / total)

@@ -25,8 +25,7 @@ import statistics
 import tempfile
 import time
 
-import numpy as np
-from _common import write_json
+from _common import cycle_share, write_json
 
 from combrl.rl import preset
 from combrl.rl.training import Trainer
@@ -37,19 +36,6 @@ SHAPES = {
     "16x4000": dict(num_envs=16, stagger_starts=False),
 }
 STATISTICS = ("policy_std", "value_loss", "entropy", "approx_kl", "policy_loss")
-
-
-def cycle_share(values: list[float], period: int = 8) -> float:
-    """The share of the detrended series' variance explained by the update's phase mod ``period``."""
-    y = np.asarray(values, dtype=np.float64)
-    x = np.arange(len(y))
-    y = y - np.polyval(np.polyfit(x, y, 1), x)
-    total = float(np.sum((y - y.mean()) ** 2))
-    if total == 0.0:
-        return 0.0
-    phase = x % period
-    explained = sum(np.sum(phase == p) * (y[phase == p].mean() - y.mean()) ** 2 for p in np.unique(phase))
-    return float(explained / total)
 
 
 def main() -> None:

@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.stats
+from _common import cycle_share  # benchmarks/ is on the path: run as a script, or as the docs test loads it
 
 from combrl import envs
 from combrl.envs._io import atomic_write
@@ -499,6 +501,42 @@ def collection_shape_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+PHASE_STATISTICS = {"policy_std": "σ", "value_loss": "value loss", "entropy": "entropy", "policy_loss": "policy loss"}
+"""The per-update statistics whose phase cycle the table below reads, and their column names."""
+
+
+def phase_cycle_table() -> str:
+    """Whether the logged statistics of the PointTSP flat runs of the reference learner's study
+    cycle with the phase of the horizon: per run, the share of each statistic's detrended variance
+    that ``update mod 8`` explains (``cycle_share``), beside what chance gives for that many updates."""
+    lines = [
+        "| run | seed | collection | updates | "
+        + " | ".join(PHASE_STATISTICS.values())
+        + " | by chance: mean / 95th percentile |",
+        "|---" * (5 + len(PHASE_STATISTICS)) + "|",
+    ]
+    for log in sorted((RESULTS / "study_runs" / "reference" / "PointTSP").glob("*/seed*/progress.csv")):
+        rows = _csv(log)
+        if len(rows) < 16:  # two cycles at least
+            continue
+        config = json.loads((log.parent / "config.json").read_text())["config"]
+        envs_, steps = config["num_envs"], config["steps_per_update"] // config["num_envs"]
+        if steps >= config["time_limit"]:  # nothing to stagger (rl.training.staggered_starts)
+            starts = "whole episodes"
+        else:
+            starts = "staggered" if config["stagger_starts"] else "reset together"
+        shares = [f"{cycle_share([float(r[k]) for r in rows]):.2f}" for k in PHASE_STATISTICS]
+        # White noise: the share of n - 2 detrended degrees of freedom that 7 phase means take is
+        # Beta(7/2, (n - 2 - 7)/2) (a simulation of cycle_share agrees to 0.01).
+        chance = scipy.stats.beta(7 / 2, (len(rows) - 9) / 2)
+        collection = f"{envs_} × {steps:,}".replace(",", " ") + f", {starts}"
+        lines.append(
+            f"| {log.parent.parent.name} | {log.parent.name.removeprefix('seed')} | {collection} | {len(rows)} | "
+            f"{' | '.join(shares)} | {chance.mean():.2f} / {chance.ppf(0.95):.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def learner_speed_table() -> str:
     """The old learner against the new, timed alternately (``learner_speed_old_vs_new.jsonl``, the
     rows with a ``pair``): new / old per pair and task, frames/s, collection and update time."""
@@ -647,6 +685,7 @@ BLOCKS: dict[str, list[tuple[str, Callable[[], str]]]] = {
         ("training speed table", training_table),
         ("training speed per method table", training_methods_table),
         ("collection shape table", collection_shape_table),
+        ("phase cycle table", phase_cycle_table),
         ("learner speed table", learner_speed_table),
     ],
     "docs/evaluation.md": [("evaluation speed table", evaluation_table)],
