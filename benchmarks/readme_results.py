@@ -232,11 +232,17 @@ def _ablation_verdict() -> str:
         " until it is, a difference here is not evidence of a row's effect."
     )
     seeds_rows = {(r["method"], r["frames"]): r for r in _study_rows("PointTSP", "_seeds")}
-    extras = "".join(
-        f" {what.split(':')[0].capitalize()}: {float(row['eval_return_mean']):.2f} (seeds {row['seeds']})."
-        for suffix, what in ABLATION_EXTRAS.items()
-        if (row := seeds_rows.get((f"ppo-0.99{suffix}", frames)))
-    )
+
+    def placed(value: float) -> str:
+        if len(seeds) < 2:
+            return ""
+        return ", " + ("above" if value > high else "below" if value < low else "inside") + " that span"
+
+    extras = ""
+    for suffix, what in ABLATION_EXTRAS.items():
+        if row := seeds_rows.get((f"ppo-0.99{suffix}", frames)):
+            value, plural = float(row["eval_return_mean"]), "s" if " " in row["seeds"] else ""
+            extras += f" {what.split(':')[0].capitalize()}: {value:.2f} (seed{plural} {row['seeds']}{placed(value)})."
     return (
         f" Each row of the earlier learner put back alone ({len(measured)} of {len(put_back)} measured at "
         f"{int(frames) / 1e6:.2f} M frames, [Learning studies](docs/studies.md)): "

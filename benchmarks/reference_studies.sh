@@ -25,6 +25,10 @@ study --methods ppo-0.99+num_envs=16 --frames 1000000 2000000 --finish
 #     learner's own seed 0 had 4.27 there): is the gap the rows together, or one seed's luck?
 study --methods ppo-0.99+init=pytorch+entropy=sum+horizon_end=bootstrap+stagger_starts=false+value_coef=0.25 \
     --seeds 0 1 --frames 1000000 2000000 --finish
+# 3d. The reference's own collection returned 2.76 at 2 M frames on seed 0, above the staggered
+#     256 x 250's three seeds (0.53-2.16): its seeds 1 and 2 to 2 M, to tell a batch shape's effect
+#     (whole-episode GAE against a bootstrap every 250 steps) from a seed's.
+study --methods ppo-0.99+num_envs=16 --seeds 1 2 --frames 1000000 2000000 --finish
 # 4. TimedTSP seed 0 on to 5 M frames; seeds 1 and 2 end at 2 M.
 study --task TimedTSP --methods ppo-0.99 zone-goals xy-goals --seeds 0 1 2 \
     --frames 1000000 2000000 5000000 --until 1=2000000 2=2000000 --finish
