@@ -47,7 +47,7 @@ def random_stepper(env: Any, num_envs: int) -> Callable[[], object]:
 def cycle_share(values: list[float], period: int = 8) -> float:
     """The share of the detrended series' variance explained by the update's phase mod ``period``:
     near 1 when a per-update statistic cycles with the phase of the horizon (PointTSP's 2 000 steps
-    are 8 updates of 250 when every env resets together), about ``(period - 1) / (n - 1)`` by chance
+    are 8 updates of 250 when every env resets together), about ``(period - 1) / (n - 2)`` by chance
     for ``n`` updates."""
     series = np.asarray(values, dtype=np.float64)
     x = np.arange(len(series))

@@ -510,6 +510,9 @@ def collection_shape_table() -> str:
 PHASE_STATISTICS = {"policy_std": "σ", "value_loss": "value loss", "entropy": "entropy", "policy_loss": "policy loss"}
 """The per-update statistics whose phase cycle the table below reads, and their column names."""
 
+PHASES = 8
+"""Updates per PointTSP horizon with 256 envs × 250 steps (2 000 / 250): the period of a phase cycle."""
+
 
 def phase_cycle_table() -> str:
     """Whether the logged statistics of the PointTSP flat runs of the reference learner's study
@@ -523,7 +526,7 @@ def phase_cycle_table() -> str:
     ]
     for log in sorted((RESULTS / "study_runs" / "reference" / "PointTSP").glob("*/seed*/progress.csv")):
         rows = _csv(log)
-        if len(rows) < 16:  # two cycles at least
+        if len(rows) < 2 * PHASES:  # two cycles at least
             continue
         config = json.loads((log.parent / "config.json").read_text())["config"]
         envs_, steps = config["num_envs"], config["steps_per_update"] // config["num_envs"]
@@ -531,10 +534,10 @@ def phase_cycle_table() -> str:
             starts = "whole episodes"
         else:
             starts = "staggered" if config["stagger_starts"] else "reset together"
-        shares = [f"{cycle_share([float(r[k]) for r in rows]):.2f}" for k in PHASE_STATISTICS]
-        # White noise: the share of n - 2 detrended degrees of freedom that 7 phase means take is
-        # Beta(7/2, (n - 2 - 7)/2) (a simulation of cycle_share agrees to 0.01).
-        chance = scipy.stats.beta(7 / 2, (len(rows) - 9) / 2)
+        shares = [f"{cycle_share([float(r[k]) for r in rows], PHASES):.2f}" for k in PHASE_STATISTICS]
+        # White noise: the share of the n - 2 detrended degrees of freedom that the phase means take
+        # is Beta((PHASES - 1)/2, (n - 2 - (PHASES - 1))/2) (a simulation of cycle_share agrees to 0.01).
+        chance = scipy.stats.beta((PHASES - 1) / 2, (len(rows) - 2 - (PHASES - 1)) / 2)
         collection = f"{envs_} × {steps:,}".replace(",", " ") + f", {starts}"
         lines.append(
             f"| {log.parent.parent.name} | {log.parent.name.removeprefix('seed')} | {collection} | {len(rows)} | "
