@@ -23,7 +23,8 @@ What each run keeps (``benchmarks/results/study_runs/reference/<task>/<method>/s
 * every evaluated episode in ``benchmarks/results/study_store_<task>.sqlite`` (method
   ``<method>@<frames>``, train seed = the run's seed), which ``combrl report --store`` reads; a
   Zone-goals point's episodes under rule-based high levels (``<method>@<frames>[<rule>]``) in
-  ``study_store_<task>_high_level.sqlite``. Returns and zone entries only, no paths or per-step
+  ``study_store_<task>_high_level.sqlite``, and an ablation's (a method with ``+`` overrides) in
+  ``study_store_<task>_ablation.sqlite``. Returns and zone entries only, no paths or per-step
   rewards (``evaluate(traces=False)``), and one file per task and kind: each stays a few MB.
 
 The study goes breadth-first (every method and seed to the first frame count, then the next), and
@@ -137,7 +138,7 @@ def main() -> None:
                 rows = [r for r in rows if not (_is(r, method, seed) and r["frames"] == row["frames"])]
                 rows.append(row)
                 print(row, flush=True)
-                _write(rows, out, task, study_store(args.stores, task))
+                _write(rows, out, task, args.stores)
                 _update_docs()
 
 
@@ -187,7 +188,7 @@ def _point(task: str, method: str, seed: int, frames: int, args: argparse.Namesp
 
     def evaluated(high_level: str = "learned") -> Any:
         learned = high_level == "learned"
-        with BestKnownStore(study_store(args.stores, task, high_level=not learned)) as store:
+        with BestKnownStore(study_store(args.stores, task, high_level=not learned, method=method)) as store:
             return evaluate(
                 str(point),
                 task,
@@ -258,10 +259,10 @@ def _value(key: str, text: str) -> Any:
     return text
 
 
-def seed_table(rows: list[dict[str, Any]], task: str, store_path: Path) -> list[dict[str, Any]]:
+def seed_table(rows: list[dict[str, Any]], task: str, stores: Path) -> list[dict[str, Any]]:
     """Per (method, frames) of this study's runs (not the earlier learner's rows): the mean over
     seeds with a 90 % bootstrap interval over seeds and maps (SPEC §7), from the per-episode
-    returns in the study store."""
+    returns in the study stores in ``stores``."""
     points: dict[tuple[str, int], list[int]] = {}
     learners: dict[str, str] = {}
     for r in rows:
@@ -269,33 +270,33 @@ def seed_table(rows: list[dict[str, Any]], task: str, store_path: Path) -> list[
             points.setdefault((r["method"], r["frames"]), []).append(r["seed"])
             learners[r["method"]] = r["learner"]
     table = []
-    with BestKnownStore(store_path) as store:
-        for (method, frames), seeds in sorted(points.items()):
+    for (method, frames), seeds in sorted(points.items()):
+        with BestKnownStore(study_store(stores, task, method=method)) as store:
             episodes = [e for e in store.episodes(method=f"{method}@{frames}", task=task) if e.train_seed in seeds]
-            by_seed = {}
-            for e in episodes:
-                by_seed.setdefault(e.train_seed, {}).setdefault(e.instance_seed, []).append(e.episode_return)
-            counts = {len(per_map) for maps in by_seed.values() for per_map in maps.values()}
-            if not by_seed or len(counts) != 1 or len({len(m) for m in by_seed.values()}) != 1:
-                continue
-            scores = np.array([[maps[m] for m in sorted(maps)] for _, maps in sorted(by_seed.items())])  # [S, I, E]
-            interval = bootstrap_ci(scores, rng=0)
-            table.append(
-                {
-                    "method": method,
-                    "learner": learners[method],
-                    "frames": frames,
-                    "seeds": " ".join(map(str, sorted(by_seed))),
-                    "eval_return_mean": float(scores.mean()),
-                    "ci_low": interval.low,
-                    "ci_high": interval.high,
-                    "episodes": int(scores.size),
-                }
-            )
+        by_seed = {}
+        for e in episodes:
+            by_seed.setdefault(e.train_seed, {}).setdefault(e.instance_seed, []).append(e.episode_return)
+        counts = {len(per_map) for maps in by_seed.values() for per_map in maps.values()}
+        if not by_seed or len(counts) != 1 or len({len(m) for m in by_seed.values()}) != 1:
+            continue
+        scores = np.array([[maps[m] for m in sorted(maps)] for _, maps in sorted(by_seed.items())])  # [S, I, E]
+        interval = bootstrap_ci(scores, rng=0)
+        table.append(
+            {
+                "method": method,
+                "learner": learners[method],
+                "frames": frames,
+                "seeds": " ".join(map(str, sorted(by_seed))),
+                "eval_return_mean": float(scores.mean()),
+                "ci_low": interval.low,
+                "ci_high": interval.high,
+                "episodes": int(scores.size),
+            }
+        )
     return table
 
 
-def _write(rows: list[dict[str, Any]], out: Path, task: str, store_path: Path) -> None:
+def _write(rows: list[dict[str, Any]], out: Path, task: str, stores: Path) -> None:
     rows = sorted(rows, key=lambda r: (r["learner"] != "reference", r["method"], r["seed"], r["frames"]))
 
     def write(fields: list[str], data: list[dict[str, Any]]):
@@ -307,7 +308,7 @@ def _write(rows: list[dict[str, Any]], out: Path, task: str, store_path: Path) -
         return to
 
     atomic_write(out.with_suffix(".csv"), write(FIELDS, rows), newline="")
-    table = seed_table(rows, task, store_path)
+    table = seed_table(rows, task, stores)
     atomic_write(out.parent / f"{out.name}_seeds.csv", write(SEED_FIELDS, table), newline="")
 
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)

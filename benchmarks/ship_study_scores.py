@@ -28,11 +28,13 @@ OUT = Path(__file__).resolve().parents[1] / "evaluation" / "data" / "study_score
 POINT = re.compile(r"^(?P<method>.+)@(?P<frames>\d+)(?:\[(?P<high>[\w-]+)\])?$")
 
 
-def study_store(folder: Path, task: str, high_level: bool = False) -> Path:
-    """The study store of ``task`` in ``folder``: the points' episodes, or (``high_level``) a
-    Zone-goals point's episodes under rule-based high levels. One file per task and kind keeps
-    each a few MB."""
-    return folder / f"study_store_{task}{'_high_level' if high_level else ''}.sqlite"
+def study_store(folder: Path, task: str, high_level: bool = False, method: str = "") -> Path:
+    """The study store of ``task`` in ``folder``: the points' episodes; (``high_level``) a
+    Zone-goals point's episodes under rule-based high levels; or, for a ``method`` with overrides
+    (``ppo-0.99+init=pytorch``: an ablation, ``learner`` ``custom``), the ablations' own file.
+    One file per task and kind keeps each a few MB."""
+    kind = "_high_level" if high_level else "_ablation" if "+" in method else ""
+    return folder / f"study_store_{task}{kind}.sqlite"
 
 
 def _provenance(task: str) -> dict[tuple[str, int, int], dict[str, str]]:

@@ -81,6 +81,13 @@ def test_a_study_over_seeds_resumes_and_keeps_its_evidence(study, tmp_path):
          "--seeds", "0", "--frames", "256")  # fmt: skip
     custom = [r for r in _rows(tmp_path / "learning_study_TimedTSP.csv") if r["method"] == "ppo-0.99+value_coef=0.25"]
     assert [(r["learner"], r["frames"]) for r in custom] == [("custom", "256")]
+    # ... whose episodes go to the ablations' store, so the main store holds the study's own points.
+    with BestKnownStore(tmp_path / "study_store_TimedTSP_ablation.sqlite") as store:
+        assert {e.method for e in store.episodes()} == {"ppo-0.99+value_coef=0.25@256"}
+    with BestKnownStore(tmp_path / "study_store_TimedTSP.sqlite") as store:
+        assert all("+" not in e.method for e in store.episodes())
+    custom_seeds = [r for r in _rows(tmp_path / "learning_study_TimedTSP_seeds.csv") if "+" in r["method"]]
+    assert [int(r["episodes"]) for r in custom_seeds] == [3]  # its CI read from that store
     rows = [r for r in _rows(tmp_path / "learning_study_TimedTSP.csv") if r["method"] == "ppo-0.99"]
     with pytest.raises(SystemExit, match="bad override"):
         _run(study, tmp_path, "--methods", "ppo-0.99+entropi=sum")
