@@ -1,9 +1,14 @@
 """Test-wide set-up. Rendering needs nothing set: without a display, the renderer picks an
 offscreen GL backend itself (``combrl.envs.rendering.offscreen_renderer``)."""
 
+import importlib.util
 import os
+import sys
+from pathlib import Path
 
 import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 if "PYTEST_XDIST_WORKER" in os.environ:
     # One pytest-xdist worker per core (make test: -n auto), so each worker and the commands it
@@ -24,3 +29,23 @@ def _no_shipped_references(request, monkeypatch, tmp_path_factory):
         monkeypatch.setattr(
             combrl.evaluation.references, "REFERENCES_FILE", tmp_path_factory.getbasetemp() / "none.json.gz"
         )
+
+
+@pytest.fixture(scope="session")
+def benchmark_script():
+    """A loader of a script of ``benchmarks/`` as a module (``benchmark_script("learning_study")``),
+    importing as it does when it runs as a script: with ``benchmarks/`` on ``sys.path`` for its
+    ``_common`` and sibling scripts, and only while it imports. A fresh module on each call."""
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.path.insert(0, str(BENCHMARKS))
+        try:
+            spec.loader.exec_module(module)
+        finally:
+            sys.path.remove(str(BENCHMARKS))
+        return module
+
+    return load

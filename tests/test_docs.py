@@ -128,15 +128,8 @@ def test_the_docs_build_strictly(tmp_path):
 
 
 @pytest.mark.shipped_references  # the table's best-known column is the shipped table's
-def test_the_readme_results_table_is_the_committed_results():
-    spec = importlib.util.spec_from_file_location("readme_results", ROOT / "benchmarks" / "readme_results.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str(ROOT / "benchmarks"))  # its _common, as when it runs as a script
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
+def test_the_readme_results_table_is_the_committed_results(benchmark_script):
+    module = benchmark_script("readme_results")
     for page in module.BLOCKS:
         text = (ROOT / page).read_text()
         assert module.updated(page, text) == text, f"{page}: run python benchmarks/readme_results.py --write"

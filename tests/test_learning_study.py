@@ -6,27 +6,20 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import importlib.util
 import sys
-from pathlib import Path
 
 import pytest
 
 from combrl import envs
 from combrl.evaluation import BestKnownStore
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(steps_per_update=256, num_envs=16, minibatch_size=128, epochs=1, hidden=16)
 
 
 @pytest.fixture
-def study(tmp_path, monkeypatch):
+def study(tmp_path, monkeypatch, benchmark_script):
     """The script as a module, with tiny presets, 3 evaluation maps and its results in tmp_path."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    spec = importlib.util.spec_from_file_location("learning_study", ROOT / "benchmarks" / "learning_study.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    sys.path.remove(str(ROOT / "benchmarks"))
+    module = benchmark_script("learning_study")
     real = module.preset
     monkeypatch.setattr(module, "preset", lambda name, task, **kw: dataclasses.replace(real(name, task, **kw), **TINY))
     monkeypatch.setattr(module, "RESULTS", tmp_path)

@@ -4,24 +4,14 @@ level the table prints beside it."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import scipy.stats
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
-def cycle_share():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        from _common import cycle_share
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    return cycle_share
+def cycle_share(benchmark_script):
+    return benchmark_script("_common").cycle_share
 
 
 def test_a_pure_phase_cycle_on_a_trend_is_all_cycle(cycle_share):

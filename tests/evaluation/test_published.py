@@ -36,16 +36,12 @@ def test_a_report_shows_study_points_labelled_and_normalised_and_stores_none_of_
     assert "paper (reported mean" not in table  # only what was asked for
 
 
-def test_the_shipped_study_points_are_the_study_stores():
+def test_the_shipped_study_points_are_the_study_stores(benchmark_script):
     import gzip
-    import importlib.util
     import json
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    spec = importlib.util.spec_from_file_location("ship_study_scores", root / "benchmarks" / "ship_study_scores.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = benchmark_script("ship_study_scores")
     shipped = json.loads(gzip.decompress((root / "evaluation" / "data" / "study_scores.json.gz").read_bytes()))
     assert shipped["points"] == module.study_points(), "run: python benchmarks/ship_study_scores.py"
