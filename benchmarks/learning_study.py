@@ -95,7 +95,7 @@ FIELDS = [
 level (the same low level, the same protocol): the ablation of the high level. ``evidence``: what
 a row can be checked against: ``points+store`` (weights and every episode), ``run folder`` (an
 earlier row whose run is committed), ``none (unverifiable)`` (an earlier row whose run was not kept)."""
-SEED_FIELDS = ["method", "learner", "frames", "seeds", "eval_return_mean", "ci_low", "ci_high", "episodes"]
+SEED_FIELDS = ["method", "learner", "network", "frames", "seeds", "eval_return_mean", "ci_low", "ci_high", "episodes"]
 
 
 def main() -> None:
@@ -264,11 +264,11 @@ def seed_table(rows: list[dict[str, Any]], task: str, stores: Path) -> list[dict
     seeds with a 90 % bootstrap interval over seeds and maps (SPEC §7), from the per-episode
     returns in the study stores in ``stores``."""
     points: dict[tuple[str, int], list[int]] = {}
-    learners: dict[str, str] = {}
+    learners: dict[str, tuple[str, str]] = {}
     for r in rows:
         if r["learner"] != "earlier":
             points.setdefault((r["method"], r["frames"]), []).append(r["seed"])
-            learners[r["method"]] = r["learner"]
+            learners[r["method"]] = r["learner"], r["network"]
     table = []
     for (method, frames), seeds in sorted(points.items()):
         with BestKnownStore(study_store(stores, task, method=method)) as store:
@@ -284,7 +284,8 @@ def seed_table(rows: list[dict[str, Any]], task: str, stores: Path) -> list[dict
         table.append(
             {
                 "method": method,
-                "learner": learners[method],
+                "learner": learners[method][0],
+                "network": learners[method][1],
                 "frames": frames,
                 "seeds": " ".join(map(str, sorted(by_seed))),
                 "eval_return_mean": float(scores.mean()),

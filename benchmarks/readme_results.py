@@ -76,9 +76,9 @@ def studies_table() -> str:
     its 90 % bootstrap interval over seeds and maps (``learning_study*_seeds.csv``), the policy's σ
     at that point, and for Zone-goals the same low level under rule-based high levels."""
     lines = [
-        "| task | method | frames | seeds | mean return [90 % CI] | policy σ | "
+        "| task | method | learner, network | frames | seeds | mean return [90 % CI] | policy σ | "
         "high level uniform / nearest / earliest deadline |",
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for task in envs.TASKS:
         points = _study_rows(task)
@@ -93,8 +93,9 @@ def studies_table() -> str:
             ablation = " / ".join(
                 f"{np.mean([float(r[k]) for r in same]):.2f}" if all(r.get(k) for r in same) else "—" for k in rules
             )
+            network = ", ".join(sorted({f"{r['learner']}, {r['network']}" for r in same}))
             lines.append(
-                f"| {task} | {row['method']} | {int(row['frames']) / 1e6:.2f} M | {row['seeds']} | "
+                f"| {task} | {row['method']} | {network} | {int(row['frames']) / 1e6:.2f} M | {row['seeds']} | "
                 f"{_mean_ci(row)} | "
                 f"{sigma} | {ablation if 'zone-goals' in row['method'] else '—'} |"
             )
@@ -157,39 +158,63 @@ def ablation_table() -> str:
 
 def verdict() -> str:
     """Whether flat PPO's plateau and σ at its cap are gone on the reference learner (issue 25),
-    read off the committed points: flat PPO γ 0.99 on PointTSP, seed 0, against the earlier
-    learner's paper preset at the same frames."""
-    points = [r for r in _study_rows("PointTSP") if r["method"] == "ppo-0.99" and r["seed"] == "0"]
+    read off the committed points: flat PPO γ 0.99 on PointTSP, the mean over its seeds at each
+    point and σ over them, against the earlier learner's paper preset (one seed), whose return
+    stayed flat from 2 M to 5 M frames: the plateau is judged from the points past 2 M frames."""
+    points = [r for r in _study_rows("PointTSP", "_seeds") if r["method"] == "ppo-0.99"]
     points = sorted((r for r in points if r["learner"] == "reference"), key=lambda r: int(r["frames"]))
     if not points:
         return "The reference learner has no PointTSP point yet.\n"
-    earlier = {
-        r["frames"]: float(r["eval_return_mean"]) for r in _study_rows("PointTSP") if r["method"] == "ppo-0.99-paper"
-    }
-    steps = []
+    earlier = sorted(
+        (int(r["frames"]), float(r["eval_return_mean"]))
+        for r in _study_rows("PointTSP")
+        if r["method"] == "ppo-0.99-paper"
+    )
+    steps, sigmas = [], {}
     for r in points:
-        sigma = _policy_std("PointTSP", "ppo-0.99", "0", r["frames"])
-        was = f" (earlier learner {earlier[r['frames']]:.2f})" if r["frames"] in earlier else ""
-        shown = "" if sigma is None else f", σ {sigma:.2f}"
-        steps.append(f"{float(r['eval_return_mean']):.2f} at {int(r['frames']) / 1e6:.2f} M frames{shown}{was}")
-    last = points[-1]
-    sigma = _policy_std("PointTSP", "ppo-0.99", "0", last["frames"])
-    at_cap = sigma is not None and sigma >= 0.9 * SIGMA_CAP
-    below = last["frames"] in earlier and float(last["eval_return_mean"]) < earlier[last["frames"]]
-    longest = max(earlier, key=int) if earlier else None
-    plateau = (
-        "is not shown gone: the return is still below the earlier learner's at the same frames (which stayed "
-        f"at {earlier[longest]:.2f} up to {int(longest) / 1e6:.2f} M frames)"
-        if below and longest is not None
-        else "cannot be judged from these points"
+        seeds = r["seeds"].split()
+        sigmas[r["frames"]] = [
+            s for seed in seeds if (s := _policy_std("PointTSP", "ppo-0.99", seed, r["frames"])) is not None
+        ]
+        was = next((f" (earlier learner {value:.2f})" for frames, value in earlier if frames == int(r["frames"])), "")
+        steps.append(f"{_mean_ci(r)} at {int(r['frames']) / 1e6:.2f} M frames (seed{'s' * (len(seeds) > 1)} "
+                     f"{r['seeds']}){was}")  # fmt: skip
+    last = sigmas[points[-1]["frames"]]
+    sigma = (
+        "is not measured"
+        if not last
+        else f"{'is not gone' if max(last) >= 0.9 * SIGMA_CAP else 'is gone'}: σ {min(last):.2f}–{max(last):.2f}"
+        f" over the seeds at the last point (the cap is {SIGMA_CAP})"
     )
     return (
-        "On the reference's learner, flat PPO γ 0.99 (paper preset, PointTSP, seed 0) returns "
+        "On the reference's learner, flat PPO γ 0.99 (paper preset, PointTSP) returns "
         + "; ".join(steps)
-        + f". σ at its cap is {'not ' if at_cap else ''}gone (the cap is {SIGMA_CAP}). The plateau {plateau}; "
-        + f"the study runs on to {STUDY_TARGET_FRAMES / 1e6:.0f} M frames."
+        + f". σ near its cap {sigma}. The plateau {_plateau(points, earlier)}"
         + _ablation_verdict()
         + "\n"
+    )
+
+
+def _plateau(points: list[dict[str, str]], earlier: list[tuple[int, float]]) -> str:
+    """Whether the reference learner's return still climbs past 2 M frames, where the earlier
+    learner's stayed flat: its points after the first at or past 2 M, against that one."""
+    flat = " → ".join(f"{value:.2f}" for frames, value in earlier if frames >= 2_000_000)
+    span = [frames for frames, _ in earlier if frames >= 2_000_000]
+    was = f"the earlier learner's ran flat from {span[0] / 1e6:.2f} to {span[-1] / 1e6:.2f} M frames ({flat})"
+    late = [r for r in points if int(r["frames"]) >= 2_000_000]
+    if len(late) < 2:
+        return (
+            f"cannot be judged yet: {was}, and the reference learner has no point past"
+            f" {int(late[0]['frames']) / 1e6:.2f} M frames yet; the study runs on to {STUDY_TARGET_FRAMES / 1e6:.0f} M."
+            if late
+            else f"cannot be judged yet: {was}; the study runs on to {STUDY_TARGET_FRAMES / 1e6:.0f} M frames."
+        )
+    start, end = float(late[0]["eval_return_mean"]), float(late[-1]["eval_return_mean"])
+    climbed = end > 1.1 * start and float(late[-1]["ci_low"]) > float(late[0]["ci_high"])
+    return (
+        f"is {'gone' if climbed else 'not gone'}: from {int(late[0]['frames']) / 1e6:.2f} to"
+        f" {int(late[-1]['frames']) / 1e6:.2f} M frames the return goes {start:.2f} → {end:.2f}"
+        f" ({'its intervals apart' if climbed else 'within 10 % or with overlapping intervals'}), where {was}."
     )
 
 
@@ -206,7 +231,7 @@ def _ablation_verdict() -> str:
     frames = max(reached, key=int)
     measured = sorted((m for m in put_back if (m, frames) in means), key=lambda m: -means[m, frames])
     base = means.get(("ppo-0.99", frames))
-    against = f" against {base:.2f} for the reference's learner" if base is not None else ""
+    against = f" against {base:.2f} for the reference's learner on seed 0" if base is not None else ""
     seeds = [
         float(r["eval_return_mean"])
         for r in rows
@@ -241,8 +266,14 @@ def _ablation_verdict() -> str:
     extras = ""
     for suffix, what in ABLATION_EXTRAS.items():
         if row := seeds_rows.get((f"ppo-0.99{suffix}", frames)):
-            value, plural = float(row["eval_return_mean"]), "s" if " " in row["seeds"] else ""
-            extras += f" {what.split(':')[0].capitalize()}: {value:.2f} (seed{plural} {row['seeds']}{placed(value)})."
+            each = [(seed, float(r["eval_return_mean"])) for r in rows for seed in row["seeds"].split()
+                    if (r["method"], r["frames"], r["seed"]) == (f"ppo-0.99{suffix}", frames, seed)]  # fmt: skip
+            mean = f"; mean {float(row['eval_return_mean']):.2f}" if len(each) > 1 else ""
+            extras += (
+                f" {what.split(':')[0].capitalize()}: "
+                + ", ".join(f"{value:.2f} (seed {seed}{placed(value)})" for seed, value in each)
+                + f"{mean}."
+            )
     return (
         f" Each row of the earlier learner put back alone ({len(measured)} of {len(put_back)} measured at "
         f"{int(frames) / 1e6:.2f} M frames, [Learning studies](docs/studies.md)): "
@@ -548,7 +579,9 @@ def phase_cycle_table() -> str:
 
 def learner_speed_table() -> str:
     """The old learner against the new, timed alternately (``learner_speed_old_vs_new.jsonl``, the
-    rows with a ``pair``): new / old per pair and task, frames/s, collection and update time."""
+    rows with a ``pair``): new / old per pair and task, frames/s, collection and update time, and
+    per task the median of each ratio over its pairs (the figure the issue's 10 % limit is read
+    against: one pair's ratio moves with the shared machine's load)."""
     rows = _jsonl("learner_speed_old_vs_new.jsonl")
     rows = [r for r in rows if r.get("pair") is not None]
     lines = [
@@ -557,16 +590,42 @@ def learner_speed_table() -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for task in envs.TASKS:
+        ratios = []
         for pair in sorted({r["pair"] for r in rows if r["task"] == task}):
             old, new = (
                 next(r for r in rows if (r["task"], r["pair"]) == (task, pair) and r["label"].startswith(label))
                 for label in ("old", "new")
             )
+            ratios.append([new[k] / old[k] for k in ("frames_per_s", "collect_s", "update_s")])
             lines.append(
                 f"| {task} | {pair} | {old['frames_per_s']:,.0f} | {new['frames_per_s']:,.0f} | "
-                f"{new['frames_per_s'] / old['frames_per_s']:.2f} | {new['collect_s'] / old['collect_s']:.2f} | "
-                f"{new['update_s'] / old['update_s']:.2f} |"
+                + " | ".join(f"{ratio:.2f}" for ratio in ratios[-1])
+                + " |"
             )
+        if len(ratios) > 1:
+            medians = np.median(np.array(ratios), axis=0)
+            lines.append(
+                f"| {task} | median of {len(ratios)} | | | " + " | ".join(f"**{m:.2f}**" for m in medians) + " |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def learner_ab_table() -> str:
+    """The old learner against the new in one process, one update each in turn
+    (``learner_ab.json``, ``benchmarks/learner_ab.py``): the medians over the timed turns."""
+    report = _json("learner_ab.json")
+    lines = [
+        "| task | turns | old frames/s | new frames/s | new / old frames/s | old collection / update s |"
+        " new collection / update s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task, row in report["results"].items():
+        old, new = row["old"], row["new"]
+        lines.append(
+            f"| {task} | {len(new['turns'])} | {old['frames_per_s']:,.0f} | {new['frames_per_s']:,.0f} | "
+            f"**{row['new_over_old_frames_per_s']:.2f}** | {old['collect_s']:.1f} / {old['update_s']:.1f} | "
+            f"{new['collect_s']:.1f} / {new['update_s']:.1f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -635,16 +694,17 @@ def earlier_hierarchy_table() -> str:
     frames = _frames_columns(rows)
     last = frames[-1]
     lines = [
-        "| method | "
+        "| method | learner, network | "
         + " | ".join(f"{int(f) / 1e6:.2f} M" for f in frames)
         + f" | episodes completed at {int(last) / 1e6:.2f} M |",
-        "|---" * (2 + len(frames)) + "|",
+        "|---" * (3 + len(frames)) + "|",
     ]
     for method in dict.fromkeys(r["method"] for r in rows):
         points = {r["frames"]: r for r in rows if r["method"] == method}
         cells = " | ".join(_cell(points.get(f)) for f in frames)
         done = f"{float(points[last]['eval_success']) * 100:.1f} %" if last in points else "—"
-        lines.append(f"| {method} | {cells} | {done} |")
+        network = ", ".join(sorted({f"{r['learner']}, {r['network']}" for r in points.values()}))
+        lines.append(f"| {method} | {network} | {cells} | {done} |")
     return "\n".join(lines) + "\n"
 
 
@@ -653,8 +713,9 @@ def plan_following_table() -> str:
     (``scripted.json``)."""
     scripted = _json("scripted.json")["tasks"]
     lines = [
-        "| task | 1 M | 2 M | 5 M | last | episodes completed there | scripted controller | learned / scripted |",
-        "|---|---|---|---|---|---|---|---|",
+        "| task | learner, network | 1 M | 2 M | 5 M | last | episodes completed there | scripted controller | "
+        "learned / scripted |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for task in envs.TASKS:
         rows = sorted(
@@ -667,7 +728,8 @@ def plan_following_table() -> str:
         last = rows[-1]
         ratio = float(last["eval_return_mean"]) / scripted[task]["return_mean"]
         lines.append(
-            f"| {task} | {' | '.join(first)} | {_cell(last)} ({int(last['frames']) / 1e6:.2f} M) | "
+            f"| {task} | {last['learner']}, {last['network']} | {' | '.join(first)} | "
+            f"{_cell(last)} ({int(last['frames']) / 1e6:.2f} M) | "
             f"{float(last['eval_success']) * 100:.1f} % | {scripted[task]['return_mean']:.2f} | {ratio:.2f} |"
         )
     return "\n".join(lines) + "\n"
@@ -696,6 +758,7 @@ BLOCKS: dict[str, list[tuple[str, Callable[[], str]]]] = {
         ("collection shape table", collection_shape_table),
         ("phase cycle table", phase_cycle_table),
         ("learner speed table", learner_speed_table),
+        ("learner A/B table", learner_ab_table),
     ],
     "docs/evaluation.md": [("evaluation speed table", evaluation_table)],
 }

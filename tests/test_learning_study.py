@@ -67,6 +67,7 @@ def test_a_study_over_seeds_resumes_and_keeps_its_evidence(study, tmp_path):
         first["ci_high"]
     )
     assert int(first["episodes"]) == 2 * 3 * 2  # seeds × maps × episodes
+    assert (first["learner"], first["network"]) == (rows[0]["learner"], rows[0]["network"])  # each table names them
     assert (tmp_path / "learning_study_TimedTSP.png").stat().st_size > 0
     # A method with one row of the earlier learner put back is another method, learner custom: also
     # when the row is a coefficient (the value loss's weight), which the learner's own rules allow.
