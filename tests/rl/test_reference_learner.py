@@ -14,7 +14,7 @@ import torch
 from torch import nn
 
 from combrl import envs
-from combrl.rl import PPOConfig, config_from_dict, gae, preset
+from combrl.rl import PRESET_CONTROLLERS, PPOConfig, config_from_dict, gae, preset
 from combrl.rl.config import EARLIER_LEARNER
 from combrl.rl.hierarchy import HierarchicalTrainer, build_levels
 from combrl.rl.ppo import ppo_epochs
@@ -48,12 +48,15 @@ def reference_loss(model, batch, config: PPOConfig) -> torch.Tensor:
     return policy_loss - config.entropy_coef * entropy + config.value_coef * value_loss
 
 
-def one_sgd_step(trainer: Trainer) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+def one_sgd_step(trainer: Trainer, shift: float = 0.0) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
     """(the parameter change of the learner's update, the reference's −gradient) on one rollout:
     one epoch, one minibatch (the whole batch), plain SGD with step 1 and no gradient clipping,
-    so that the change is exactly minus the gradient of the learner's loss."""
+    so that the change is exactly minus the gradient of the learner's loss. ``shift`` moves the
+    rollout's values V_old away from the network's V, so that a clipped critic (V_clip) differs
+    from an unclipped one (at V = V_old the two have the same gradient)."""
     cfg, buf = trainer.config, trainer.buf
     trainer.collect()
+    buf["values"] += shift
     ends = buf["terminated"], buf["truncated"]
     advantages, returns = gae(buf["rewards"], buf["values"], buf["next_values"], *ends, cfg.gamma, cfg.gae_lambda)
     n = cfg.steps_per_update
@@ -79,19 +82,24 @@ LOSS_CASES = {
 }
 
 
+@pytest.mark.parametrize("shift", [0.0, 0.5], ids=["V=V_old", "V_old shifted past the clip"])
 @pytest.mark.parametrize("case", LOSS_CASES)
-def test_the_update_is_the_gradient_of_the_references_loss(tmp_path, case):
+def test_the_update_is_the_gradient_of_the_references_loss(tmp_path, case, shift):
     # A large entropy weight and value coefficient, so that each term shows in the gradient.
     config = PPOConfig(
         **SMALL, num_envs=4, steps_per_update=64, minibatch_size=64, epochs=1, time_limit=20,
         entropy_coef=0.5, max_grad_norm=1e9, **LOSS_CASES[case],
     )  # fmt: skip
-    change, expected = one_sgd_step(_trainer(tmp_path, config))
+    change, expected = one_sgd_step(_trainer(tmp_path, config), shift)
     assert _close(change, expected)
     # The toolkit's earlier learner summed the entropy over action dimensions: another update.
     summed = dataclasses.replace(config, entropy="sum")
-    change, expected = one_sgd_step(_trainer(tmp_path / "sum", summed))
+    change, expected = one_sgd_step(_trainer(tmp_path / "sum", summed), shift)
     assert not _close(change, expected)
+    if shift and case == "ppo-vd":  # PPO's clipped critic on PPO-VD's NLL: another update too
+        clipped = dataclasses.replace(config, clip_value=True)
+        change, expected = one_sgd_step(_trainer(tmp_path / "clipped", clipped), shift)
+        assert not _close(change, expected)
 
 
 def test_the_paper_presets_are_the_references_learner():
@@ -99,8 +107,13 @@ def test_the_paper_presets_are_the_references_learner():
         config = preset(name, "PointTSP")
         assert config.learner == "reference", name
         assert (config.entropy, config.horizon_end, config.init) == ("mean", "terminal", "reference")
+        # The reference's value_loss_coef 0.5 on its (V − R)² (PPO-VD's own 0.005 below).
+        assert config.value_coef == (0.005 if config.value_distribution else 0.5), name
+        assert config.high_value_coef == 0.5, name
     vd = preset("ppo-vd-1", "PointTSP")
     assert (vd.clip_value, vd.value_std_beta, vd.value_coef, vd.epochs) == (False, 0.3, 0.005, 6)
+    # The paper's TSP-solver follows OR-Tools' order; the exact planner's is its own preset.
+    assert (PRESET_CONTROLLERS["tsp-solver"], PRESET_CONTROLLERS["tsp-solver-exact"]) == ("ordered", "ordered-exact")
     assert preset("ppo-0.99", entropy="sum").learner == "custom"
 
 
@@ -224,6 +237,44 @@ def test_the_horizon_end_is_terminal_as_in_the_reference(tmp_path):
     assert bool(boot.buf["truncated"][249, 7]) and not boot.buf["terminated"].any()
     adv, _ = gae(*(boot.buf[k] for k in ("rewards", "values", "next_values", "terminated", "truncated")), 0.99, 0.95)
     assert adv[249, 7].item() != pytest.approx((boot.buf["rewards"][249, 7] - boot.buf["values"][249, 7]).item())
+
+
+@pytest.mark.parametrize("horizon_end", ["terminal", "bootstrap"])
+def test_a_hierarchy_ends_its_episodes_at_the_horizon_as_flat_ppo_does(tmp_path, horizon_end):
+    # The same staggered 8 × 300 rollout for a hierarchical agent: env 7 reaches H at step 250.
+    config = dataclasses.replace(
+        preset("fixed-skills"), **SMALL, num_envs=8, steps_per_update=8 * 300, minibatch_size=800, epochs=1,
+        stagger_starts=True, horizon_end=horizon_end,
+    )  # fmt: skip
+    trainer = _trainer(tmp_path, config, cls=HierarchicalTrainer, controller="fixed-skills")
+    trainer.collect()
+    buf = trainer.buf
+    terminal = horizon_end == "terminal"
+    assert bool(buf["terminated"][249, 7]) == terminal and bool(buf["truncated"][249, 7]) != terminal
+    assert not (buf["truncated"] if terminal else buf["terminated"]).any()
+
+
+def test_the_xy_goals_high_level_takes_the_mean_entropy_over_its_goal_coordinates(tmp_path, monkeypatch):
+    import combrl.rl.hierarchy as hierarchy
+
+    config = dataclasses.replace(
+        preset("xy-goals"), **SMALL, num_envs=4, steps_per_update=4 * 60, minibatch_size=60, epochs=1,
+        time_limit=40, skill_length=5,
+    )  # fmt: skip
+    trainer = _trainer(tmp_path, config, cls=HierarchicalTrainer, controller="xy-goals")
+    trainer.collect()
+    captured = []
+    monkeypatch.setattr(hierarchy, "ppo_epochs", lambda evaluate, *args: captured.append(evaluate) or {})
+    trainer._update_high()
+    (evaluate,) = captured
+    idx = torch.arange(int(trainer.buf["decide"].sum()))
+    _, entropy, _, _ = evaluate(idx)
+    picked = {k: trainer.buf[k][trainer.buf["decide"]] for k in ("agent", "zones")}
+    with torch.no_grad():
+        dist, _ = trainer.high(picked["agent"], picked["zones"], None)
+    per_coordinate = dist.base_dist.entropy()  # [decisions, 2]
+    assert per_coordinate.shape[-1] == 2
+    torch.testing.assert_close(entropy.detach(), per_coordinate.mean(-1))  # the reference's mean
 
 
 def test_a_time_limit_below_the_horizon_still_bootstraps(tmp_path):
