@@ -66,6 +66,11 @@ def _policy_std(task: str, method: str, seed: str, frames: str) -> float | None:
     return float(row["policy_std"]) if row else None
 
 
+def _policy_stds(task: str, method: str, seeds: list[str], frames: str) -> list[float]:
+    """The σ logged at ``frames`` by each of ``seeds``' runs of ``method`` that logged one."""
+    return [s for seed in seeds if (s := _policy_std(task, method, seed, frames)) is not None]
+
+
 def _mean_ci(row: dict[str, str]) -> str:
     """A seeds-table row's mean return with its 90 % interval: ``mean [low, high]``."""
     return f"{float(row['eval_return_mean']):.2f} [{float(row['ci_low']):.2f}, {float(row['ci_high']):.2f}]"
@@ -87,7 +92,7 @@ def studies_table() -> str:
                 continue
             same = [r for r in points if (r["method"], r["frames"]) == (row["method"], row["frames"])]
             same = [r for r in same if r["learner"] == "reference"]
-            sigmas = [s for r in same if (s := _policy_std(task, r["method"], r["seed"], r["frames"])) is not None]
+            sigmas = _policy_stds(task, row["method"], [r["seed"] for r in same], row["frames"])
             sigma = f"{np.mean(sigmas):.2f}" if sigmas else "—"
             rules = ["high_uniform", "high_nearest", "high_earliest_deadline"]
             ablation = " / ".join(
@@ -146,11 +151,7 @@ def ablation_table() -> str:
         ]
         last = max(points, key=int) if points else None
         # Over the seeds the last point holds, as in the studies table.
-        sigmas = [
-            s
-            for seed in (points[last]["seeds"].split() if last else [])
-            if (s := _policy_std("PointTSP", method, seed, last)) is not None
-        ]
+        sigmas = _policy_stds("PointTSP", method, points[last]["seeds"].split(), last) if last else []
         sigma = f"{np.mean(sigmas):.2f}" if sigmas else "—"
         lines.append(f"| {method} | {what} | {' | '.join(cells)} | {sigma} |")
     return "\n".join(lines) + "\n"
@@ -170,16 +171,13 @@ def verdict() -> str:
         for r in _study_rows("PointTSP")
         if r["method"] == "ppo-0.99-paper"
     )
-    steps, sigmas = [], {}
+    steps = []
     for r in points:
         seeds = r["seeds"].split()
-        sigmas[r["frames"]] = [
-            s for seed in seeds if (s := _policy_std("PointTSP", "ppo-0.99", seed, r["frames"])) is not None
-        ]
         was = next((f" (earlier learner {value:.2f})" for frames, value in earlier if frames == int(r["frames"])), "")
         steps.append(f"{_mean_ci(r)} at {int(r['frames']) / 1e6:.2f} M frames (seed{'s' * (len(seeds) > 1)} "
                      f"{r['seeds']}){was}")  # fmt: skip
-    last = sigmas[points[-1]["frames"]]
+    last = _policy_stds("PointTSP", "ppo-0.99", points[-1]["seeds"].split(), points[-1]["frames"])
     sigma = (
         "is not measured"
         if not last

@@ -27,6 +27,14 @@ def _trainer(tmp_path, config: PPOConfig, cls=Trainer, **kwargs) -> Trainer:
     return cls("PointTSP", config, seed=3, out=tmp_path / "run", log=False, **kwargs)
 
 
+def _collected_hierarchy(tmp_path, controller: str, **settings) -> HierarchicalTrainer:
+    """A small hierarchical agent of ``controller``'s preset with ``settings``, after one rollout."""
+    config = dataclasses.replace(preset(controller), **SMALL, epochs=1, **settings)
+    trainer = _trainer(tmp_path, config, cls=HierarchicalTrainer, controller=controller)
+    trainer.collect()
+    return trainer
+
+
 # ----------------------------------------------------------------------------------- the loss
 def reference_loss(model, batch, config: PPOConfig) -> torch.Tensor:
     """``torch_ac/algos/ppo.py``'s minibatch loss, transcribed: entropy ``dist.entropy().mean()``
@@ -242,12 +250,10 @@ def test_the_horizon_end_is_terminal_as_in_the_reference(tmp_path):
 @pytest.mark.parametrize("horizon_end", ["terminal", "bootstrap"])
 def test_a_hierarchy_ends_its_episodes_at_the_horizon_as_flat_ppo_does(tmp_path, horizon_end):
     # The same staggered 8 × 300 rollout for a hierarchical agent: env 7 reaches H at step 250.
-    config = dataclasses.replace(
-        preset("fixed-skills"), **SMALL, num_envs=8, steps_per_update=8 * 300, minibatch_size=800, epochs=1,
+    trainer = _collected_hierarchy(
+        tmp_path, "fixed-skills", num_envs=8, steps_per_update=8 * 300, minibatch_size=800,
         stagger_starts=True, horizon_end=horizon_end,
     )  # fmt: skip
-    trainer = _trainer(tmp_path, config, cls=HierarchicalTrainer, controller="fixed-skills")
-    trainer.collect()
     buf = trainer.buf
     terminal = horizon_end == "terminal"
     assert bool(buf["terminated"][249, 7]) == terminal and bool(buf["truncated"][249, 7]) != terminal
@@ -257,12 +263,9 @@ def test_a_hierarchy_ends_its_episodes_at_the_horizon_as_flat_ppo_does(tmp_path,
 def test_the_xy_goals_high_level_takes_the_mean_entropy_over_its_goal_coordinates(tmp_path, monkeypatch):
     import combrl.rl.hierarchy as hierarchy
 
-    config = dataclasses.replace(
-        preset("xy-goals"), **SMALL, num_envs=4, steps_per_update=4 * 60, minibatch_size=60, epochs=1,
-        time_limit=40, skill_length=5,
-    )  # fmt: skip
-    trainer = _trainer(tmp_path, config, cls=HierarchicalTrainer, controller="xy-goals")
-    trainer.collect()
+    trainer = _collected_hierarchy(
+        tmp_path, "xy-goals", num_envs=4, steps_per_update=4 * 60, minibatch_size=60, time_limit=40, skill_length=5
+    )
     captured = []
     monkeypatch.setattr(hierarchy, "ppo_epochs", lambda evaluate, *args: captured.append(evaluate) or {})
     trainer._update_high()
@@ -336,13 +339,10 @@ def test_every_minibatch_is_used_the_last_partial_one_too():
 
 
 def test_the_diayn_bonus_is_zero_on_an_episodes_final_step(tmp_path):
-    config = dataclasses.replace(
-        preset("diayn"), **SMALL, num_envs=4, steps_per_update=4 * 30, minibatch_size=60, epochs=1,
-        time_limit=12, skill_length=5,
-    )  # fmt: skip
-    trainer = _trainer(tmp_path, config, cls=HierarchicalTrainer, controller="diayn")
-    trainer.collect()
-    buf = trainer.buf
+    trainer = _collected_hierarchy(
+        tmp_path, "diayn", num_envs=4, steps_per_update=4 * 30, minibatch_size=60, time_limit=12, skill_length=5
+    )
+    config, buf = trainer.config, trainer.buf
     bonus, prior = trainer._diayn_rewards()
     skills = buf["context"].argmax(dim=-1)
     with torch.no_grad():
