@@ -45,7 +45,7 @@ import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-from ship_study_scores import study_store
+from ship_study_scores import point_scores, study_store
 
 from combrl import envs
 from combrl.envs._io import atomic_write
@@ -271,15 +271,10 @@ def seed_table(rows: list[dict[str, Any]], task: str, stores: Path) -> list[dict
             learners[r["method"]] = r["learner"], r["network"]
     table = []
     for (method, frames), seeds in sorted(points.items()):
-        with BestKnownStore(study_store(stores, task, method=method)) as store:
-            episodes = [e for e in store.episodes(method=f"{method}@{frames}", task=task) if e.train_seed in seeds]
-        by_seed = {}
-        for e in episodes:
-            by_seed.setdefault(e.train_seed, {}).setdefault(e.instance_seed, []).append(e.episode_return)
-        counts = {len(per_map) for maps in by_seed.values() for per_map in maps.values()}
-        if not by_seed or len(counts) != 1 or len({len(m) for m in by_seed.values()}) != 1:
+        measured = point_scores(stores, task, method, frames, seeds)
+        if measured is None:
             continue
-        scores = np.array([[maps[m] for m in sorted(maps)] for _, maps in sorted(by_seed.items())])  # [S, I, E]
+        found, scores = measured  # scores: [S, I, E]
         interval = bootstrap_ci(scores, rng=0)
         table.append(
             {
@@ -287,7 +282,7 @@ def seed_table(rows: list[dict[str, Any]], task: str, stores: Path) -> list[dict
                 "learner": learners[method][0],
                 "network": learners[method][1],
                 "frames": frames,
-                "seeds": " ".join(map(str, sorted(by_seed))),
+                "seeds": " ".join(map(str, found)),
                 "eval_return_mean": float(scores.mean()),
                 "ci_low": interval.low,
                 "ci_high": interval.high,

@@ -22,12 +22,14 @@ from typing import Any
 
 import numpy as np
 import scipy.stats
+import ship_study_scores
 from _common import cycle_share  # benchmarks/ is on the path: run as a script, or as the docs test loads it
 
 from combrl import envs
 from combrl.envs._io import atomic_write
 from combrl.evaluation.published import paper_scores
 from combrl.evaluation.references import shipped_references
+from combrl.evaluation.statistics import bootstrap_ci
 
 RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = RESULTS.parents[1]
@@ -193,9 +195,16 @@ def verdict() -> str:
     )
 
 
-def _plateau(points: list[dict[str, str]], earlier: list[tuple[int, float]]) -> str:
+def _plateau(
+    points: list[dict[str, str]],
+    earlier: list[tuple[int, float]],
+    restrict: Callable[[dict[str, str], list[str]], dict[str, str]] | None = None,
+) -> str:
     """Whether the reference learner's return still climbs past 2 M frames, where the earlier
-    learner's stayed flat: its points after the first at or past 2 M, against that one."""
+    learner's stayed flat: its last point against its first at or past 2 M, both on the seeds
+    the last one has (a run on to 10 M is one seed; the 2 M point's mean over three seeds would
+    compare other runs). ``restrict`` makes a point's row over fewer seeds (default: from the
+    study store, :func:`_restricted`)."""
     flat = " → ".join(f"{value:.2f}" for frames, value in earlier if frames >= 2_000_000)
     span = [frames for frames, _ in earlier if frames >= 2_000_000]
     was = f"the earlier learner's ran flat from {span[0] / 1e6:.2f} to {span[-1] / 1e6:.2f} M frames ({flat})"
@@ -207,13 +216,43 @@ def _plateau(points: list[dict[str, str]], earlier: list[tuple[int, float]]) -> 
             if late
             else f"cannot be judged yet: {was}; the study runs on to {STUDY_TARGET_FRAMES / 1e6:.0f} M frames."
         )
-    start, end = float(late[0]["eval_return_mean"]), float(late[-1]["eval_return_mean"])
-    climbed = end > 1.1 * start and float(late[-1]["ci_low"]) > float(late[0]["ci_high"])
+    first, last = late[0], late[-1]
+    seeds = [s for s in first["seeds"].split() if s in last["seeds"].split()]
+    if not seeds:
+        return (
+            f"cannot be judged yet: no seed has both its {int(first['frames']) / 1e6:.2f} M and its last point; {was}."
+        )
+    on = ""
+    if seeds != first["seeds"].split() or seeds != last["seeds"].split():
+        first, last = ((restrict or _restricted)(r, seeds) for r in (first, last))
+        on = (
+            f" of seed {seeds[0]} (the one run that far)"
+            if len(seeds) == 1
+            else f" of seeds {' '.join(seeds)} (those run that far)"
+        )
+    start, end = float(first["eval_return_mean"]), float(last["eval_return_mean"])
+    climbed = end > 1.1 * start and float(last["ci_low"]) > float(first["ci_high"])
     return (
-        f"is {'gone' if climbed else 'not gone'}: from {int(late[0]['frames']) / 1e6:.2f} to"
-        f" {int(late[-1]['frames']) / 1e6:.2f} M frames the return goes {start:.2f} → {end:.2f}"
+        f"is {'gone' if climbed else 'not gone'}: from {int(first['frames']) / 1e6:.2f} to"
+        f" {int(last['frames']) / 1e6:.2f} M frames the return{on} goes {start:.2f} → {end:.2f}"
         f" ({'its intervals apart' if climbed else 'within 10 % or with overlapping intervals'}), where {was}."
     )
+
+
+def _restricted(row: dict[str, str], seeds: list[str]) -> dict[str, str]:
+    """A PointTSP flat PPO row of the seeds table made again over ``seeds`` only: its mean and 90 %
+    interval over those seeds and the maps, from the study store's episodes."""
+    measured = ship_study_scores.point_scores(RESULTS, "PointTSP", row["method"], row["frames"], seeds)
+    if measured is None or [str(s) for s in measured[0]] != seeds:
+        raise ValueError(f"the study store lacks {row['method']} at {row['frames']} frames for seeds {seeds}")
+    interval = bootstrap_ci(measured[1], rng=0)
+    return {
+        **row,
+        "seeds": " ".join(seeds),
+        "eval_return_mean": str(float(measured[1].mean())),
+        "ci_low": str(interval.low),
+        "ci_high": str(interval.high),
+    }
 
 
 def _ablation_verdict() -> str:

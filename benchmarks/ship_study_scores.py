@@ -17,7 +17,10 @@ import gzip
 import json
 import re
 from collections import defaultdict
+from collections.abc import Iterable
 from pathlib import Path
+
+import numpy as np
 
 from combrl import envs
 from combrl.envs._io import atomic_write
@@ -35,6 +38,25 @@ def study_store(folder: Path, task: str, high_level: bool = False, method: str =
     One file per task and kind keeps each a few MB."""
     kind = "_high_level" if high_level else "_ablation" if "+" in method else ""
     return folder / f"study_store_{task}{kind}.sqlite"
+
+
+def point_scores(
+    folder: Path, task: str, method: str, frames: int | str, seeds: Iterable[int | str]
+) -> tuple[list[int], np.ndarray] | None:
+    """The returns of ``method``'s study point at ``frames`` for those of the training ``seeds``
+    that have it, from the study stores in ``folder``: those seeds, and ``[seed, map, episode]`` in
+    seed and map order (the shape :func:`~combrl.evaluation.statistics.bootstrap_ci` takes); None
+    where no seed has it or the seeds' maps or episodes differ (a point still being recorded)."""
+    seeds = {int(s) for s in seeds}
+    with BestKnownStore(study_store(folder, task, method=method)) as store:
+        episodes = [e for e in store.episodes(method=f"{method}@{frames}", task=task) if e.train_seed in seeds]
+    by_seed: dict[int, dict[int, list[float]]] = {}
+    for e in episodes:
+        by_seed.setdefault(e.train_seed, {}).setdefault(e.instance_seed, []).append(e.episode_return)
+    counts = {len(per_map) for maps in by_seed.values() for per_map in maps.values()}
+    if not by_seed or len(counts) != 1 or len({len(m) for m in by_seed.values()}) != 1:
+        return None
+    return sorted(by_seed), np.array([[maps[m] for m in sorted(maps)] for _, maps in sorted(by_seed.items())])
 
 
 def _provenance(task: str) -> dict[tuple[str, int, int], dict[str, str]]:
