@@ -29,6 +29,9 @@ study --methods ppo-0.99+init=pytorch+entropy=sum+horizon_end=bootstrap+stagger_
 #     256 x 250's three seeds (0.53-2.16): its seeds 1 and 2 to 2 M, to tell a batch shape's effect
 #     (whole-episode GAE against a bootstrap every 250 steps) from a seed's.
 study --methods ppo-0.99+num_envs=16 --seeds 1 2 --frames 1000000 2000000 --finish
+# 4a. PointTSP flat PPO seed 0 on to 5 M frames before TimedTSP's hierarchies go on: its first point
+#     past 2 M is what the README's plateau verdict needs (the earlier learner's ran flat from 2 to 5 M).
+study --methods ppo-0.99 --frames 1000000 2000000 5000000
 # 4. TimedTSP seed 0 on to 5 M frames; seeds 1 and 2 end at 2 M.
 study --task TimedTSP --methods ppo-0.99 zone-goals xy-goals --seeds 0 1 2 \
     --frames 1000000 2000000 5000000 --until 1=2000000 2=2000000 --finish
