@@ -161,17 +161,27 @@ def ablation_table() -> str:
 
 def verdict() -> str:
     """Whether flat PPO's plateau and σ at its cap are gone on the reference learner (issue 25),
-    read off the committed points: flat PPO γ 0.99 on PointTSP, the mean over its seeds at each
-    point and σ over them, against the earlier learner's paper preset (one seed), whose return
-    stayed flat from 2 M to 5 M frames: the plateau is judged from the points past 2 M frames."""
-    points = [r for r in _study_rows("PointTSP", "_seeds") if r["method"] == "ppo-0.99"]
+    read off the committed points: flat PPO γ 0.99 on PointTSP and on TimedTSP, the mean over its
+    seeds at each point and σ over them, against the earlier learner's paper preset (one seed),
+    whose return stayed flat from 2 M to 5 M frames on both: the plateau is judged from the points
+    past 2 M frames. Then the PointTSP ablation."""
+    return (
+        _flat_verdict("PointTSP", "On the reference's learner, flat PPO γ 0.99 (paper preset, PointTSP)")
+        + _ablation_verdict()
+        + " "
+        + _flat_verdict("TimedTSP", "On TimedTSP the same flat PPO")
+        + "\n"
+    )
+
+
+def _flat_verdict(task: str, subject: str) -> str:
+    """The verdict's sentences on ``task``'s flat PPO, the first naming it as ``subject``."""
+    points = [r for r in _study_rows(task, "_seeds") if r["method"] == "ppo-0.99"]
     points = sorted((r for r in points if r["learner"] == "reference"), key=lambda r: int(r["frames"]))
     if not points:
-        return "The reference learner has no PointTSP point yet.\n"
+        return f"The reference learner has no {task} point yet."
     earlier = sorted(
-        (int(r["frames"]), float(r["eval_return_mean"]))
-        for r in _study_rows("PointTSP")
-        if r["method"] == "ppo-0.99-paper"
+        (int(r["frames"]), float(r["eval_return_mean"])) for r in _study_rows(task) if r["method"] == "ppo-0.99-paper"
     )
     steps = []
     for r in points:
@@ -179,42 +189,43 @@ def verdict() -> str:
         was = next((f" (earlier learner {value:.2f})" for frames, value in earlier if frames == int(r["frames"])), "")
         steps.append(f"{_mean_ci(r)} at {int(r['frames']) / 1e6:.2f} M frames (seed{'s' * (len(seeds) > 1)} "
                      f"{r['seeds']}){was}")  # fmt: skip
-    last = _policy_stds("PointTSP", "ppo-0.99", points[-1]["seeds"].split(), points[-1]["frames"])
+    last = _policy_stds(task, "ppo-0.99", points[-1]["seeds"].split(), points[-1]["frames"])
     sigma = (
         "is not measured"
         if not last
-        else f"{'is not gone' if max(last) >= 0.9 * SIGMA_CAP else 'is gone'}: σ {min(last):.2f}–{max(last):.2f}"
-        f" over the seeds at the last point (the cap is {SIGMA_CAP})"
+        else f"{'is not gone' if max(last) >= 0.9 * SIGMA_CAP else 'is gone'}: σ {min(last):.2f}"
+        + (f"–{max(last):.2f} over the seeds" if len(last) > 1 else "")
+        + f" at the last point (the cap is {SIGMA_CAP})"
     )
     return (
-        "On the reference's learner, flat PPO γ 0.99 (paper preset, PointTSP) returns "
+        f"{subject} returns "
         + "; ".join(steps)
-        + f". σ near its cap {sigma}. The plateau {_plateau(points, earlier)}"
-        + _ablation_verdict()
-        + "\n"
+        + f". σ near its cap {sigma}. The plateau {_plateau(points, earlier, task=task)}"
     )
 
 
 def _plateau(
     points: list[dict[str, str]],
     earlier: list[tuple[int, float]],
-    restrict: Callable[[dict[str, str], list[str]], dict[str, str]] | None = None,
+    restrict: Callable[[dict[str, str], list[str], str], dict[str, str]] | None = None,
+    task: str = "PointTSP",
 ) -> str:
     """Whether the reference learner's return still climbs past 2 M frames, where the earlier
     learner's stayed flat: its last point against its first at or past 2 M, both on the seeds
     the last one has (a run on to 10 M is one seed; the 2 M point's mean over three seeds would
     compare other runs). ``restrict`` makes a point's row over fewer seeds (default: from the
-    study store, :func:`_restricted`)."""
+    study store of ``task``, :func:`_restricted`)."""
     flat = " → ".join(f"{value:.2f}" for frames, value in earlier if frames >= 2_000_000)
     span = [frames for frames, _ in earlier if frames >= 2_000_000]
     was = f"the earlier learner's ran flat from {span[0] / 1e6:.2f} to {span[-1] / 1e6:.2f} M frames ({flat})"
     late = [r for r in points if int(r["frames"]) >= 2_000_000]
+    target = STUDY_TARGET_FRAMES[task] / 1e6
     if len(late) < 2:
         return (
             f"cannot be judged yet: {was}, and the reference learner has no point past"
-            f" {int(late[0]['frames']) / 1e6:.2f} M frames yet; the study runs on to {STUDY_TARGET_FRAMES / 1e6:.0f} M."
+            f" {int(late[0]['frames']) / 1e6:.2f} M frames yet; the study runs on to {target:.0f} M."
             if late
-            else f"cannot be judged yet: {was}; the study runs on to {STUDY_TARGET_FRAMES / 1e6:.0f} M frames."
+            else f"cannot be judged yet: {was}; the study runs on to {target:.0f} M frames."
         )
     first, last = late[0], late[-1]
     seeds = [s for s in first["seeds"].split() if s in last["seeds"].split()]
@@ -224,25 +235,25 @@ def _plateau(
         )
     on = ""
     if seeds != first["seeds"].split() or seeds != last["seeds"].split():
-        first, last = ((restrict or _restricted)(r, seeds) for r in (first, last))
+        first, last = ((restrict or _restricted)(r, seeds, task) for r in (first, last))
         on = (
-            f" of seed {seeds[0]} (the one run that far)"
+            f" on seed {seeds[0]} (the one run that far)"
             if len(seeds) == 1
-            else f" of seeds {' '.join(seeds)} (those run that far)"
+            else f" on seeds {' '.join(seeds)} (those run that far)"
         )
     start, end = float(first["eval_return_mean"]), float(last["eval_return_mean"])
     climbed = end > 1.1 * start and float(last["ci_low"]) > float(first["ci_high"])
     return (
-        f"is {'gone' if climbed else 'not gone'}: from {int(first['frames']) / 1e6:.2f} to"
-        f" {int(last['frames']) / 1e6:.2f} M frames the return{on} goes {start:.2f} → {end:.2f}"
+        f"is {'gone' if climbed else 'not gone'}{on}: from {int(first['frames']) / 1e6:.2f} to"
+        f" {int(last['frames']) / 1e6:.2f} M frames the return goes {start:.2f} → {end:.2f}"
         f" ({'its intervals apart' if climbed else 'within 10 % or with overlapping intervals'}), where {was}."
     )
 
 
-def _restricted(row: dict[str, str], seeds: list[str]) -> dict[str, str]:
-    """A PointTSP flat PPO row of the seeds table made again over ``seeds`` only: its mean and 90 %
-    interval over those seeds and the maps, from the study store's episodes."""
-    measured = ship_study_scores.point_scores(RESULTS, "PointTSP", row["method"], row["frames"], seeds)
+def _restricted(row: dict[str, str], seeds: list[str], task: str) -> dict[str, str]:
+    """A row of ``task``'s seeds table made again over ``seeds`` only: its mean and 90 % interval
+    over those seeds and the maps, from the study store's episodes."""
+    measured = ship_study_scores.point_scores(RESULTS, task, row["method"], row["frames"], seeds)
     if measured is None or [str(s) for s in measured[0]] != seeds:
         raise ValueError(f"the study store lacks {row['method']} at {row['frames']} frames for seeds {seeds}")
     interval = bootstrap_ci(measured[1], rng=0)
@@ -321,8 +332,8 @@ def _ablation_verdict() -> str:
     )
 
 
-STUDY_TARGET_FRAMES = 10_000_000
-"""Where benchmarks/reference_studies.sh takes flat PPO on PointTSP."""
+STUDY_TARGET_FRAMES = {"PointTSP": 10_000_000, "TimedTSP": 5_000_000}
+"""Where benchmarks/reference_studies.sh takes flat PPO (seed 0) on each task."""
 
 
 def _run_folder(task: str, row: dict[str, str]) -> Path:

@@ -48,18 +48,19 @@ def test_a_run_on_with_fewer_seeds_is_judged_on_its_own_seeds(readme_results):
     restricted = {"2048000": _point(2_048_000, 0.84, 0.7, 0.95, "0"), "5056000": _point(5_056_000, 1.0, 0.9, 1.1, "0")}
     asked = []
 
-    def restrict(row, seeds):
-        asked.append((row["frames"], seeds))
+    def restrict(row, seeds, task):
+        asked.append((row["frames"], seeds, task))
         return restricted[row["frames"]]
 
     # Over all three seeds 1.18 -> 1.0 reads as flat; over seed 0, 0.84 -> 1.0 is the comparison.
     points = [_point(2_048_000, 1.18, 0.6, 1.75), _point(5_056_000, 1.0, 0.9, 1.1, "0")]
     text = readme_results._plateau(points, EARLIER, restrict)
-    assert asked == [("2048000", ["0"]), ("5056000", ["0"])]
-    assert text.startswith("is not gone: from 2.05 to 5.06 M frames the return of seed 0 (the one run that far)")
+    assert asked == [("2048000", ["0"], "PointTSP"), ("5056000", ["0"], "PointTSP")]
+    assert text.startswith("is not gone on seed 0 (the one run that far): from 2.05 to 5.06 M frames the return goes")
     assert "0.84 → 1.00" in text
     restricted["5056000"] = _point(5_056_000, 3.0, 2.5, 3.5, "0")
-    assert readme_results._plateau(points, EARLIER, restrict).startswith("is gone")
+    assert readme_results._plateau(points, EARLIER, restrict, task="TimedTSP").startswith("is gone on seed 0")
+    assert asked[-1] == ("5056000", ["0"], "TimedTSP")  # each task's points come from its own store
 
 
 def test_a_point_restricted_to_one_seed_is_that_seeds_row(readme_results):
@@ -71,9 +72,9 @@ def test_a_point_restricted_to_one_seed_is_that_seeds_row(readme_results):
             for r in csv.DictReader(handle)
             if (r["method"], r["learner"], r["seed"], r["frames"]) == ("ppo-0.99", "reference", "1", "2048000")
         )
-    row = readme_results._restricted(_point(2_048_000, 1.18, 0.6, 1.75), ["1"])
+    row = readme_results._restricted(_point(2_048_000, 1.18, 0.6, 1.75), ["1"], "PointTSP")
     assert row["seeds"] == "1"
     assert float(row["eval_return_mean"]) == pytest.approx(recorded)
     assert float(row["ci_low"]) < recorded < float(row["ci_high"])
     with pytest.raises(ValueError, match="lacks"):
-        readme_results._restricted(_point(2_048_000, 1.18, 0.6, 1.75), ["7"])
+        readme_results._restricted(_point(2_048_000, 1.18, 0.6, 1.75), ["7"], "PointTSP")
