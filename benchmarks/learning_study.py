@@ -329,7 +329,8 @@ def _write(rows: list[dict[str, Any]], out: Path, task: str, stores: Path) -> No
     ax.set_xlabel("frames")
     ax.set_ylabel("mean return, 100 evaluation maps")
     ax.set_title(f"{task} learning study")
-    ax.legend(fontsize=6)
+    # Beside the axes, not on them: with a dozen methods an inside legend hides the upper curves.
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     save_figure(fig, out.with_suffix(".png"))
     plt.close(fig)
 
