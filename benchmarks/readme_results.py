@@ -228,25 +228,25 @@ def _plateau(
             else f"cannot be judged yet: {was}; the study runs on to {target:.0f} M frames."
         )
     first, last = late[0], late[-1]
-    seeds = [s for s in first["seeds"].split() if s in last["seeds"].split()]
+    seeds = sorted(set(first["seeds"].split()) & set(last["seeds"].split()), key=int)
     if not seeds:
         return (
             f"cannot be judged yet: no seed has both its {int(first['frames']) / 1e6:.2f} M and its last point; {was}."
         )
     on = ""
-    if seeds != first["seeds"].split() or seeds != last["seeds"].split():
+    if any(sorted(r["seeds"].split(), key=int) != seeds for r in (first, last)):
         first, last = ((restrict or _restricted)(r, seeds, task) for r in (first, last))
         on = (
-            f" on seed {seeds[0]} (the one run that far)"
+            f" on seed {seeds[0]} (the one both points have; intervals over its maps)"
             if len(seeds) == 1
-            else f" on seeds {' '.join(seeds)} (those run that far)"
+            else f" on seeds {' '.join(seeds)} (those both points have)"
         )
     start, end = float(first["eval_return_mean"]), float(last["eval_return_mean"])
     climbed = end > 1.1 * start and float(last["ci_low"]) > float(first["ci_high"])
     return (
         f"is {'gone' if climbed else 'not gone'}{on}: from {int(first['frames']) / 1e6:.2f} to"
-        f" {int(last['frames']) / 1e6:.2f} M frames the return goes {start:.2f} → {end:.2f}"
-        f" ({'its intervals apart' if climbed else 'within 10 % or with overlapping intervals'}), where {was}."
+        f" {int(last['frames']) / 1e6:.2f} M frames the return goes {_mean_ci(first)} → {_mean_ci(last)}"
+        f" ({'the intervals apart' if climbed else 'within 10 % or with overlapping intervals'}), where {was}."
     )
 
 
@@ -254,12 +254,12 @@ def _restricted(row: dict[str, str], seeds: list[str], task: str) -> dict[str, s
     """A row of ``task``'s seeds table made again over ``seeds`` only: its mean and 90 % interval
     over those seeds and the maps, from the study store's episodes."""
     measured = ship_study_scores.point_scores(RESULTS, task, row["method"], row["frames"], seeds)
-    if measured is None or [str(s) for s in measured[0]] != seeds:
+    if measured is None or measured[0] != sorted(map(int, seeds)):
         raise ValueError(f"the study store lacks {row['method']} at {row['frames']} frames for seeds {seeds}")
     interval = bootstrap_ci(measured[1], rng=0)
     return {
         **row,
-        "seeds": " ".join(seeds),
+        "seeds": " ".join(map(str, measured[0])),
         "eval_return_mean": str(float(measured[1].mean())),
         "ci_low": str(interval.low),
         "ci_high": str(interval.high),
