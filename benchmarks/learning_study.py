@@ -45,7 +45,7 @@ import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-from ship_study_scores import point_scores, study_store
+from ship_study_scores import point_summary, study_store
 
 from combrl import envs
 from combrl.envs._io import atomic_write
@@ -53,7 +53,6 @@ from combrl.envs._version import combrl_version
 from combrl.envs.rendering import save_figure
 from combrl.evaluation import BestKnownStore
 from combrl.evaluation.runner import evaluate
-from combrl.evaluation.statistics import bootstrap_ci
 from combrl.rl import PRESET_CONTROLLERS, PRESETS, Trainer, preset
 from combrl.rl.training import trainer_class
 
@@ -271,24 +270,17 @@ def seed_table(rows: list[dict[str, Any]], task: str, stores: Path) -> list[dict
             learners[r["method"]] = r["learner"], r["network"]
     table = []
     for (method, frames), seeds in sorted(points.items()):
-        measured = point_scores(stores, task, method, frames, seeds)
-        if measured is None:
-            continue
-        found, scores = measured  # scores: [S, I, E]
-        interval = bootstrap_ci(scores, rng=0)
-        table.append(
-            {
-                "method": method,
-                "learner": learners[method][0],
-                "network": learners[method][1],
-                "frames": frames,
-                "seeds": " ".join(map(str, found)),
-                "eval_return_mean": float(scores.mean()),
-                "ci_low": interval.low,
-                "ci_high": interval.high,
-                "episodes": int(scores.size),
-            }
-        )
+        summary = point_summary(stores, task, method, frames, seeds)
+        if summary is not None:
+            table.append(
+                {
+                    "method": method,
+                    "learner": learners[method][0],
+                    "network": learners[method][1],
+                    "frames": frames,
+                    **summary,
+                }
+            )
     return table
 
 

@@ -29,7 +29,6 @@ from combrl import envs
 from combrl.envs._io import atomic_write
 from combrl.evaluation.published import paper_scores
 from combrl.evaluation.references import shipped_references
-from combrl.evaluation.statistics import bootstrap_ci
 
 RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = RESULTS.parents[1]
@@ -253,17 +252,10 @@ def _plateau(
 def _restricted(row: dict[str, str], seeds: list[str], task: str) -> dict[str, str]:
     """A row of ``task``'s seeds table made again over ``seeds`` only: its mean and 90 % interval
     over those seeds and the maps, from the study store's episodes."""
-    measured = ship_study_scores.point_scores(RESULTS, task, row["method"], row["frames"], seeds)
-    if measured is None or measured[0] != sorted(map(int, seeds)):
+    summary = ship_study_scores.point_summary(RESULTS, task, row["method"], row["frames"], seeds)
+    if summary is None or summary["seeds"] != " ".join(map(str, sorted(map(int, seeds)))):
         raise ValueError(f"the study store lacks {row['method']} at {row['frames']} frames for seeds {seeds}")
-    interval = bootstrap_ci(measured[1], rng=0)
-    return {
-        **row,
-        "seeds": " ".join(map(str, measured[0])),
-        "eval_return_mean": str(float(measured[1].mean())),
-        "ci_low": str(interval.low),
-        "ci_high": str(interval.high),
-    }
+    return {**row, **{key: str(value) for key, value in summary.items()}}
 
 
 def _ablation_verdict() -> str:

@@ -25,6 +25,7 @@ import numpy as np
 from combrl import envs
 from combrl.envs._io import atomic_write
 from combrl.evaluation import BestKnownStore
+from combrl.evaluation.statistics import bootstrap_ci
 
 RESULTS = Path(__file__).resolve().parent / "results"
 OUT = Path(__file__).resolve().parents[1] / "evaluation" / "data" / "study_scores.json.gz"
@@ -57,6 +58,26 @@ def point_scores(
     if not by_seed or len(counts) != 1 or len({len(m) for m in by_seed.values()}) != 1:
         return None
     return sorted(by_seed), np.array([[maps[m] for m in sorted(maps)] for _, maps in sorted(by_seed.items())])
+
+
+def point_summary(
+    folder: Path, task: str, method: str, frames: int | str, seeds: Iterable[int | str]
+) -> dict[str, str | float | int] | None:
+    """A seeds-table row's statistics of :func:`point_scores`: the seeds found, the mean over them
+    with a 90 % bootstrap interval over seeds and maps (SPEC §7), and the episodes' count; None
+    where :func:`point_scores` has none."""
+    measured = point_scores(folder, task, method, frames, seeds)
+    if measured is None:
+        return None
+    found, scores = measured
+    interval = bootstrap_ci(scores, rng=0)
+    return {
+        "seeds": " ".join(map(str, found)),
+        "eval_return_mean": float(scores.mean()),
+        "ci_low": interval.low,
+        "ci_high": interval.high,
+        "episodes": int(scores.size),
+    }
 
 
 def _provenance(task: str) -> dict[tuple[str, int, int], dict[str, str]]:
