@@ -42,7 +42,7 @@ def _rows(path):
 
 
 def test_a_study_over_seeds_resumes_and_keeps_its_evidence(study, tmp_path):
-    common = ["--task", "TimedTSP", "--methods", "ppo-0.99", "--episodes", "2", "--eval-every", "1", "--eval-maps", "2"]
+    common = ["--task", "TimedTSP", "--methods", "ppo-0.99", "--episodes", "2", "--eval-every", "2", "--eval-maps", "2"]
     _run(study, tmp_path, *common, "--seeds", "0", "1", "--frames", "256", "512", "--until", "1=256", "--finish")
     rows = _rows(tmp_path / "learning_study_TimedTSP.csv")
     assert [(r["seed"], r["frames"], r["learner"]) for r in rows] == [
@@ -55,7 +55,8 @@ def test_a_study_over_seeds_resumes_and_keeps_its_evidence(study, tmp_path):
     # Finished runs keep their points and logs, not their resume state.
     assert sorted(p.name for p in (run0 / "points").iterdir()) == ["256.pt", "512.pt"]
     assert not (run0 / "checkpoint.pt").exists() and not (run1 / "checkpoint.pt").exists()
-    assert all(r["eval_return_mean"] != "" for r in _rows(run0 / "progress.csv"))
+    # The study passes its curve settings on: seed 0 evaluated at its second update only.
+    assert [r["eval_return_mean"] != "" for r in _rows(run0 / "progress.csv")] == [False, True]
     with BestKnownStore(tmp_path / "study_store_TimedTSP.sqlite") as store:
         assert {(e.train_seed, e.method) for e in store.episodes(task="TimedTSP")} == {
             (0, "ppo-0.99@256"), (0, "ppo-0.99@512"), (1, "ppo-0.99@256"),

@@ -157,19 +157,21 @@ def test_a_run_logs_returns_on_the_evaluation_maps_and_keeps_weights_only_points
     from combrl.evaluation.runner import evaluate
 
     trainer = Trainer("PointTSP", PPOConfig(**TINY), seed=1, out=tmp_path / "run")
+    # Two updates, evaluated every second: one row without the figure, one with it (each
+    # evaluation plays a whole horizon, the suite's cost).
     trainer.eval_every, trainer.eval_maps = 2, 2
-    rows = trainer.train(4 * TINY["steps_per_update"])
+    rows = trainer.train(2 * TINY["steps_per_update"])
     logged = [r.get("eval_return_mean") for r in rows]
-    assert logged[0] is None and logged[2] is None and math.isfinite(logged[1]) and math.isfinite(logged[3])
+    assert len(logged) == 2 and logged[0] is None and math.isfinite(logged[1])
     with open(tmp_path / "run" / "progress.csv", newline="") as handle:
         column = [r["eval_return_mean"] for r in csv.DictReader(handle)]
-    assert column[0] == "" and float(column[3]) == pytest.approx(logged[3])
+    assert column[0] == "" and float(column[1]) == pytest.approx(logged[1])
     # The point's weights alone, evaluated by the evaluation runner on the same maps and seed,
     # give the logged figure exactly; the file is not a run to resume.
     point = trainer.save_weights(tmp_path / "point.pt")
     trainer.close()
     again = evaluate(str(point), "PointTSP", seeds=envs.EVALUATION_SEEDS[:2], episodes=1, seed=0)
-    assert float(again.returns.mean()) == logged[3]
+    assert float(again.returns.mean()) == logged[1]
     assert point.stat().st_size < 0.5 * (tmp_path / "run" / "checkpoint.pt").stat().st_size
     (tmp_path / "point").mkdir()
     point.rename(tmp_path / "point" / "checkpoint.pt")
