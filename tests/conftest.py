@@ -14,9 +14,24 @@ if "PYTEST_XDIST_WORKER" in os.environ:
     # One pytest-xdist worker per core (make test: -n auto), so each worker and the commands it
     # starts compute on one thread: torch's default (a thread per core) in every worker would put
     # twice as many threads as cores, and a small network's forward pass then waits on threads
-    # spinning for a core (measured: an evaluation of one episode 29 s instead of 9 s). Runs
-    # that choose their threads (training's ``threads``, MuJoCo's rollout) still choose them.
+    # spinning for a core (measured: an evaluation of one episode 29 s instead of 9 s).
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # Training sets torch's threads itself (``PPOConfig.threads``, 2 by default), which would undo
+    # that in every test that trains in the worker: there they are capped at the worker's one core
+    # (measured, with another process busy on both cores: the evaluation-curve test of
+    # tests/rl/test_training.py 22.6 s with two threads, 8.6 s with one). The config still says
+    # what it asked for, so each test compares runs made under the same cap. Commands the tests
+    # start in a subprocess (the CLI, the docs' examples) keep their own threads. MuJoCo's rollout
+    # threads are not torch's and are untouched.
+    import torch
+
+    _set_torch_threads = torch.set_num_threads
+
+    def _one_thread_per_worker(requested: int) -> None:
+        _set_torch_threads(1)
+
+    _set_torch_threads(1)
+    torch.set_num_threads = _one_thread_per_worker
 
 
 @pytest.fixture(autouse=True)
